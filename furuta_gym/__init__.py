@@ -1,0 +1,2 @@
+from .params import FurutaParams, as_params
+from .model import build_model
