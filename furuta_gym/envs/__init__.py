@@ -1,0 +1,7 @@
+"""Gymnasium environments of the Furuta pendulum rig, one per file."""
+
+from .base import FurutaEnv, default_config
+from .furuta_balance_v0 import FurutaBalanceEnv
+from .furuta_v0 import FurutaSwingUpEnv
+
+__all__ = ["FurutaEnv", "FurutaSwingUpEnv", "FurutaBalanceEnv", "default_config"]

@@ -1,0 +1,158 @@
+"""Shared machinery of the Furuta environments: MuJoCo physics plus the `FurutaTask` layer."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.mujoco import MujocoEnv
+from gymnasium.utils import EzPickle
+
+from ..actuator import AmplifierConfig
+from ..model import ASSET_PATH, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
+from ..params import FurutaParams, as_params
+from ..randomization import DomainRandomization, as_randomization
+from ..rewards import RewardConfig
+from ..sensors import SensorConfig
+from ..task import FurutaTask, TaskConfig
+
+
+def default_config() -> dict[str, Any]:
+    """Every constructor argument of the Furuta environments with its default (Furuta-v0's)."""
+    return dict(
+        params="seed-rig", control_freq=100.0, timestep=DEFAULT_TIMESTEP, integrator=DEFAULT_INTEGRATOR,
+        pwm_bits=None, deadband=0.0, latency=0,
+        filter_order=1, cutoff_hz=8.0, zeta=0.9, angle_noise_std=0.0, velocity_noise_std=0.0,
+        observation="trig", start="hanging", init_alpha_range=0.05, init_noise_std=0.01,
+        episode_seconds=10.0, theta_limit=np.pi, fall_alpha=None, success_alpha=0.1, success_seconds=2.0,
+        theta_margin=np.pi / 2, velocity_margin=5.0, limit_penalty=50.0,
+        randomization=None, render_mode=None, width=640, height=480, camera_name="rig",
+    )
+
+
+def split_config(config: dict[str, Any]) -> dict[str, Any]:
+    """Group flat keyword arguments into the task layer's config objects (validated)."""
+    unknown = sorted(set(config) - set(default_config()))
+    if unknown:
+        raise ValueError(f"unknown Furuta environment argument(s) {unknown}")
+    c = {**default_config(), **config}
+    if not c["control_freq"] > 0:
+        raise ValueError(f"control_freq must be > 0 Hz, got {c['control_freq']!r}")
+    frame_skip = round(1.0 / (c["control_freq"] * c["timestep"]))
+    if frame_skip < 1 or abs(frame_skip * c["timestep"] * c["control_freq"] - 1) > 1e-9:
+        raise ValueError(f"the control period 1/{c['control_freq']} s must be a whole number of "
+                         f"physics timesteps ({c['timestep']} s)")
+    return dict(
+        params=as_params(c["params"]),
+        timestep=c["timestep"], integrator=c["integrator"], frame_skip=frame_skip,
+        amplifier=AmplifierConfig(c["pwm_bits"], c["deadband"], c["latency"]),
+        sensors=SensorConfig(c["filter_order"], c["cutoff_hz"], c["zeta"], c["angle_noise_std"], c["velocity_noise_std"]),
+        task=TaskConfig(c["start"], c["init_alpha_range"], c["init_noise_std"], c["episode_seconds"], c["theta_limit"],
+                        c["fall_alpha"], c["success_alpha"], c["success_seconds"]),
+        reward=RewardConfig(c["theta_margin"], c["velocity_margin"], c["limit_penalty"]),
+        observation=c["observation"],
+        randomization=as_randomization(c["randomization"]),
+        render=dict(render_mode=c["render_mode"], width=c["width"], height=c["height"], camera_name=c["camera_name"]),
+    )
+
+
+class FurutaEnv(MujocoEnv, EzPickle):
+    """Base class; see `FurutaSwingUpEnv` (Furuta-v0) and `FurutaBalanceEnv` (FurutaBalance-v0)."""
+
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
+    _TASK_DEFAULTS: dict[str, Any] = {}
+
+    def __init__(self, **kwargs: Any) -> None:
+        EzPickle.__init__(self, **kwargs)
+        cfg = split_config({**self._TASK_DEFAULTS, **kwargs})
+        self.nominal_params: FurutaParams = cfg["params"]
+        self.params: FurutaParams = self.nominal_params
+        self.randomization: DomainRandomization = cfg["randomization"]
+        self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
+        period = cfg["timestep"] * cfg["frame_skip"]
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / period))}
+        self.task = FurutaTask(1, period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
+                               cfg["observation"], max_latency=self.randomization.max_latency(cfg["amplifier"].latency))
+        obs_dim = 6 if cfg["observation"] == "trig" else 4
+        observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
+        self._last: dict[str, Any] = {}
+
+    # ----------------------------------------------------------------- MujocoEnv hooks
+    def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        model = build_model(self.nominal_params, self._timestep, self._integrator)
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+        return model, mujoco.MjData(model)
+
+    def _set_action_space(self) -> spaces.Box:
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        return self.action_space
+
+    # ----------------------------------------------------------------- named physics accessors
+    def arm_angle(self) -> float:
+        """True arm angle theta [rad] (unwrapped)."""
+        return float(self.data.qpos[0])
+
+    def pendulum_angle(self) -> float:
+        """True pendulum angle alpha [rad], 0 upright (unwrapped)."""
+        return float(self.data.qpos[1])
+
+    def arm_velocity(self) -> float:
+        return float(self.data.qvel[0])
+
+    def pendulum_velocity(self) -> float:
+        return float(self.data.qvel[1])
+
+    def true_state(self) -> np.ndarray:
+        """[theta, theta_dot, alpha, alpha_dot] of the physics (not what the policy sees)."""
+        return np.array([self.data.qpos[0], self.data.qvel[0], self.data.qpos[1], self.data.qvel[1]])
+
+    # ----------------------------------------------------------------- Gymnasium API
+    def reset_model(self) -> np.ndarray:
+        rng = self.np_random
+        self.params, variation = self.randomization.sample(self.nominal_params, rng, self.task.base_variation())
+        if self.randomization.params:
+            apply_params(self.model, self.params, self.data)
+        qpos, qvel = self.task.initial_state(rng)
+        self.set_state(qpos, qvel)
+        self._last = {}
+        return self.task.reset(0, self.params, qpos, qvel, rng, variation)
+
+    def _get_reset_info(self) -> dict[str, Any]:
+        return {**self._state_info(), "params": self.params}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        act = self.task.actuate(action, self.data.qvel[:1])  # raises on NaN before anything changes
+        self.data.ctrl[0] = act["torque"][0]
+        self._perturb(self.np_random)
+        mujoco.mj_step(self.model, self.data, self.frame_skip)
+        qpos, qvel = self.data.qpos[None], self.data.qvel[None]
+        obs = self.task.sense(qpos, [self.np_random])[0]
+        reward, terminated, truncated, terms = self.task.evaluate(qpos, qvel, act["action"])
+        info = self._get_info(act, terms)
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def _perturb(self, rng: np.random.Generator) -> None:
+        """Per-step randomization: control period jitter and random pushes on the pendulum."""
+        r = self.randomization
+        if r.control_jitter > 0:
+            e = float(np.clip(rng.normal(0.0, r.control_jitter), -3 * r.control_jitter, 3 * r.control_jitter))
+            self.model.opt.timestep = self._timestep * (1.0 + e)
+        if r.push_rate_hz > 0 and rng.random() < -np.expm1(-r.push_rate_hz * self.task.period):
+            self.data.qvel[1] += rng.normal(0.0, r.push_std)
+
+    def _get_info(self, act: dict[str, np.ndarray], terms: dict[str, np.ndarray]) -> dict[str, Any]:
+        info = self._state_info()
+        info.update({k: float(v[0]) for k, v in act.items() if k != "action"})
+        info.update({k: v[0].item() for k, v in terms.items()})
+        return info
+
+    def _state_info(self) -> dict[str, float]:
+        q, v = self.data.qpos, self.data.qvel
+        return {"theta": float(q[0]), "alpha": float(q[1]), "theta_dot": float(v[0]), "alpha_dot": float(v[1]),
+                "time": float(self.data.time)}

@@ -1,0 +1,147 @@
+"""Incremental optical encoders and the controller's velocity estimator.
+
+Written once over arrays with a leading batch dimension, shape (n, 2) for [theta, alpha].
+
+Encoder: an up/down counter, angle_meas = floor((angle + offset + noise) / res) * res with
+res = 2 pi / encoder_cpr [rad]; `offset` models an index (zero) misalignment.
+Estimator (the seed: "simple derivative followed by a filter"): at the controller's loop period T,
+u_k = (angle_meas_k - angle_meas_{k-1}) / T, then a low-pass filter
+
+    first order   H(s) = wc / (s + wc)
+    second order  H(s) = wc^2 / (s^2 + 2 zeta wc s + wc^2)
+
+discretized exactly for an input held over each period (zero-order hold): x_k = Ad x_{k-1} + Bd u_k,
+y_k = C x_k, so a unit step of u starting at sample 0 gives y_k = step response of H at (k + 1) T.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Encoder and estimator options.
+
+    filter_order: 0 (raw backward difference), 1 or 2.
+    cutoff_hz: filter corner frequency wc / (2 pi) [Hz].
+    zeta: damping ratio of the second-order filter.
+    angle_noise_std: white noise added to the true angle before quantization [rad].
+    velocity_noise_std: white noise added to the velocity estimate [rad/s].
+    """
+
+    filter_order: int = 1
+    cutoff_hz: float = 8.0  # 50 rad/s, the 50 s / (s + 50) of the Quanser pipelines
+    zeta: float = 0.9
+    angle_noise_std: float = 0.0
+    velocity_noise_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.filter_order not in (0, 1, 2):
+            raise ValueError(f"filter_order must be 0, 1 or 2, got {self.filter_order!r}")
+        for name in ("cutoff_hz", "zeta"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("angle_noise_std", "velocity_noise_std"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+def quantize(angle: Any, cpr: Any) -> np.ndarray:
+    """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
+    res = 2 * np.pi / np.asarray(cpr, dtype=float)
+    return np.floor(np.asarray(angle) / res) * res
+
+
+def _expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small dense matrices)."""
+    norm = np.abs(M).sum(axis=1).max()
+    s = max(0, int(np.ceil(np.log2(norm))) + 1) if norm > 0 else 0
+    A = M / 2**s
+    E, term = np.eye(len(M)), np.eye(len(M))
+    for k in range(1, 20):
+        term = term @ A / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def filter_matrices(order: int, cutoff_hz: float, zeta: float, period: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Ad, Bd, C) of the zero-order-hold discretization of the low-pass filter at `period` [s]."""
+    wc = 2 * np.pi * cutoff_hz
+    if order == 0:
+        return np.zeros((1, 1)), np.ones(1), np.ones(1)
+    if order == 1:
+        A, B, C = np.array([[-wc]]), np.array([wc]), np.array([1.0])
+    else:
+        A, B, C = np.array([[0.0, 1.0], [-wc**2, -2 * zeta * wc]]), np.array([0.0, wc**2]), np.array([1.0, 0.0])
+    n = len(A)
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n], aug[:n, n] = A * period, B * period
+    E = _expm(aug)
+    return E[:n, :n], E[:n, n], C
+
+
+class Encoders:
+    """Both encoders and velocity estimators of `num_envs` rigs, stepped at the control period."""
+
+    def __init__(self, num_envs: int, config: SensorConfig, period: float) -> None:
+        self.config = config
+        self.period = period
+        self.Ad, self.Bd, self.C = filter_matrices(config.filter_order, config.cutoff_hz, config.zeta, period)
+        order = len(self.Bd)
+        self.cpr = np.full(num_envs, 4096.0)
+        self.offset = np.zeros((num_envs, 2))
+        self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
+        self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]
+        self._x = np.zeros((num_envs, 2, order))
+
+    def reset(self, index: Any, true_angle: np.ndarray, true_velocity: np.ndarray, cpr: Any,
+              offset: Any, angle_noise_std: Any, rng: np.random.Generator) -> None:
+        """Start envs `index` in the filter's steady state for `true_velocity`.
+
+        The controller is taken to have been running: the filter holds the true velocity (zero at a
+        resting start) and the previous reading is the current one.
+        """
+        self.cpr[index] = cpr
+        self.offset[index] = offset
+        self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
+        v = np.asarray(true_velocity, dtype=float)
+        # steady state of x = Ad x + Bd v: x = (I - Ad)^-1 Bd v
+        x_unit = np.linalg.solve(np.eye(len(self.Bd)) - self.Ad, self.Bd) if self.config.filter_order else np.ones(1)
+        self._x[index] = v[..., None] * x_unit
+        self.velocity[index] = self._x[index] @ self.C
+
+    @staticmethod
+    def _read(true_angle: np.ndarray, cpr: float, offset: np.ndarray, noise_std: float,
+              rng: np.random.Generator) -> np.ndarray:
+        """One rig's reading, noise drawn as in `update`."""
+        angle = true_angle + offset
+        if noise_std > 0:
+            angle = angle + rng.normal(0.0, noise_std, 2)
+        return quantize(angle, cpr)
+
+    def update(self, true_angle: np.ndarray, rngs: Sequence[np.random.Generator], angle_noise_std: np.ndarray,
+               velocity_noise_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Read the encoders after a control period; return (angle_meas, velocity_est), (n, 2).
+
+        Noise for env i comes from rngs[i], with stds angle_noise_std[i] [rad], velocity_noise_std[i] [rad/s].
+        """
+        reading = true_angle + self.offset
+        for i in np.flatnonzero(angle_noise_std > 0):
+            reading[i] += rngs[i].normal(0.0, angle_noise_std[i], 2)
+        reading = quantize(reading, self.cpr[:, None])
+        u = (reading - self.angle) / self.period
+        self.angle = reading
+        if self.config.filter_order == 0:
+            self.velocity = u
+        else:
+            self._x = self._x @ self.Ad.T + u[..., None] * self.Bd
+            self.velocity = self._x @ self.C
+        for i in np.flatnonzero(velocity_noise_std > 0):
+            self.velocity[i] += rngs[i].normal(0.0, velocity_noise_std[i], 2)
+        return self.angle, self.velocity
