@@ -135,6 +135,25 @@ class DomainRandomization:
     def active(self) -> bool:
         return bool(self.params or self.variation or self.control_jitter or self.push_rate_hz)
 
+    @property
+    def per_step(self) -> bool:
+        """Whether `perturbation` draws anything (timing jitter or pushes)."""
+        return bool(self.control_jitter or self.push_rate_hz)
+
+    def perturbation(self, rng: np.random.Generator, period: float) -> tuple[float, float]:
+        """One control period's (period factor 1 + e, push as a jump of alpha_dot [rad/s]).
+
+        Draws, in this order and only when enabled: the jitter e ~ N(0, control_jitter) clipped to
+        +-3 sigma; whether a push happens (rate push_rate_hz); its size N(0, push_std).
+        """
+        factor, push = 1.0, 0.0
+        if self.control_jitter > 0:
+            j = self.control_jitter
+            factor += float(np.clip(rng.normal(0.0, j), -3 * j, 3 * j))
+        if self.push_rate_hz > 0 and rng.random() < -np.expm1(-self.push_rate_hz * period):
+            push = float(rng.normal(0.0, self.push_std))
+        return factor, push
+
     def max_latency(self, base: int = 0) -> int:
         d = self.variation.get("latency")
         return int(max(base, d.bounds[1])) if d is not None else base

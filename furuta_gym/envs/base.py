@@ -139,12 +139,10 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     def _perturb(self, rng: np.random.Generator) -> None:
         """Per-step randomization: control period jitter and random pushes on the pendulum."""
-        r = self.randomization
-        if r.control_jitter > 0:
-            e = float(np.clip(rng.normal(0.0, r.control_jitter), -3 * r.control_jitter, 3 * r.control_jitter))
-            self.model.opt.timestep = self._timestep * (1.0 + e)
-        if r.push_rate_hz > 0 and rng.random() < -np.expm1(-r.push_rate_hz * self.task.period):
-            self.data.qvel[1] += rng.normal(0.0, r.push_std)
+        if self.randomization.per_step:
+            period_factor, push = self.randomization.perturbation(rng, self.task.period)
+            self.model.opt.timestep = self._timestep * period_factor
+            self.data.qvel[1] += push
 
     def _get_info(self, act: dict[str, np.ndarray], terms: dict[str, np.ndarray]) -> dict[str, Any]:
         info = self._state_info()
