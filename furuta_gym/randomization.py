@@ -48,10 +48,10 @@ class Dist:
     def __post_init__(self) -> None:
         if self.dist not in _DIST_KINDS:
             raise ValueError(f"unknown distribution {self.dist!r}; use one of {_DIST_KINDS}")
+        object.__setattr__(self, "values", tuple(self.values))
         if self.dist == "choice":
             if not self.values:
                 raise ValueError("a 'choice' distribution needs a non-empty 'values' list")
-            object.__setattr__(self, "values", tuple(self.values))
         elif not self.low <= self.high:
             raise ValueError(f"distribution bounds must satisfy low <= high, got [{self.low}, {self.high}]")
         if self.dist == "loguniform" and not self.low > 0:

@@ -1,0 +1,165 @@
+"""Domain randomization: distributions, consistency, exactness of in-place edits, reproducibility."""
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import furuta_gym  # noqa: F401  (registers the envs)
+from furuta_gym import FurutaParams, build_model
+from furuta_gym.randomization import PRESETS, Dist, DomainRandomization, as_randomization
+
+
+def draws(preset, n=3000, seed=0):
+    rng = np.random.default_rng(seed)
+    r = PRESETS[preset]
+    nominal = FurutaParams()
+    return nominal, [r.sample(nominal, rng) for _ in range(n)]
+
+
+def test_default_preset_moments_and_bounds():
+    p, samples = draws("default")
+    rigs = [s[0] for s in samples]
+    f = lambda name: np.array([getattr(r, name) for r in rigs]) / getattr(p, name)
+    for name, half in [("m2", 0.10), ("l1", 0.10), ("K_T", 0.12), ("K_A", 0.10), ("g", 0.01)]:
+        x = f(name)
+        assert x.min() >= 1 - half and x.max() <= 1 + half
+        assert x.mean() == pytest.approx(1.0, abs=4 * half / np.sqrt(3 * len(x)))
+        assert x.std() == pytest.approx(half / np.sqrt(3), rel=0.05)
+    for name in ("B_theta", "Tf_theta", "B_alpha", "Tf_alpha"):  # log-uniform on [0.5, 1.5]
+        lx = np.log(f(name))
+        lo, hi = np.log(0.5), np.log(1.5)
+        assert lx.min() >= lo and lx.max() <= hi
+        assert lx.mean() == pytest.approx((lo + hi) / 2, abs=4 * (hi - lo) / np.sqrt(12 * len(lx)))
+        assert lx.std() == pytest.approx((hi - lo) / np.sqrt(12), rel=0.05)
+    latency = np.array([s[1].latency for s in samples])
+    assert set(latency) == {0, 1} and latency.mean() == pytest.approx(0.5, abs=0.05)
+    offsets = np.array([s[1].encoder_offset for s in samples])
+    assert np.abs(offsets).max() <= 3 * 2 * np.pi / 4096
+    deadband = np.array([s[1].deadband for s in samples])
+    assert deadband.min() >= 0 and deadband.max() <= 0.2
+
+
+@pytest.mark.parametrize("preset", ["default", "wide"])
+def test_sampled_rigs_are_physical_and_geometry_consistent(preset):
+    p, samples = draws(preset, n=500, seed=1)
+    r = PRESETS[preset]
+    for rig, _ in samples:
+        assert FurutaParams(**rig.to_dict()) == rig  # passes validation
+        assert rig.l21 <= rig.l2
+        s_m, s_l = rig.m2 / p.m2, rig.l2 / p.l2
+        f_I = rig.I2xx / (p.I2xx * s_m * s_l**2)
+        assert r.params["inertia"].bounds[0] - 1e-12 <= f_I <= r.params["inertia"].bounds[1] + 1e-12
+        assert rig.I2zz / rig.I2xx == pytest.approx(p.I2zz / p.I2xx)
+        assert rig.I2yy == pytest.approx(p.I2yy * s_m * f_I)
+        assert rig.I2xy == pytest.approx(p.I2xy * s_m * s_l * f_I)
+
+
+def test_randomized_reset_gives_exactly_the_built_model():
+    env = gym.make("Furuta-v0", randomization="wide").unwrapped
+    M, M_ref = np.zeros((2, 2)), np.zeros((2, 2))
+    rng = np.random.default_rng(0)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        ref = build_model(info["params"])
+        assert info["params"] is env.params and env.params != env.nominal_params
+        d, d_ref = mujoco.MjData(env.model), mujoco.MjData(ref)
+        for _ in range(20):
+            q, v = rng.uniform(-np.pi, np.pi, 2), rng.normal(0, 5, 2)
+            for m_, d_ in ((env.model, d), (ref, d_ref)):
+                d_.qpos[:], d_.qvel[:] = q, v
+                mujoco.mj_forward(m_, d_)
+            mujoco.mj_fullM(env.model, d, M)
+            mujoco.mj_fullM(ref, d_ref, M_ref)
+            np.testing.assert_allclose(M, M_ref, rtol=1e-13, atol=0)
+            np.testing.assert_allclose(d.qfrc_bias, d_ref.qfrc_bias, rtol=1e-12, atol=1e-15)
+        for field in ("dof_damping", "dof_frictionloss", "dof_armature", "dof_invweight0", "body_mass"):
+            np.testing.assert_allclose(getattr(env.model, field), getattr(ref, field), rtol=1e-13)
+
+
+def test_same_seed_same_rig_different_seed_different_rig():
+    env = gym.make("Furuta-v0", randomization="default")
+    rigs = [env.reset(seed=s)[1]["params"] for s in (3, 4, 3)]
+    assert rigs[0] == rigs[2] and rigs[0] != rigs[1]
+    other = gym.make("Furuta-v0", randomization="default")
+    assert other.reset(seed=3)[1]["params"] == rigs[0]
+
+
+def test_none_leaves_nominal_rig_bit_identical():
+    env = gym.make("Furuta-v0", randomization="none").unwrapped
+    ref = build_model(FurutaParams())
+    for seed in range(3):
+        env.reset(seed=seed)
+        assert env.params is env.nominal_params
+        for field in ("body_mass", "body_inertia", "body_iquat", "body_ipos", "body_pos", "dof_damping",
+                      "dof_frictionloss", "dof_armature", "dof_invweight0"):
+            assert getattr(env.model, field).tobytes() == getattr(ref, field).tobytes(), field
+
+
+def test_variation_reaches_the_task_layer():
+    env = gym.make("Furuta-v0", randomization="wide").unwrapped
+    env.reset(seed=11)
+    t = env.task
+    assert 0 <= t.delay.latency[0] <= 2 and 0 <= t.deadband[0] <= 0.5
+    assert np.any(t.encoders.offset[0] != 0) and t.velocity_noise[0] > 0
+
+
+def test_pushes_and_jitter_are_seeded():
+    r = DomainRandomization(push_rate_hz=20.0, push_std=1.0, control_jitter=0.05)
+    env = gym.make("Furuta-v0", randomization=r).unwrapped
+
+    def run(seed):
+        env.reset(seed=seed)
+        out = []
+        for _ in range(100):
+            _, _, _, _, info = env.step(np.zeros(1, np.float32))
+            out.append((info["alpha_dot"], env.model.opt.timestep))
+        return np.array(out)
+
+    a, b, c = run(0), run(0), run(1)
+    assert a.tobytes() == b.tobytes() and a.tobytes() != c.tobytes()
+    steps = a[:, 1] / 0.0005 - 1
+    assert 0.02 < steps.std() < 0.08 and np.abs(steps).max() <= 0.15 + 1e-12
+    kicks = np.abs(np.diff(a[:, 0])) > 0.3  # hanging at rest, only a push moves alpha_dot that fast
+    assert 5 <= kicks.sum() <= 40  # ~20 Hz x 1 s
+
+
+def test_yaml_round_trip_and_make_with_path(tmp_path):
+    path = tmp_path / "dr.yaml"
+    PRESETS["wide"].to_yaml(path)
+    loaded = DomainRandomization.from_yaml(path)
+    assert loaded == PRESETS["wide"]
+    env = gym.make("FurutaBalance-v0", randomization=str(path))
+    assert env.unwrapped.randomization == PRESETS["wide"]
+    assert as_randomization({"params": {"m2": {"dist": "normal", "mean": 1, "std": 0.1, "low": 0.7, "high": 1.3}}}
+                            ).params["m2"].dist == "normal"
+
+
+@pytest.mark.parametrize("spec, match", [
+    ({"params": {"mass": {"dist": "uniform"}}}, "cannot randomize"),
+    ({"params": {"m2": {"dist": "gamma"}}}, "unknown distribution"),
+    ({"params": {"m2": {"dist": "uniform", "low": 1.2, "high": 0.8}}}, "low <= high"),
+    ({"params": {"m2": {"dist": "uniform", "low": -0.5, "high": 1.0}}}, "must stay > 0"),
+    ({"params": {"B_theta": {"dist": "loguniform", "low": 0.0, "high": 2}}}, "low > 0"),
+    ({"variation": {"latency": {"dist": "uniform", "low": 0, "high": 1.5, "relative": False}}}, "whole numbers"),
+    ({"variation": {"deadband": {"dist": "uniform", "low": 0, "high": 0.1}}}, "absolute"),
+    ({"colour": 1}, "unknown randomization key"),
+    ({"params": {"m2": [0.9, 1.1]}}, "must be a mapping"),
+    ({"control_jitter": 0.5}, "control_jitter"),
+])
+def test_bad_randomization_specs(spec, match):
+    with pytest.raises(ValueError, match=match):
+        as_randomization(spec)
+    with pytest.raises(ValueError, match="neither a preset"):
+        as_randomization("nope")
+
+
+def test_impossible_distribution_reports_instead_of_looping():
+    r = DomainRandomization(params={"l21": Dist("uniform", 3.0, 3.0)}, name="bad")
+    # l21 is clipped to l2, so this still gives valid rigs ...
+    rig, _ = r.sample(FurutaParams(), np.random.default_rng(0))
+    assert rig.l21 == rig.l2
+    # ... while a rig that can never validate raises a named error
+    r = DomainRandomization(params={"K_T": Dist("uniform", 1.0, 1.0)}, name="bad")
+    with pytest.raises(ValueError, match="drew no valid rig"):
+        r.sample_params(FurutaParams().replace(), np.random.default_rng(0), tries=0)
