@@ -1,0 +1,361 @@
+"""Full-system identification: least squares on the seed's equations of motion, then output error.
+
+Unknowns (torque units, given the base rig's amplifier, see below):
+    C1, C2, C3, C4 [kg m^2, kg m^2, kg m^2, N m/rad], B_theta, B_alpha [N m s/rad],
+    Tf_theta, Tf_alpha [N m], and alpha_offset [rad] (true alpha minus the logged alpha; an
+    encoder zeroed a few counts off, or the half-count bias of a floor-quantizing counter).
+
+Regressor. With M11 = C1 + b sin^2(alpha), b = m2 l21^2 + I2zz - I2yy, the seed's [1A], [2A] read
+    theta: C1 thdd + b (s^2 thdd + 2 s c ad thd) + C2 (c add - s ad^2) + B_theta thd + Tf_theta sgn(thd) = T
+    alpha: C3 add + C2 c thdd - b s c thd^2 - C4 s + B_alpha ad + Tf_alpha sgn(ad) = 0
+(s, c = sin, cos alpha). b is tied to C3 as b = beta C3 with beta = b/C3 of the base rig (for a rod
+beta = 1 - I2yy/C3, ~0.9996): b is only excited at large arm speeds and the split in `split.py`
+keeps that ratio, so the fitted model and the written MJCF agree exactly. Both equations are linear
+in theta = (C1, C2, C3, C4, B_theta, Tf_theta, B_alpha, Tf_alpha, C4 alpha_offset).
+
+Input. The torque is `actuator.motor_torque(V, theta_dot, base)`: in current drive K_T clip(K_A V),
+so only the product K_T K_A scales it and every identified constant is relative to the base rig's
+K_T K_A (a 5 % error in K_T K_A scales C1..C4 and the friction terms by 5 %; the motion is the same).
+
+Derivatives: angles are zero-phase low-passed (`signals.lowpass`), differentiated by central
+differences, the regressor is built, and its columns and the torque are low-passed again with the
+same filter, so discontinuous terms (sgn, command steps) stay consistent. Rows where a joint is slow
+(possible stiction, where sgn is wrong) are left out, and the start and end of each log.
+
+Output error: the MuJoCo model built from the constants (`split.params_from_constants`) is rolled
+out over segments of each log from the measured state, the torque from the logged command, and the
+angle errors are minimized with scipy's least_squares.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from scipy.ndimage import binary_dilation
+from scipy.optimize import least_squares
+
+from ..actuator import motor_torque
+from ..model import DEFAULT_TIMESTEP
+from ..params import FurutaParams, as_params
+from .logs import MIN_MOTION_COUNTS, Log
+from .signals import DEFAULT_CUTOFF, derivatives, lowpass, nrmse_fit, wrap_hanging
+from .split import beta, params_from_constants
+from .synth import rig_model, simulate
+
+NAMES = ("C1", "C2", "C3", "C4", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha", "alpha_offset")
+UNITS = {"C1": "kg m^2", "C2": "kg m^2", "C3": "kg m^2", "C4": "N m/rad", "B_theta": "N m s/rad",
+         "Tf_theta": "N m", "B_alpha": "N m s/rad", "Tf_alpha": "N m", "alpha_offset": "rad"}
+#: Joint speeds below this are treated as possibly stuck and left out of the regression [rad/s].
+MIN_SPEED = 0.15
+#: Seconds dropped at each end of a log (filter edge effects).
+EDGE = 0.25
+
+
+def is_arm_held(log: Log, cpr: int = 4096) -> bool:
+    """Whether `log` is an arm-held free decay: tagged so, or zero command and an arm that never moves."""
+    if log.experiment is not None:
+        return log.experiment == "free_decay"
+    return bool(np.all(log.voltage == 0) and np.ptp(log.theta) < MIN_MOTION_COUNTS * 2 * np.pi / cpr)
+
+
+@dataclass
+class Prepared:
+    """Filtered signals of one log: q = [theta, alpha] and derivatives, torque [N m], flags."""
+
+    log: Log
+    arm_held: bool
+    th: np.ndarray
+    thd: np.ndarray
+    thdd: np.ndarray
+    al: np.ndarray
+    ad: np.ndarray
+    add: np.ndarray
+    torque: np.ndarray
+
+
+def prepare(log: Log, base: FurutaParams, cutoff: float = DEFAULT_CUTOFF) -> Prepared:
+    """Filter and differentiate a log; torque from the logged command through the base amplifier."""
+    held = is_arm_held(log, base.encoder_cpr)
+    if not held and np.all(log.voltage == 0):
+        raise ValueError(f"{log.name}: the arm moves but the command is 0 V throughout: an outside torque moved it; "
+                         "hold the arm for a free decay (tag '# experiment: free_decay') or excite it with the motor")
+    th, thd, thdd = derivatives(log.theta, log.dt, cutoff)
+    al, ad, add = derivatives(np.unwrap(log.alpha), log.dt, cutoff)
+    torque = np.zeros_like(thd) if held else motor_torque(log.voltage, thd, base)[1]
+    return Prepared(log, held, th, thd, thdd, al, ad, add, np.asarray(torque, dtype=float))
+
+
+def regressor(pr: Prepared, b_ratio: float, cutoff: float = DEFAULT_CUTOFF) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """[(equation, Y, y)] blocks with Y @ theta ~= y, one per equation the log informs."""
+    dt = pr.log.dt
+    s, c = np.sin(pr.al), np.cos(pr.al)
+    n = len(s)
+    z = np.zeros(n)
+    edge = np.zeros(n, bool)
+    ne = int(EDGE / dt)
+    edge[:ne] = edge[n - ne:] = True
+    grow = np.ones(2 * int(0.5 / (cutoff * dt)) + 1, bool)
+    blocks = []
+    f = lambda a: lowpass(a, dt, cutoff)
+    if not pr.arm_held:
+        Y = np.column_stack([pr.thdd, c * pr.add - s * pr.ad**2,
+                             b_ratio * (s**2 * pr.thdd + 2 * s * c * pr.ad * pr.thd), z,
+                             pr.thd, np.sign(pr.thd), z, z, z])
+        bad = binary_dilation(np.abs(pr.thd) < MIN_SPEED, grow) | edge
+        blocks.append(("theta", f(Y)[~bad], f(pr.torque)[~bad]))
+    Y = np.column_stack([z, c * pr.thdd, pr.add - b_ratio * s * c * pr.thd**2, -s, z, z,
+                         pr.ad, np.sign(pr.ad), -c])
+    bad = binary_dilation(np.abs(pr.ad) < MIN_SPEED, grow) | edge
+    blocks.append(("alpha", f(Y)[~bad], np.zeros(int((~bad).sum()))))
+    return blocks
+
+
+@dataclass
+class Estimate:
+    """Identified constants (NAMES order), their standard deviations, and the method."""
+
+    values: np.ndarray
+    std: np.ndarray
+    method: str
+    info: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in zip(NAMES, self.values)}
+
+    def ci95(self) -> dict[str, tuple[float, float]]:
+        return {k: (float(v - 1.96 * s), float(v + 1.96 * s)) for k, v, s in zip(NAMES, self.values, self.std)}
+
+
+def least_squares_fit(logs: Sequence[Log], base: FurutaParams | str, cutoff: float = DEFAULT_CUTOFF) -> Estimate:
+    """Weighted linear least squares of the EOM over all logs; weights from each block's residual RMS."""
+    base = as_params(base)
+    br = beta(base)
+    blocks = []
+    for log in logs:
+        blocks += [(log.name, *blk) for blk in regressor(prepare(log, base, cutoff), br, cutoff)]
+    if not any(eq == "theta" and len(y) for _, eq, _, y in blocks):
+        raise ValueError("no log moves the arm under motor command: the torque scale (C1..C4 in N m) is "
+                         "unidentifiable from free decays alone; add a chirp or multisine log")
+    Yall = np.vstack([Y for _, _, Y, _ in blocks])
+    col = np.linalg.norm(Yall, axis=0)
+    col[col == 0] = 1.0
+    weights = [1.0 / max(np.linalg.norm(y), 1e-12) * np.sqrt(len(y)) if eq == "theta" else 1.0
+               for _, eq, _, y in blocks]
+    for _ in range(3):
+        A = np.vstack([w * Y for w, (_, _, Y, _) in zip(weights, blocks)]) / col
+        rhs = np.concatenate([w * y for w, (_, _, _, y) in zip(weights, blocks)])
+        sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        x = sol / col
+        rms = [np.sqrt(np.mean((Y @ x - y) ** 2)) if len(y) else 1.0 for _, _, Y, y in blocks]
+        weights = [1.0 / max(r, 1e-15) for r in rms]
+    A = np.vstack([w * Y for w, (_, _, Y, _) in zip(weights, blocks)])
+    r = A @ x - np.concatenate([w * y for w, (_, _, _, y) in zip(weights, blocks)])
+    # residuals are correlated over the filter's support: count ~ 1 independent sample per 1/(2 fc)
+    dt = logs[0].dt
+    n_eff = max(len(r) * 2 * cutoff * dt, len(x) + 1)
+    s2 = float(r @ r) / len(r) * n_eff / (n_eff - len(x))
+    Acs = A / col
+    cov = s2 * np.linalg.pinv(Acs.T @ Acs) / np.outer(col, col) * (len(r) / n_eff)
+    vals = x.copy()
+    vals[8] = x[8] / x[3]  # C4 alpha_offset -> alpha_offset
+    std = np.sqrt(np.clip(np.diag(cov), 0, None))
+    std[8] = std[8] / abs(x[3])
+    return Estimate(vals, std, "least squares", {"rows": len(r), "blocks": [(n, e, len(y)) for n, e, _, y in blocks]})
+
+
+# ------------------------------------------------------------------------------------- output error
+@dataclass
+class _Segment:
+    log_index: int
+    start: int
+    x0: np.ndarray  # [theta, theta_dot, alpha, alpha_dot]
+    torque: np.ndarray  # per sample [N m]
+    theta: np.ndarray
+    alpha: np.ndarray
+    held: bool
+
+
+def _segments(prepared: Sequence[Prepared], seconds: float, max_segments: int | None) -> list[_Segment]:
+    segs = []
+    for i, pr in enumerate(prepared):
+        dt = pr.log.dt
+        L = int(round(seconds / dt))
+        n = len(pr.log)
+        starts = list(range(int(EDGE / dt), n - L, L))
+        for s in starts:
+            e = s + L
+            segs.append(_Segment(i, s, np.array([pr.th[s], 0.0 if pr.arm_held else pr.thd[s], pr.al[s], pr.ad[s]]),
+                                 pr.torque[s:e], pr.log.theta[s:e], np.unwrap(pr.log.alpha)[s:e], pr.arm_held))
+    if max_segments is not None and len(segs) > max_segments:
+        # spread the budget: round-robin over logs, evenly in time within each log
+        by_log: dict[int, list[_Segment]] = {}
+        for sg in segs:
+            by_log.setdefault(sg.log_index, []).append(sg)
+        quota = {k: 0 for k in by_log}
+        left = max_segments
+        while left:
+            for k in by_log:
+                if left and quota[k] < len(by_log[k]):
+                    quota[k] += 1
+                    left -= 1
+        segs = []
+        for k, lst in by_log.items():
+            idx = np.unique(np.linspace(0, len(lst) - 1, quota[k]).round().astype(int))
+            segs += [lst[j] for j in idx]
+    return segs
+
+
+def _rollout_angles(params: FurutaParams, segs: Sequence[_Segment], dt: float, alpha_offset: float = 0.0,
+                    timestep: float = DEFAULT_TIMESTEP) -> list[np.ndarray]:
+    """Simulated [theta, alpha] of each segment (length L each), alpha in the log's frame.
+
+    The true pendulum angle is the logged one plus `alpha_offset` [rad]."""
+    nsub = int(round(dt / timestep))
+    out = [None] * len(segs)
+    for held in (False, True):
+        idx = [i for i, sg in enumerate(segs) if sg.held == held]
+        if not idx:
+            continue
+        m = rig_model(params, held, timestep)
+        d = mujoco.MjData(m)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        size = mujoco.mj_stateSize(m, spec)
+        L = len(segs[idx[0]].torque)
+        init = np.empty((len(idx), size))
+        ctrl = np.empty((len(idx), L * nsub, 1))
+        for j, i in enumerate(idx):
+            sg = segs[i]
+            mujoco.mj_resetData(m, d)
+            d.qpos[:] = sg.x0[0], sg.x0[2] + alpha_offset
+            d.qvel[:] = sg.x0[[1, 3]]
+            mujoco.mj_getState(m, d, init[j], spec)
+            ctrl[j, :, 0] = np.repeat(sg.torque, nsub)
+        state, _ = rollout.rollout(m, d, init, ctrl)
+        for j, i in enumerate(idx):
+            q = state[j, nsub - 1::nsub, 1:3][: L - 1] - [0.0, alpha_offset]
+            out[i] = np.vstack([segs[i].x0[[0, 2]], q])
+    return out
+
+
+def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Estimate, segment: float = 2.0,
+                     max_segments: int | None = 16, max_nfev: int = 12, cutoff: float = DEFAULT_CUTOFF) -> Estimate:
+    """Refine `initial` by minimizing simulated-minus-measured angles over log segments.
+
+    Each segment of `segment` s starts from the measured (filtered) state; residuals are scaled per
+    log and angle by that angle's standard deviation in the log, so arm and pendulum count alike.
+    """
+    base = as_params(base)
+    prepared = [prepare(log, base, cutoff) for log in logs]
+    dt = logs[0].dt
+    if any(abs(log.dt - dt) > 1e-6 * dt for log in logs):
+        raise ValueError(f"all logs must share one sample period; got {[log.dt for log in logs]}")
+    segs = _segments(prepared, segment, max_segments)
+    if not segs:
+        raise ValueError(f"logs are shorter than one output-error segment ({segment} s + edges)")
+    scale_th = {i: max(np.std(pr.log.theta), 1e-3) for i, pr in enumerate(prepared)}
+    scale_al = {i: max(np.std(np.unwrap(pr.log.alpha)), 1e-3) for i, pr in enumerate(prepared)}
+    x0 = np.asarray(initial.values, dtype=float).copy()
+    ref = np.array([base.C1, base.C2, base.C3, base.C4, base.B_theta, base.Tf_theta, base.B_alpha, base.Tf_alpha, 0.0])
+    for k in range(4):
+        if not x0[k] > 0:
+            x0[k] = ref[k]
+    for k in range(4, 8):
+        x0[k] = max(x0[k], 0.0)
+    scale = np.maximum(np.abs(x0), 0.05 * np.abs(ref))
+    scale[8] = 2 * np.pi / base.encoder_cpr
+    lo = np.array([0.2] * 4 + [0.0] * 4 + [-np.inf])
+    hi = np.array([5.0] * 4 + [np.inf] * 4 + [np.inf])
+    z0 = np.clip(x0 / scale, lo, hi)
+    z0[4:8] = np.maximum(z0[4:8], 1e-3)  # start friction off the bound
+
+    def unpack(z):
+        x = z * scale
+        return params_from_constants(base, *x[:8]), x[8]
+
+    def residuals(z):
+        p, off = unpack(z)
+        sims = _rollout_angles(p, segs, dt, off)
+        res = []
+        for sg, sim in zip(segs, sims):
+            if not sg.held:
+                res.append((sim[:, 0] - sg.theta) / scale_th[sg.log_index])
+            res.append((sim[:, 1] - sg.alpha) / scale_al[sg.log_index])
+        return np.concatenate(res)
+
+    sol = least_squares(residuals, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3,
+                        max_nfev=max_nfev, method="trf")
+    x = sol.x * scale
+    J = sol.jac
+    dof = max(len(sol.fun) - len(x), 1)
+    s2 = float(sol.fun @ sol.fun) / dof
+    # samples within a segment are correlated by the motion; a conservative count: 50 per second
+    n_eff = max(len(segs) * segment * 50.0, len(x) + 1)
+    cov = s2 * np.linalg.pinv(J.T @ J) * (len(sol.fun) / n_eff)
+    std = np.sqrt(np.clip(np.diag(cov), 0, None)) * scale
+    return Estimate(x, std, "output error", {"nfev": sol.nfev, "cost": float(sol.cost), "segments": len(segs),
+                                             "status": sol.message})
+
+
+# ------------------------------------------------------------------------------------- validation
+def initial_state(log: Log, cutoff: float = DEFAULT_CUTOFF) -> np.ndarray:
+    """[theta, theta_dot, alpha, alpha_dot] at the first sample, from filtered derivatives."""
+    th, thd, _ = derivatives(log.theta, log.dt, cutoff)
+    al, ad, _ = derivatives(np.unwrap(log.alpha), log.dt, cutoff)
+    return np.array([log.theta[0], thd[0], np.unwrap(log.alpha)[0], ad[0]])
+
+
+def simulate_log(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0,
+                 cpr: int | None = None) -> np.ndarray:
+    """Open-loop simulation of a whole log from its first state: [theta, alpha] (n, 2), in the log's frame."""
+    p = as_params(params)
+    x0 = initial_state(log)
+    x0[2] += alpha_offset
+    x = simulate(p, log.voltage, log.dt, x0, arm_held=is_arm_held(log, cpr or p.encoder_cpr))
+    return np.column_stack([x[:, 0], x[:, 2] - alpha_offset])
+
+
+def fit_quality(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0) -> dict[str, float]:
+    """NRMSE fit [%] of simulated theta and alpha over a whole log (open loop from its first state)."""
+    sim = simulate_log(params, log, alpha_offset)
+    out = {"alpha": nrmse_fit(wrap_hanging(log.alpha), wrap_hanging(sim[:, 1]))}
+    if not is_arm_held(log):
+        out["theta"] = nrmse_fit(log.theta, sim[:, 0])
+    return out
+
+
+@dataclass
+class Identification:
+    """Result of `identify`: the rig, the estimates of each stage, fit quality per log."""
+
+    params: FurutaParams
+    estimate: Estimate
+    least_squares: Estimate
+    quality: dict[str, dict[str, float]]
+    logs: list[Log]
+
+    @property
+    def alpha_offset(self) -> float:
+        return float(self.estimate.values[8])
+
+
+def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine: bool = True,
+             segment: float = 2.0, max_segments: int | None = 16, max_nfev: int = 12,
+             cutoff: float = DEFAULT_CUTOFF, quality: bool = True) -> Identification:
+    """Least squares, then (if `refine`) output error; returns the calibrated FurutaParams."""
+    if not logs:
+        raise ValueError("identify needs at least one log")
+    base = as_params(base)
+    ls = least_squares_fit(logs, base, cutoff)
+    est = output_error_fit(logs, base, ls, segment, max_segments, max_nfev, cutoff) if refine else ls
+    v = est.values
+    bad = [n for n, x in zip(NAMES[:4], v[:4]) if not x > 0]
+    if bad:
+        raise ValueError(f"identified {bad} not positive ({dict(zip(NAMES, v.round(8)))}): the logs do not excite "
+                         "the system enough; use larger commands or longer logs")
+    params = params_from_constants(base, *np.maximum(v[:8], 0.0))
+    q = {log.name: fit_quality(params, log, est.values[8]) for log in logs} if quality else {}
+    return Identification(params, est, ls, q, list(logs))
