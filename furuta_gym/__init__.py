@@ -12,4 +12,13 @@ for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point)
 
-__all__ = ["FurutaParams", "as_params", "build_model", "ENV_IDS"]
+
+
+def make_vec(env_id: str = "Furuta-v0", num_envs: int = 1, **kwargs):  # noqa: ANN201 (lazy: SB3 imports torch)
+    """Batched rigs of a Furuta environment; see `furuta_gym.vector.make_vec`."""
+    from .vector import make_vec as _make_vec
+
+    return _make_vec(env_id, num_envs, **kwargs)
+
+
+__all__ = ["FurutaParams", "as_params", "build_model", "ENV_IDS", "make_vec"]

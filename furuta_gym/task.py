@@ -105,6 +105,17 @@ class FurutaTask:
         qvel = rng.normal(0.0, t.init_noise_std, 2)
         return qpos, qvel
 
+    def draw_episode(self, randomization: Any, nominal: FurutaParams, rng: np.random.Generator
+                     ) -> tuple[FurutaParams, RigVariation | None, np.ndarray, np.ndarray]:
+        """One reset's draws from `rng`, in the fixed order every environment uses.
+
+        (rig params, variation, qpos, qvel): `randomization.sample` (a `DomainRandomization`), then
+        `initial_state`. The encoder noise of the first reading is drawn later, by `reset`.
+        """
+        params, variation = randomization.sample(nominal, rng, self.base_variation())
+        qpos, qvel = self.initial_state(rng)
+        return params, variation, qpos, qvel
+
     def base_variation(self) -> RigVariation:
         """The configured (not randomized) latency, deadband and noise levels."""
         return RigVariation(self.amplifier.latency, self.amplifier.deadband, (0.0, 0.0),
@@ -131,11 +142,11 @@ class FurutaTask:
 
         Raises ValueError on a NaN or inf action before anything changes.
         """
-        a = check_action(action).reshape(self.n)
+        a = np.minimum(np.maximum(check_action(action).reshape(self.n), -1.0), 1.0)
         V_cmd = command_voltage(a, self.motor.V_cmd_max, self.amplifier.pwm_bits, self.deadband)
         V_in = self.delay.push(V_cmd)
         current, torque = motor_torque(V_in, theta_dot, self.motor)
-        return {"action": np.clip(a, -1.0, 1.0), "voltage": V_in, "current": current, "torque": torque}
+        return {"action": a, "voltage": V_in, "current": current, "torque": torque}
 
     # ------------------------------------------------------------------ sensing and reward
     def sense(self, qpos: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
@@ -146,11 +157,12 @@ class FurutaTask:
     def _obs(self, index: Any) -> np.ndarray:
         angle, vel = self.encoders.angle[index], self.encoders.velocity[index]
         if self.observation == "angles":
-            obs = np.column_stack([angle[:, 0], wrap_angle(angle[:, 1]), vel[:, 0], vel[:, 1]])
+            obs = np.empty((len(angle), 4), np.float32)
+            obs[:, 0], obs[:, 1], obs[:, 2:] = angle[:, 0], wrap_angle(angle[:, 1]), vel
         else:
-            obs = np.column_stack([np.cos(angle[:, 0]), np.sin(angle[:, 0]), np.cos(angle[:, 1]),
-                                   np.sin(angle[:, 1]), vel[:, 0], vel[:, 1]])
-        return obs.astype(np.float32)
+            obs = np.empty((len(angle), 6), np.float32)
+            obs[:, 0:4:2], obs[:, 1:4:2], obs[:, 4:] = np.cos(angle), np.sin(angle), vel
+        return obs
 
     def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -159,13 +171,15 @@ class FurutaTask:
         self.steps += 1
         alpha = wrap_angle(qpos[:, 1])
         terms = reward_terms(qpos[:, 0], alpha, qvel[:, 1], action, self.reward_config)
-        upright = np.abs(alpha) < t.success_alpha
-        self.upright_steps = np.where(upright, self.upright_steps + 1, 0)
+        abs_alpha = np.abs(alpha)
+        self.upright_steps = (self.upright_steps + 1) * (abs_alpha < t.success_alpha)
         out_of_limit = np.abs(qpos[:, 0]) > t.theta_limit
-        fallen = np.abs(alpha) > t.fall_alpha if t.fall_alpha is not None else np.zeros(self.n, dtype=bool)
+        fallen = abs_alpha > t.fall_alpha if t.fall_alpha is not None else np.zeros(self.n, dtype=bool)
         terminated = out_of_limit | fallen
         truncated = (self.steps >= self.max_steps) & ~terminated
-        reward = np.where(out_of_limit, -self.reward_config.limit_penalty, terms["reward"])
+        reward = terms["reward"]
+        if out_of_limit.any():
+            reward = np.where(out_of_limit, -self.reward_config.limit_penalty, reward)
         if t.fall_alpha is not None:  # balance: success is lasting the episode
             success = truncated.copy()
         else:

@@ -113,10 +113,9 @@ class FurutaEnv(MujocoEnv, EzPickle):
     # ----------------------------------------------------------------- Gymnasium API
     def reset_model(self) -> np.ndarray:
         rng = self.np_random
-        self.params, variation = self.randomization.sample(self.nominal_params, rng, self.task.base_variation())
+        self.params, variation, qpos, qvel = self.task.draw_episode(self.randomization, self.nominal_params, rng)
         if self.randomization.params:
             apply_params(self.model, self.params, self.data)
-        qpos, qvel = self.task.initial_state(rng)
         self.set_state(qpos, qvel)
         self._last = {}
         return self.task.reset(0, self.params, qpos, qvel, rng, variation)

@@ -1,0 +1,385 @@
+"""The batched simulator: `num_envs` Furuta rigs stepped together by `mujoco.batch`.
+
+`make_vec(env_id, num_envs, **kwargs)` returns a `FurutaVecEnv`, a Stable-Baselines3 `VecEnv`
+(same-step autoreset; `terminal_observation`, `TimeLimit.truncated` and `is_success` in the info of
+an env whose episode ended). `FurutaVecEnv.as_gymnasium()` (or `make_vec(..., api="gymnasium")`)
+wraps it as a Gymnasium `VectorEnv` in `AutoresetMode.SAME_STEP`, with the infos
+`gymnasium.vector.SyncVectorEnv` would give.
+
+Semantics are the single env's, env by env: env i has its own `np.random.Generator`, seeded as
+`gymnasium.Env.reset(seed)` seeds it (`seed + i` for an int seed), and draws from it in exactly the
+order `FurutaEnv` does (`FurutaTask.draw_episode`, the encoder reading in `FurutaTask.reset`, the
+per-step perturbation, the sensor noise). The actuator, sensor and reward code is `FurutaTask`'s,
+run once over the whole batch. With the same seeds and actions, env i gives bitwise the single
+`Furuta-v0`'s observations, rewards and terminations (tests/test_vector.py).
+
+Physics: one `mujoco.batch.Batch`. With randomized physical parameters every sim runs on its own
+MjModel copy (`Batch.set_models`), edited in place by `model.apply_params` at that env's reset, as
+the single env edits its model, so the dynamics are the same by construction and no XML is
+recompiled; a copy costs ~0.3 MB (mostly the floor texture). Without parameter randomization all
+sims share one model, and control-period jitter uses a per-sim `opt.timestep`. `mujoco.batch`
+results do not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from typing import Any, Iterable, Sequence
+
+import gymnasium
+import mujoco
+import mujoco.batch
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.registration import load_env_creator
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
+
+from .envs.base import FurutaEnv, split_config
+from .model import apply_params, build_model
+from .params import FurutaParams
+from .task import FurutaTask
+
+#: The single env's info keys: true state, then actuator, then reward terms and episode flags.
+STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
+ACTUATOR_KEYS = ("voltage", "current", "torque")
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def env_class(env_id: str) -> tuple[type[FurutaEnv], dict[str, Any]]:
+    """(environment class, registered kwargs) of a registered Furuta environment id."""
+    if not isinstance(env_id, str):
+        raise ValueError(f"env_id must be a registered environment id string, got {env_id!r}")
+    try:
+        spec = gymnasium.spec(env_id)
+    except gymnasium.error.Error as exc:
+        raise ValueError(f"unknown environment id {env_id!r}: {exc}") from None
+    creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
+    if not (isinstance(creator, type) and issubclass(creator, FurutaEnv)):
+        raise ValueError(f"{env_id!r} is not a Furuta environment; the batched simulator runs FurutaEnv subclasses")
+    return creator, dict(spec.kwargs)
+
+
+def _count(value: Any, name: str) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+    return int(value)
+
+
+class FurutaVecEnv(VecEnv):
+    """`num_envs` rigs of `env_id` in one `mujoco.batch.Batch`; a Stable-Baselines3 `VecEnv`.
+
+    num_threads: physics threads (default: every core this process may use); results do not
+        depend on it.
+    infos: "minimal" (default, fastest): a step's info dict of env i is empty unless its episode
+        ended, then it holds `terminal_observation`, `TimeLimit.truncated` and `is_success`;
+        "full": also every key of the single env's step info, as Python scalars.
+    Other keyword arguments are the single env's (`furuta_gym.envs.default_config()`), except
+    `render_mode` (render one rig with `get_model(i)` and `get_data(i)`).
+
+    After every step, `step_info` holds the single env's info quantities as (num_envs,) arrays,
+    taken before the autoreset; `last_terminated`, `last_truncated` the flags.
+    """
+
+    def __init__(self, env_id: str = "Furuta-v0", num_envs: int = 1, num_threads: int | None = None,
+                 infos: str = "minimal", **kwargs: Any) -> None:
+        n = _count(num_envs, "num_envs")
+        threads = available_cores() if num_threads is None else _count(num_threads, "num_threads")
+        if infos not in ("minimal", "full"):
+            raise ValueError(f"infos must be 'minimal' or 'full', got {infos!r}")
+        cls, registered = env_class(env_id)
+        cfg = split_config({**cls._TASK_DEFAULTS, **registered, **kwargs})
+        if cfg["render"]["render_mode"] is not None:
+            raise ValueError("render_mode is not supported by the batched simulator; render one rig with "
+                             "mujoco.Renderer on get_model(i) and get_data(i)")
+        self.env_id, self.infos_mode = env_id, infos
+        self.nominal_params: FurutaParams = cfg["params"]
+        self.randomization = cfg["randomization"]
+        self.timestep, self.frame_skip = cfg["timestep"], cfg["frame_skip"]
+        self.control_period = self.timestep * self.frame_skip
+        self.task = FurutaTask(n, self.control_period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
+                               cfg["observation"], max_latency=self.randomization.max_latency(cfg["amplifier"].latency))
+        self.model = build_model(self.nominal_params, self.timestep, cfg["integrator"])
+        self.batch = mujoco.batch.Batch(self.model, n, nthread=threads)
+        self._models: list[mujoco.MjModel] | None = None
+        self._timesteps: np.ndarray | None = None
+        if self.randomization.params:  # one model per sim, edited in place at its reset
+            self._models = [copy.copy(self.model) for _ in range(n)]
+            self._opts = [m.opt for m in self._models]
+            self._scratch = mujoco.MjData(self.model)
+            self.batch.set_models(self._models)
+        elif self.randomization.control_jitter > 0:
+            self._timesteps = self.batch.expand("opt.timestep")
+        self.qpos, self.qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
+        self.ctrl, self.time = self.batch.bind("ctrl"), self.batch.bind("time")
+        self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
+        self.params: list[FurutaParams] = [self.nominal_params] * n
+        obs_dim = 6 if cfg["observation"] == "trig" else 4
+        self._obs = np.zeros((n, obs_dim), np.float32)
+        self._actions: np.ndarray | None = None
+        self.step_info: dict[str, np.ndarray] = {}
+        self.last_terminated = np.zeros(n, dtype=bool)
+        self.last_truncated = np.zeros(n, dtype=bool)
+        self.last_done_ids = np.zeros(0, dtype=int)
+        self.last_terminal_obs = np.zeros((0, obs_dim), np.float32)
+        super().__init__(n, spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
+                         spaces.Box(-1.0, 1.0, (1,), np.float32))
+
+    # ------------------------------------------------------------------ resets
+    def _reset_envs(self, ids: np.ndarray, seeds: Sequence[int | None] | None = None) -> None:
+        """Reset sims `ids` as `FurutaEnv.reset(seed)` resets its one rig; writes their rows of `_obs`."""
+        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        for k, i in enumerate(ids):
+            if seeds is not None and seeds[k] is not None:
+                self.rngs[i] = seeding.np_random(int(seeds[k]))[0]
+            rng = self.rngs[i]
+            params, variation, qpos, qvel = self.task.draw_episode(self.randomization, self.nominal_params, rng)
+            self.params[i] = params
+            if self._models is not None:
+                apply_params(self._models[i], params, self._scratch)
+            self.qpos[i], self.qvel[i] = qpos, qvel
+            self._obs[i] = self.task.reset(int(i), params, qpos, qvel, rng, variation)
+            self.reset_infos[i] = {**self._state_info(i), "params": params}
+        if self._models is not None:
+            self.batch.set_models(self._models)  # as mujoco.batch asks after editing caller models
+
+    def _state_info(self, i: int) -> dict[str, float]:
+        q, v = self.qpos[i], self.qvel[i]
+        return {"theta": float(q[0]), "alpha": float(q[1]), "theta_dot": float(v[0]), "alpha_dot": float(v[1]),
+                "time": float(self.time[i])}
+
+    def reset(self) -> np.ndarray:
+        """Reset every env, with the seeds given to `seed()` (once); return observations (n, obs_dim)."""
+        self._obs = np.zeros_like(self._obs)
+        seeds = list(self._seeds)
+        self._reset_envs(np.arange(self.num_envs), seeds)
+        self._reset_seeds()
+        self._reset_options()
+        return self._obs
+
+    # ------------------------------------------------------------------ stepping
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """Step every env one control period; reset the ones whose episode ended (same step)."""
+        n = self.num_envs
+        a = np.asarray(self._actions, dtype=float)
+        if a.shape not in ((n,), (n, 1)):
+            raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
+        act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
+        self.ctrl[:, 0] = act["torque"]
+        if self.randomization.per_step:
+            self._perturb()
+        self.batch.step(nstep=self.frame_skip)
+        obs = self.task.sense(self.qpos, self.rngs)
+        reward, terminated, truncated, terms = self.task.evaluate(self.qpos, self.qvel, act["action"])
+        info = {"theta": self.qpos[:, 0].copy(), "alpha": self.qpos[:, 1].copy(),
+                "theta_dot": self.qvel[:, 0].copy(), "alpha_dot": self.qvel[:, 1].copy(), "time": self.time.copy()}
+        info.update({k: act[k] for k in ACTUATOR_KEYS})
+        info.update(terms)
+        self.step_info, self.last_terminated, self.last_truncated = info, terminated, truncated
+        dones = terminated | truncated
+        infos: list[dict[str, Any]]
+        if self.infos_mode == "full":
+            infos = [{k: v[i].item() for k, v in info.items()} for i in range(n)]
+        else:
+            infos = [{} for _ in range(n)]
+        done_ids = np.flatnonzero(dones)
+        self._obs = obs
+        self.last_done_ids, self.last_terminal_obs = done_ids, obs[done_ids]
+        if done_ids.size:
+            for k, i in enumerate(done_ids):
+                infos[i]["terminal_observation"] = self.last_terminal_obs[k]
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                infos[i]["is_success"] = bool(terms["is_success"][i])
+            self._reset_envs(done_ids)
+        return self._obs, reward, dones, infos
+
+    def _perturb(self) -> None:
+        """Per-step randomization of every env, drawn as `FurutaEnv._perturb` draws it."""
+        draws = [self.randomization.perturbation(rng, self.control_period) for rng in self.rngs]
+        factors, pushes = np.array(draws).T
+        timesteps = self.timestep * factors
+        if self._models is not None:
+            for opt, dt in zip(self._opts, timesteps.tolist()):
+                opt.timestep = dt
+        elif self._timesteps is not None:
+            self._timesteps[:] = timesteps
+        self.qvel[:, 1] += pushes
+
+    # ------------------------------------------------------------------ inspection
+    def true_state(self) -> np.ndarray:
+        """[theta, theta_dot, alpha, alpha_dot] of every rig's physics, (n, 4)."""
+        return np.column_stack([self.qpos[:, 0], self.qvel[:, 0], self.qpos[:, 1], self.qvel[:, 1]])
+
+    def get_model(self, i: int) -> mujoco.MjModel:
+        """A copy of rig i's MjModel (for rendering or any mujoco function)."""
+        return self.batch.get_model(i)
+
+    def get_data(self, i: int) -> mujoco.MjData:
+        """Rig i's state as an MjData, with mj_forward run on it."""
+        model, data = self.get_model(i), self.batch.get_data(i)
+        mujoco.mj_forward(model, data)
+        return data
+
+    def as_gymnasium(self) -> "FurutaVectorEnv":
+        """This batch as a Gymnasium `VectorEnv` (same-step autoreset)."""
+        return FurutaVectorEnv(self)
+
+    # ------------------------------------------------------------------ VecEnv plumbing
+    _PER_ENV_ATTRS = {"params": "params", "np_random": "rngs"}
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """Per-env attributes: `params`, `np_random`, `render_mode`; otherwise this object's attribute."""
+        ids = self._get_indices(indices)
+        if attr_name == "render_mode":
+            return [None for _ in ids]
+        if attr_name in self._PER_ENV_ATTRS:
+            values = getattr(self, self._PER_ENV_ATTRS[attr_name])
+            return [values[i] for i in ids]
+        if attr_name.startswith("_") or not hasattr(self, attr_name):
+            raise AttributeError(f"the batched Furuta env has no attribute {attr_name!r}")
+        return [getattr(self, attr_name) for _ in ids]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"the batched Furuta env does not support setting {attr_name!r} per env")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        raise AttributeError(f"the batched Furuta env has no per-env method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return indices
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+    def close(self) -> None:
+        pass
+
+
+class FurutaVectorEnv(VectorEnv):
+    """A `FurutaVecEnv` as a Gymnasium `VectorEnv` with `AutoresetMode.SAME_STEP`.
+
+    Infos are those of `gymnasium.vector.SyncVectorEnv(..., autoreset_mode=SAME_STEP)` over single
+    Furuta envs: each key with its `_key` mask; an env whose episode ended this step reports its
+    reset info (true state, `params`) with `final_obs` and `final_info` (its last step's info).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, venv: FurutaVecEnv) -> None:
+        if not isinstance(venv, FurutaVecEnv):
+            raise ValueError(f"FurutaVectorEnv wraps a FurutaVecEnv, got {type(venv).__name__}")
+        self.venv = venv
+        self.num_envs = venv.num_envs
+        self.single_observation_space, self.single_action_space = venv.observation_space, venv.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = None
+        self.spec = None
+
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env; an int seed gives env i the seed `seed + i`, a list one seed per env."""
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be an int, None or a list of {n} seeds, got {len(seeds)} seeds")
+        if options:
+            raise ValueError(f"the Furuta environments take no reset options, got {sorted(options)}")
+        self.venv._seeds = seeds
+        obs = self.venv.reset().copy()
+        mask = np.ones(n, dtype=bool)
+        infos = self._state_infos(np.arange(n), {}, mask)
+        infos["params"], infos["_params"] = self._objects([self.venv.params[i] for i in range(n)], mask), mask.copy()
+        return obs, infos
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        v, n = self.venv, self.num_envs
+        obs, reward, _, _ = v.step(np.asarray(actions))
+        done = np.zeros(n, dtype=bool)
+        done[v.last_done_ids] = True
+        infos: dict[str, Any] = {}
+        step = v.step_info
+        if done.any():
+            infos["final_obs"] = self._objects([np.array(o) for o in v.last_terminal_obs], done)
+            infos["_final_obs"] = done.copy()
+            infos["final_info"] = self._masked(step, step.keys(), done)
+            infos["_final_info"] = done.copy()
+        if not done.all():
+            infos.update(self._masked(step, STATE_KEYS, ~done))
+        if done.any():
+            infos = self._state_infos(np.flatnonzero(done), infos, done)
+        if not done.all():
+            infos.update(self._masked(step, [k for k in step if k not in STATE_KEYS], ~done))
+        if done.any():
+            infos["params"] = self._objects([v.params[i] if done[i] else None for i in range(n)], done)
+            infos["_params"] = done.copy()
+        return obs.copy(), reward.copy(), v.last_terminated.copy(), v.last_truncated.copy(), infos
+
+    def _state_infos(self, ids: np.ndarray, infos: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+        """Add the post-reset true state of envs `ids` to `infos` (values and masks)."""
+        v = self.venv
+        values = {"theta": v.qpos[ids, 0], "alpha": v.qpos[ids, 1], "theta_dot": v.qvel[ids, 0],
+                  "alpha_dot": v.qvel[ids, 1], "time": v.time[ids]}
+        for key in STATE_KEYS:
+            array = infos.get(key, np.zeros(self.num_envs))
+            array[ids] = values[key]
+            infos[key] = array
+            infos[f"_{key}"] = infos.get(f"_{key}", np.zeros(self.num_envs, dtype=bool)) | mask
+        return infos
+
+    def _masked(self, source: dict[str, np.ndarray], keys: Iterable[str], mask: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key in keys:
+            values = np.asarray(source[key])
+            out[key] = np.where(mask, values, np.zeros((), values.dtype))
+            out[f"_{key}"] = mask.copy()
+        return out
+
+    def _objects(self, values: list[Any], mask: np.ndarray) -> np.ndarray:
+        array = np.full(self.num_envs, None, dtype=object)
+        for i in np.flatnonzero(mask):
+            array[i] = values[i]
+        return array
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self.venv.close()
+
+
+def make_vec(env_id: str = "Furuta-v0", num_envs: int = 1, api: str = "sb3", **kwargs: Any
+             ) -> FurutaVecEnv | FurutaVectorEnv:
+    """`num_envs` batched rigs of a Furuta environment id.
+
+    api: "sb3" (a Stable-Baselines3 `VecEnv`, `FurutaVecEnv`) or "gymnasium" (a Gymnasium
+    `VectorEnv`, `FurutaVectorEnv`). Keyword arguments: `num_threads`, `infos` and the single env's
+    (see `FurutaVecEnv`).
+    """
+    if api not in ("sb3", "gymnasium"):
+        raise ValueError(f"api must be 'sb3' or 'gymnasium', got {api!r}")
+    venv = FurutaVecEnv(env_id, num_envs, **kwargs)
+    return venv if api == "sb3" else venv.as_gymnasium()
