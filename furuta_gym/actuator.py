@@ -7,7 +7,7 @@ batched environments, the controllers' plant models and system identification al
     V_in          --deadband-->                     sign(V_in) max(|V_in| - V_db, 0)
     current mode (seed): i = K_A V_in, limited to +-i_max and by the supply headroom
                          |i R + K_T theta_dot| <= V_supply
-    voltage mode (QUBE): V_m = clip(K_A V_in, +-V_supply), i = (V_m - K_T theta_dot) / R, |i| <= i_max
+    voltage mode (QUBE): i = (K_A V_in - K_T theta_dot) / R, limited by the same headroom and +-i_max
     T = K_T i                                                                     [N m]
 
 The amplifier's current loop is taken as instantaneous (the seed's assumption; AMC-class drives have
@@ -82,25 +82,26 @@ def check_action(action: Any) -> np.ndarray:
 
 def command_voltage(action: Any, V_cmd_max: Any, pwm_bits: int | None = None, deadband: Any = 0.0) -> np.ndarray:
     """Amplifier input V_in [V] for normalized actions (clipped to [-1, 1])."""
-    a = np.clip(check_action(action), -1.0, 1.0)
+    a = np.minimum(np.maximum(check_action(action), -1.0), 1.0)
     if pwm_bits is not None:
         levels = 2 ** (int(pwm_bits) - 1) - 1
         a = np.round(a * levels) / levels
     v = a * V_cmd_max
-    return np.sign(v) * np.maximum(np.abs(v) - deadband, 0.0)
+    # deadband: sign(v) max(|v| - V_db, 0), written as v minus its part inside the band
+    return v - np.minimum(np.maximum(v, -deadband), deadband)
 
 
 def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> np.ndarray:
-    """Motor current [A] for amplifier input V_in [V] at arm speed theta_dot [rad/s]."""
-    V_in = np.asarray(V_in, dtype=float)
-    emf = p.K_T * np.asarray(theta_dot, dtype=float)
-    # current mode: commanded current, then what the supply can drive against the back-EMF
-    i_cur = np.clip(p.K_A * V_in, -p.i_max, p.i_max)
-    i_cur = np.clip(i_cur, (-p.V_supply - emf) / p.R, (p.V_supply - emf) / p.R)
-    # voltage mode: the winding sees the commanded voltage minus the back-EMF
-    V_m = np.clip(p.K_A * V_in, -p.V_supply, p.V_supply)
-    i_volt = np.clip((V_m - emf) / p.R, -p.i_max, p.i_max)
-    return np.where(_voltage_mode(p), i_volt, i_cur)
+    """Motor current [A] for amplifier input V_in [V] at arm speed theta_dot [rad/s].
+
+    The commanded current (K_A V_in in current mode, (K_A V_in - K_T theta_dot) / R in voltage mode)
+    is limited first by what the supply can drive through the winding against the back-EMF,
+    |i R + K_T theta_dot| <= V_supply, then by the amplifier's current limit |i| <= i_max.
+    """
+    emf = p.K_T * theta_dot
+    i = np.where(_voltage_mode(p), (p.K_A * V_in - emf) / p.R, p.K_A * V_in)
+    i = np.minimum(np.maximum(i, (-p.V_supply - emf) / p.R), (p.V_supply - emf) / p.R)
+    return np.minimum(np.maximum(i, -p.i_max), p.i_max)
 
 
 def motor_torque(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> tuple[np.ndarray, np.ndarray]:
@@ -114,6 +115,7 @@ class CommandDelay:
 
     def __init__(self, num_envs: int, max_latency: int) -> None:
         self._buf = np.zeros((num_envs, max_latency + 1))
+        self._rows = np.arange(num_envs)
         self._head = 0
         self.latency = np.zeros(num_envs, dtype=int)
 
@@ -128,6 +130,8 @@ class CommandDelay:
     def push(self, command: np.ndarray) -> np.ndarray:
         """Queue this period's command; return the one that reaches the amplifier now."""
         size = self._buf.shape[1]
+        if size == 1:
+            return np.asarray(command, dtype=float)
         self._head = (self._head + 1) % size
         self._buf[:, self._head] = command
-        return self._buf[np.arange(len(self.latency)), (self._head - self.latency) % size]
+        return self._buf[self._rows, (self._head - self.latency) % size]

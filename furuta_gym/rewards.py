@@ -34,19 +34,16 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
     if margin < 0:
         raise ValueError(f"tolerance margin must be >= 0, got {margin}")
     x = np.asarray(x, dtype=float)
-    inside = (lower <= x) & (x <= upper)
     if margin == 0:
-        return inside.astype(float)
-    d = np.where(x < lower, lower - x, x - upper) / margin
+        return ((lower <= x) & (x <= upper)).astype(float)
+    d = np.maximum(np.maximum(lower - x, x - upper), 0.0) / margin  # 0 inside the bounds: every sigmoid gives 1
     if sigmoid == "gaussian":
-        value = np.exp(np.log(value_at_margin) * d**2)
-    elif sigmoid == "quadratic":
-        value = np.clip(1 - (1 - value_at_margin) * d**2, 0.0, 1.0)
-    elif sigmoid == "linear":
-        value = np.clip(1 - (1 - value_at_margin) * d, 0.0, 1.0)
-    else:
-        raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
-    return np.where(inside, 1.0, value)
+        return np.exp(np.log(value_at_margin) * (d * d))
+    if sigmoid == "quadratic":
+        return np.maximum(1.0 - (1.0 - value_at_margin) * (d * d), 0.0)
+    if sigmoid == "linear":
+        return np.maximum(1.0 - (1.0 - value_at_margin) * d, 0.0)
+    raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
 
 
 @dataclass(frozen=True)

@@ -52,8 +52,8 @@ class SensorConfig:
 
 def quantize(angle: Any, cpr: Any) -> np.ndarray:
     """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
-    res = 2 * np.pi / np.asarray(cpr, dtype=float)
-    return np.floor(np.asarray(angle) / res) * res
+    cpr = np.asarray(cpr, dtype=float)
+    return np.floor(np.asarray(angle) * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
@@ -95,6 +95,7 @@ class Encoders:
         self.Ad, self.Bd, self.C = filter_matrices(config.filter_order, config.cutoff_hz, config.zeta, period)
         order = len(self.Bd)
         self.cpr = np.full(num_envs, 4096.0)
+        self._cpr_column = self.cpr[:, None]  # a view: follows writes to cpr
         self.offset = np.zeros((num_envs, 2))
         self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
         self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]
@@ -132,16 +133,18 @@ class Encoders:
         Noise for env i comes from rngs[i], with stds angle_noise_std[i] [rad], velocity_noise_std[i] [rad/s].
         """
         reading = true_angle + self.offset
-        for i in np.flatnonzero(angle_noise_std > 0):
-            reading[i] += rngs[i].normal(0.0, angle_noise_std[i], 2)
-        reading = quantize(reading, self.cpr[:, None])
-        u = (reading - self.angle) / self.period
+        if angle_noise_std.any():
+            for i in np.flatnonzero(angle_noise_std > 0):
+                reading[i] += rngs[i].normal(0.0, angle_noise_std[i], 2)
+        reading = quantize(reading, self._cpr_column)
+        u = (reading - self.angle) * (1.0 / self.period)
         self.angle = reading
         if self.config.filter_order == 0:
             self.velocity = u
         else:
             self._x = self._x @ self.Ad.T + u[..., None] * self.Bd
             self.velocity = self._x @ self.C
-        for i in np.flatnonzero(velocity_noise_std > 0):
-            self.velocity[i] += rngs[i].normal(0.0, velocity_noise_std[i], 2)
+        if velocity_noise_std.any():
+            for i in np.flatnonzero(velocity_noise_std > 0):
+                self.velocity[i] += rngs[i].normal(0.0, velocity_noise_std[i], 2)
         return self.angle, self.velocity
