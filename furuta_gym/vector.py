@@ -31,7 +31,6 @@ import gymnasium
 import mujoco
 import mujoco.batch
 import numpy as np
-from gymnasium import spaces
 from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -124,7 +123,10 @@ class FurutaVecEnv(VecEnv):
         self.ctrl, self.time = self.batch.bind("ctrl"), self.batch.bind("time")
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self.params: list[FurutaParams] = [self.nominal_params] * n
-        obs_dim = 6 if cfg["observation"] == "trig" else 4
+        single = cls(**{**registered, **kwargs})  # the single env's spaces, by construction
+        observation_space, action_space = single.observation_space, single.action_space
+        single.close()
+        obs_dim = observation_space.shape[0]
         self._obs = np.zeros((n, obs_dim), np.float32)
         self._actions: np.ndarray | None = None
         self.step_info: dict[str, np.ndarray] = {}
@@ -132,8 +134,7 @@ class FurutaVecEnv(VecEnv):
         self.last_truncated = np.zeros(n, dtype=bool)
         self.last_done_ids = np.zeros(0, dtype=int)
         self.last_terminal_obs = np.zeros((0, obs_dim), np.float32)
-        super().__init__(n, spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
-                         spaces.Box(-1.0, 1.0, (1,), np.float32))
+        super().__init__(n, observation_space, action_space)
 
     # ------------------------------------------------------------------ resets
     def _reset_envs(self, ids: np.ndarray, seeds: Sequence[int | None] | None = None) -> None:
@@ -326,7 +327,10 @@ class FurutaVectorEnv(VectorEnv):
         infos: dict[str, Any] = {}
         step = v.step_info
         if done.any():
-            infos["final_obs"] = self._objects([np.array(o) for o in v.last_terminal_obs], done)
+            final = [None] * n
+            for k, i in enumerate(v.last_done_ids):
+                final[i] = v.last_terminal_obs[k].copy()
+            infos["final_obs"] = self._objects(final, done)
             infos["_final_obs"] = done.copy()
             infos["final_info"] = self._masked(step, step.keys(), done)
             infos["_final_info"] = done.copy()
