@@ -25,7 +25,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--segment", type=float, default=2.0, help="output-error segment length [s] (default 2)")
     p.add_argument("--max-segments", type=int, default=24, help="output-error segments used, spread over the logs")
     p.add_argument("--max-nfev", type=int, default=15, help="output-error function evaluations (default 15)")
-    p.add_argument("--cutoff", type=float, default=12.0, help="derivative low-pass corner [Hz] (default 12)")
+    p.add_argument("--cutoff", type=float, default=8.0, help="derivative low-pass corner [Hz] (default 8)")
     p.add_argument("--excitations", type=Path, default=None, metavar="DIR",
                    help="write the calibration protocol's command files (t,voltage) for the base rig to DIR and exit")
     p.add_argument("--synthesize", type=Path, default=None, metavar="DIR",

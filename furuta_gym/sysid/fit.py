@@ -130,41 +130,73 @@ class Estimate:
         return {k: (float(v - 1.96 * s), float(v + 1.96 * s)) for k, v, s in zip(NAMES, self.values, self.std)}
 
 
+def _wls(blocks: list[tuple[np.ndarray, np.ndarray]], n_eff_per_row: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted linear least squares over blocks (weights: 1/residual RMS of each block, iterated).
+
+    Returns (x, std); residuals are taken as correlated, `n_eff_per_row` independent samples per row.
+    """
+    A0 = np.vstack([X for X, _ in blocks])
+    col = np.linalg.norm(A0, axis=0)
+    col[col == 0] = 1.0
+    w = [1.0] * len(blocks)
+    for _ in range(3):
+        A = np.vstack([wi * X for wi, (X, _) in zip(w, blocks)]) / col
+        rhs = np.concatenate([wi * y for wi, (_, y) in zip(w, blocks)])
+        x = np.linalg.lstsq(A, rhs, rcond=None)[0] / col
+        w = [1.0 / max(np.sqrt(np.mean((X @ x - y) ** 2)), 1e-15) for X, y in blocks]
+    A = np.vstack([wi * X for wi, (X, _) in zip(w, blocks)])
+    r = A @ x - np.concatenate([wi * y for wi, (_, y) in zip(w, blocks)])
+    n = len(r)
+    n_eff = max(n * n_eff_per_row, len(x) + 1)
+    s2 = float(r @ r) / n * n_eff / (n_eff - len(x))
+    Ac = A / col
+    cov = s2 * np.linalg.pinv(Ac.T @ Ac) / np.outer(col, col) * (n / n_eff)
+    return x, np.sqrt(np.clip(np.diag(cov), 0, None))
+
+
 def least_squares_fit(logs: Sequence[Log], base: FurutaParams | str, cutoff: float = DEFAULT_CUTOFF) -> Estimate:
-    """Weighted linear least squares of the EOM over all logs; weights from each block's residual RMS."""
+    """Two-stage weighted least squares of the EOM over all logs.
+
+    Stage 1, the pendulum equation divided by C3 (it has no input, so fitted as it stands it would be
+    homogeneous and its noise would shrink every coefficient toward 0): regress
+    -(add - beta s c thd^2) on [c thdd, -s, ad, sgn(ad), -c] -> C2/C3, C4/C3, B_alpha/C3, Tf_alpha/C3,
+    C4 alpha_offset/C3. Stage 2, the arm equation with C2 = (C2/C3) C3: regress T on
+    [thdd, beta(s^2 thdd + 2 s c ad thd) + (C2/C3)(c add - s ad^2), thd, sgn(thd)] -> C1, C3, B_theta,
+    Tf_theta. Standard deviations treat residuals as correlated over the filter's support (one
+    independent sample per 1/(2 cutoff) s) and combine the two stages to first order.
+    """
     base = as_params(base)
     br = beta(base)
-    blocks = []
+    theta_blocks, alpha_blocks = [], []
     for log in logs:
-        blocks += [(log.name, *blk) for blk in regressor(prepare(log, base, cutoff), br, cutoff)]
-    if not any(eq == "theta" and len(y) for _, eq, _, y in blocks):
+        for eq, Y, y in regressor(prepare(log, base, cutoff), br, cutoff):
+            (theta_blocks if eq == "theta" else alpha_blocks).append((log.name, Y, y))
+    if not any(len(y) for _, _, y in theta_blocks):
         raise ValueError("no log moves the arm under motor command: the torque scale (C1..C4 in N m) is "
                          "unidentifiable from free decays alone; add a chirp or multisine log")
-    Yall = np.vstack([Y for _, _, Y, _ in blocks])
-    col = np.linalg.norm(Yall, axis=0)
-    col[col == 0] = 1.0
-    weights = [1.0 / max(np.linalg.norm(y), 1e-12) * np.sqrt(len(y)) if eq == "theta" else 1.0
-               for _, eq, _, y in blocks]
-    for _ in range(3):
-        A = np.vstack([w * Y for w, (_, _, Y, _) in zip(weights, blocks)]) / col
-        rhs = np.concatenate([w * y for w, (_, _, _, y) in zip(weights, blocks)])
-        sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-        x = sol / col
-        rms = [np.sqrt(np.mean((Y @ x - y) ** 2)) if len(y) else 1.0 for _, _, Y, y in blocks]
-        weights = [1.0 / max(r, 1e-15) for r in rms]
-    A = np.vstack([w * Y for w, (_, _, Y, _) in zip(weights, blocks)])
-    r = A @ x - np.concatenate([w * y for w, (_, _, _, y) in zip(weights, blocks)])
-    # residuals are correlated over the filter's support: count ~ 1 independent sample per 1/(2 fc)
+    if not any(len(y) for _, _, y in alpha_blocks):
+        raise ValueError("the pendulum never swings in these logs: C2..C4 are unidentifiable; add a free decay or chirp")
     dt = logs[0].dt
-    n_eff = max(len(r) * 2 * cutoff * dt, len(x) + 1)
-    s2 = float(r @ r) / len(r) * n_eff / (n_eff - len(x))
-    Acs = A / col
-    cov = s2 * np.linalg.pinv(Acs.T @ Acs) / np.outer(col, col) * (len(r) / n_eff)
-    vals = x.copy()
-    vals[8] = x[8] / x[3]  # C4 alpha_offset -> alpha_offset
-    std = np.sqrt(np.clip(np.diag(cov), 0, None))
-    std[8] = std[8] / abs(x[3])
-    return Estimate(vals, std, "least squares", {"rows": len(r), "blocks": [(n, e, len(y)) for n, e, _, y in blocks]})
+    per_row = min(1.0, 2 * cutoff * dt)
+    a_cols = [1, 3, 6, 7, 8]
+    r, r_std = _wls([(Y[:, a_cols], -Y[:, 2]) for _, Y, y in alpha_blocks if len(y)], per_row)
+    r2 = r[0]
+    t_blocks = [(np.column_stack([Y[:, 0], Y[:, 2] + r2 * Y[:, 1], Y[:, 4], Y[:, 5]]), y)
+                for _, Y, y in theta_blocks if len(y)]
+    t, t_std = _wls(t_blocks, per_row)
+    C1, C3, B_th, Tf_th = t
+    vals = np.array([C1, r2 * C3, C3, r[1] * C3, B_th, Tf_th, r[2] * C3, r[3] * C3, r[4] / r[1]])
+    rel3 = t_std[1] / abs(C3)
+    std = np.array([t_std[0],
+                    abs(vals[1]) * np.hypot(rel3, r_std[0] / abs(r2)), t_std[1],
+                    abs(vals[3]) * np.hypot(rel3, r_std[1] / abs(r[1])), t_std[2], t_std[3],
+                    abs(vals[6]) * np.hypot(rel3, r_std[2] / max(abs(r[2]), 1e-30)),
+                    abs(vals[7]) * np.hypot(rel3, r_std[3] / max(abs(r[3]), 1e-30)),
+                    r_std[4] / abs(r[1])])
+    return Estimate(vals, std, "least squares",
+                    {"rows": sum(len(y) for _, _, y in theta_blocks + alpha_blocks),
+                     "blocks": [(n, "theta", len(y)) for n, _, y in theta_blocks] +
+                               [(n, "alpha", len(y)) for n, _, y in alpha_blocks]})
 
 
 # ------------------------------------------------------------------------------------- output error

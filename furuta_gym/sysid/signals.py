@@ -6,7 +6,7 @@ import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
 #: Default low-pass corner for angles before differentiation [Hz].
-DEFAULT_CUTOFF = 12.0
+DEFAULT_CUTOFF = 8.0
 
 
 def lowpass(x: np.ndarray, dt: float, cutoff: float = DEFAULT_CUTOFF, order: int = 4, axis: int = 0) -> np.ndarray:

@@ -85,3 +85,16 @@ def synth_log(params: FurutaParams | str, voltage: np.ndarray, dt: float = 1e-3,
         meta["experiment"] = experiment
     return Log(np.arange(len(voltage)) * dt, np.asarray(voltage, dtype=float).copy(), theta, alpha,
                name=name, meta=meta)
+
+
+def protocol_logs(params: FurutaParams | str, seed: int = 0, scale: float = 1.0, dt: float = 1e-3,
+                  noise_counts: float = 0.3) -> list[Log]:
+    """Synthetic logs of the standard calibration protocol (`experiments.protocol`) run on `params`.
+
+    Log i uses noise seed `seed + i`; `scale` scales every duration.
+    """
+    from .experiments import protocol
+
+    p = as_params(params)
+    return [synth_log(p, e.voltage, e.dt, e.x0, e.arm_held, noise_counts=noise_counts, seed=seed + i,
+                      name=e.name, experiment=e.name) for i, e in enumerate(protocol(p, dt, scale))]

@@ -1,0 +1,40 @@
+"""`furuta-gym sysid` end to end: logs in, calibrated YAML and PNG report out."""
+
+import numpy as np
+
+from furuta_gym import FurutaParams, as_params
+from furuta_gym.cli import main
+from furuta_gym.sysid import synth
+
+
+def test_sysid_cli_writes_yaml_and_report(tmp_path, capsys):
+    rig = FurutaParams().replace(m2=0.07, B_theta=2e-4, Tf_alpha=3e-4)
+    paths = [log.to_csv(tmp_path / f"{log.name}.csv") for log in synth.protocol_logs(rig, seed=7, scale=0.4)]
+    out = tmp_path / "rig.yaml"
+    rc = main(["sysid", *map(str, paths), "--base", "seed-rig", "--out", str(out),
+               "--segment", "1.0", "--max-segments", "3", "--max-nfev", "2"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "95 % CI" in text and "NRMSE fit %" in text and "chirp" in text
+    p = as_params(str(out))  # what gymnasium.make(..., params="rig.yaml") does
+    for k in ("C1", "C2", "C3", "C4"):
+        assert abs(getattr(p, k) / getattr(rig, k) - 1) < 0.02, k
+    assert out.read_text().startswith("# furuta-gym sysid")
+    png = out.with_suffix(".png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_sysid_cli_reports_bad_logs(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,voltage,theta,alpha\n0,0,0,3.1\n0.001,0,nan,3.1\n")
+    assert main(["sysid", str(bad), "--out", str(tmp_path / "r.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "line 3: non-finite value 'nan' in column 'theta'" in err
+
+
+def test_sysid_cli_writes_excitations(tmp_path, capsys):
+    assert main(["sysid", "--excitations", str(tmp_path)]) == 0
+    files = sorted(f.name for f in tmp_path.iterdir())
+    assert files == ["chirp_command.csv", "constant_command_command.csv", "free_decay_command.csv"]
+    t, v = np.loadtxt(tmp_path / "chirp_command.csv", delimiter=",", comments="#", skiprows=3, unpack=True)
+    assert np.max(np.abs(v)) <= FurutaParams().V_cmd_max and np.all(np.diff(t) > 0)
