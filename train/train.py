@@ -1,0 +1,206 @@
+"""Train a Stable-Baselines3 policy on a furuta-gym environment, then benchmark it.
+
+    python train/train.py                                # the defaults: DEFAULT_ALGO on Furuta-v0, `default` randomization
+    python train/train.py --algo ppo --env FurutaBalance-v0 --n-timesteps 200000
+    python train/train.py --hyperparams learning_rate=3e-4 batch_size=512 --env-kwargs latency=1
+    python train/train.py --resume runs/Furuta-v0_sac_s0/checkpoints/rl_model_40000_steps.zip
+
+Hyper-parameters come from `train/hyperparams/<algo>.yml` (RL Zoo layout: one entry per env id),
+then `--hyperparams` overrides. A run writes to `<log-folder>/<env>_<algo>_s<seed>/`: `config.yaml`
+(the resolved settings), `model.zip`, `vecnormalize.pkl` (when normalizing), `checkpoints/`,
+`best/` (evaluation callback), TensorBoard logs in `tb/`, and, unless `--no-benchmark`, the policy
+evaluation benchmark's report in `benchmark/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import yaml
+
+ROOT = Path(__file__).resolve().parent
+sys.path.insert(0, str(ROOT.parent))  # run from a checkout without installing
+
+import furuta_gym  # noqa: E402  (registers the envs)
+
+DEFAULT_ALGO = "sac"
+DEFAULT_ENV = "Furuta-v0"
+_NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec")
+
+
+def algorithms() -> dict[str, type]:
+    from sb3_contrib import TQC
+    from stable_baselines3 import PPO, SAC
+
+    return {"sac": SAC, "tqc": TQC, "ppo": PPO}
+
+
+def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
+    """`key=value` strings to a dict, values parsed as YAML (numbers, lists, dicts, booleans)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{what} override {item!r} must look like key=value")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The hyper-parameters of `algo` on `env_id` from train/hyperparams, with `overrides` applied."""
+    path = ROOT / "hyperparams" / f"{algo}.yml"
+    if not path.is_file():
+        raise ValueError(f"no hyper-parameter file for algorithm {algo!r} ({path})")
+    table = yaml.safe_load(path.read_text())
+    if env_id not in table:
+        raise ValueError(f"{path.name} has no entry for {env_id!r}; it has {sorted(table)}")
+    return {**table[env_id], **(overrides or {})}
+
+
+def make_vec_env(env_id: str, n_envs: int, vec: str, seed: int, env_kwargs: dict[str, Any]):
+    """An SB3 VecEnv of `n_envs` copies: "batched" (furuta_gym.make_vec), "subproc" or "dummy"."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    if vec == "batched":
+        venv = furuta_gym.make_vec(env_id, n_envs, **env_kwargs)
+        venv.seed(seed)
+        return venv
+    if vec not in ("subproc", "dummy"):
+        raise ValueError(f"vec must be batched, subproc or dummy, got {vec!r}")
+    return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                            vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description="Train an SB3 policy on furuta-gym.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", default=DEFAULT_ALGO, choices=["sac", "tqc", "ppo"])
+    p.add_argument("--env", default=DEFAULT_ENV)
+    p.add_argument("--n-timesteps", type=int, default=None, help="override the YAML's n_timesteps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="override algorithm hyper-parameters")
+    p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="override environment kwargs")
+    p.add_argument("--log-folder", default="runs")
+    p.add_argument("--run-name", default=None, help="default: <env>_<algo>_s<seed>")
+    p.add_argument("--resume", default=None, help="checkpoint .zip to continue training from")
+    p.add_argument("--eval-freq", type=int, default=20000, help="env steps between evaluations (0: off)")
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--save-freq", type=int, default=20000, help="env steps between checkpoints (0: off)")
+    p.add_argument("--benchmark-episodes", type=int, default=100, help="randomized episodes of the final benchmark")
+    p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch CPU threads (1 is fastest for these small networks on 2 cores)")
+    return p
+
+
+def train(args: argparse.Namespace) -> Path:
+    """Run one training job; return its run folder."""
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    algos = algorithms()
+    hp = load_hyperparams(args.algo, args.env, parse_overrides(args.hyperparams, "--hyperparams"))
+    if args.n_timesteps is not None:
+        hp["n_timesteps"] = args.n_timesteps
+    env_kwargs = {**(hp.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs, "--env-kwargs")}
+    n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
+    vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
+    algo_kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}
+
+    run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
+    run.mkdir(parents=True, exist_ok=True)
+    config = {"algo": args.algo, "env": args.env, "seed": args.seed, "hyperparams": {**hp, "env_kwargs": env_kwargs},
+              "furuta_gym": furuta_gym.__version__}
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
+    set_random_seed(args.seed)
+    venv = make_vec_env(args.env, n_envs, vec, args.seed, env_kwargs)
+    eval_env = make_vec_env(args.env, 1, "dummy", args.seed + 10_000, env_kwargs)
+    if normalize:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
+        eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
+
+    Algo = algos[args.algo]
+    if args.resume:
+        resume = Path(args.resume)
+        if not resume.is_file():
+            raise ValueError(f"--resume checkpoint {resume} does not exist")
+        stats = _vecnormalize_for(resume)
+        if normalize and stats is not None:
+            venv = VecNormalize.load(str(stats), venv.venv)
+        model = Algo.load(str(resume), env=venv, device=args.device, tensorboard_log=str(run / "tb"))
+        replay = resume.with_name(resume.stem.replace("rl_model_", "rl_model_replay_buffer_") + ".pkl")
+        if hasattr(model, "load_replay_buffer") and replay.is_file():
+            model.load_replay_buffer(str(replay))
+        remaining = max(0, n_timesteps - model.num_timesteps)
+    else:
+        model = Algo(hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device, verbose=0,
+                     tensorboard_log=str(run / "tb"), **algo_kwargs)
+        remaining = n_timesteps
+
+    callbacks = []
+    if args.save_freq:
+        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run / "checkpoints"),
+                                            save_replay_buffer=args.algo != "ppo", save_vecnormalize=normalize))
+    if args.eval_freq:
+        callbacks.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                      eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run / "best"),
+                                      log_path=str(run / "eval"), deterministic=True, verbose=0))
+    t0 = time.perf_counter()
+    model.learn(remaining, callback=CallbackList(callbacks), progress_bar=not args.no_progress,
+                reset_num_timesteps=not args.resume, tb_log_name=args.algo)
+    wall = time.perf_counter() - t0
+    model.save(str(run / "model.zip"))
+    if normalize:
+        venv.save(str(run / "vecnormalize.pkl"))
+    summary = {"timesteps": int(model.num_timesteps), "train_seconds": round(wall, 1),
+               "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None}
+    (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
+    venv.close()
+    eval_env.close()
+    return run
+
+
+def _vecnormalize_for(checkpoint: Path) -> Path | None:
+    """The VecNormalize stats saved beside a model or checkpoint, if any."""
+    stem = checkpoint.stem
+    for candidate in (checkpoint.with_name(stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl"),
+                      checkpoint.with_name("vecnormalize.pkl")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def benchmark(run: Path, env_id: str, episodes: int) -> None:
+    """Run the policy evaluation benchmark on a trained run; the report goes to run/benchmark."""
+    from furuta_gym import evaluate
+
+    argv = [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
+    stats = _vecnormalize_for(run / "model.zip")
+    if stats is not None:
+        argv += ["--vecnormalize", str(stats)]
+    evaluate.main(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    run = train(args)
+    if not args.no_benchmark:
+        benchmark(run, args.env, args.benchmark_episodes)
+
+
+if __name__ == "__main__":
+    main()
