@@ -161,12 +161,12 @@ class SwingUpGains:
         |alpha| > release_alpha [rad] (hysteresis).
     """
 
-    k_energy: float = 5.0
-    energy_ref: float = 0.02
+    k_energy: float = 20.0
+    energy_ref: float = 0.05
     pump_fraction: float = 0.8
     k_theta: float = 0.01
     k_theta_dot: float = 0.0
-    catch_alpha: float = 0.3
+    catch_alpha: float = 0.4
     release_alpha: float = 0.6
     reduced: bool = True
     theta_soft: float = 2.5

@@ -87,6 +87,10 @@ def sb3_algorithm(path: Path) -> str:
     for algo in SB3_ALGOS:
         if f".{algo}." in module or module.endswith(f".{algo}"):
             return algo
+    # PPO's ActorCriticPolicy lives in common.policies: tell the algorithms by their own hyper-parameters
+    for algo, key in (("tqc", "top_quantiles_to_drop_per_net"), ("ppo", "clip_range"), ("sac", "target_entropy")):
+        if key in data:
+            return algo
     raise ValueError(f"cannot tell the algorithm of {path} from its policy class {module!r}; pass --algo")
 
 

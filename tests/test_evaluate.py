@@ -1,0 +1,177 @@
+"""The policy evaluation benchmark: outputs, metric keys, reproducibility, policy loading errors."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import furuta_gym  # noqa: F401
+from furuta_gym import evaluate
+
+METRICS = {"episodes", "success_rate", "time_to_upright_median_s", "time_to_upright_mean_s", "rms_alpha_deg_mean",
+           "arm_excursion_max_rad", "arm_excursion_median_rad", "mean_abs_voltage_V", "energy_mech_J_mean",
+           "energy_elec_J_mean", "failures"}
+
+
+@pytest.fixture(scope="module")
+def energy_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    report = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7",
+                            "--out", str(out), "--no-video"])
+    return out, report
+
+
+def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
+    out, report = energy_report
+    data = json.loads((out / "results.json").read_text())
+    assert set(data["summary"]) == {"randomized", "nominal"}
+    for s in data["summary"].values():
+        assert set(s) == METRICS
+        assert set(s["failures"]) == {"arm_limit", "never_upright", "fell"}
+    assert data["summary"]["randomized"]["episodes"] == 3 and data["summary"]["nominal"]["episodes"] == 2
+    assert len(data["episodes"]) == 5 and len(data["episode_seeds"]["randomized"]) == 3
+    # every failure is counted once, under its cause
+    for s in ("randomized", "nominal"):
+        eps = [e for e in data["episodes"] if e["set"] == s]
+        assert sum(data["summary"][s]["failures"].values()) == sum(not e["success"] for e in eps)
+    assert data["summary"]["nominal"]["success_rate"] == 1.0  # the swing-up works on the nominal rig
+    md = (out / "report.md").read_text()
+    assert "| success rate |" in md and "| failures: arm_limit |" in md
+    assert (out / "traces.png").stat().st_size > 0 and (out / "perturbation.png").stat().st_size > 0
+
+
+def test_same_seed_same_numbers_other_seed_other_rigs(energy_report, tmp_path):
+    _, first = energy_report
+    again = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7",
+                           "--out", str(tmp_path / "a"), "--no-video", "--no-plots"])
+    assert again["summary"] == first["summary"] and again["episodes"] == first["episodes"]
+    other = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "0", "--seed", "8",
+                           "--out", str(tmp_path / "b"), "--no-video", "--no-plots"])
+    assert other["episode_seeds"]["randomized"] != first["episode_seeds"]["randomized"]
+    assert [e["perturbation"] for e in other["episodes"]] != [e["perturbation"] for e in first["episodes"][:3]]
+
+
+def test_episode_metrics_match_a_hand_rollout():
+    """time to upright, RMS alpha and excursion recomputed from an independent loop over info."""
+    env = gym.make("Furuta-v0")
+    policy = evaluate.ControllerPolicy("energy", env)
+    ep = evaluate.run_episode(env, policy, 11, "nominal")
+    obs, _ = env.reset(seed=11)
+    policy.reset()
+    alpha, theta = [], []
+    while True:
+        obs, _, term, trunc, info = env.step(policy(obs))
+        alpha.append((info["alpha"] + np.pi) % (2 * np.pi) - np.pi), theta.append(info["theta"])
+        if term or trunc:
+            break
+    assert ep.success and info["is_success"]
+    k = max(i for i, a in enumerate(alpha) if abs(a) >= 0.1) + 1
+    assert ep.time_to_upright == pytest.approx(k * 0.01)
+    assert ep.time_to_upright == pytest.approx(10.0 - info["upright_time"])
+    assert ep.rms_alpha_deg == pytest.approx(np.degrees(np.sqrt(np.mean(np.square(alpha[k:])))))
+    assert ep.arm_excursion == pytest.approx(max(map(abs, theta)))
+    assert ep.energy_mech_J > 0 and ep.energy_elec_J > ep.energy_mech_J  # copper losses on top
+
+
+def test_balance_lqr_and_failure_causes():
+    lqr = evaluate.benchmark(evaluate.ControllerPolicy("lqr", gym.make("FurutaBalance-v0")), "FurutaBalance-v0",
+                             episodes=0, nominal_episodes=2, seed=0)
+    assert lqr["summary"]["nominal"]["success_rate"] == 1.0
+    # LQR alone never swings up from hanging: every swing-up episode is a "never_upright" failure
+    env = gym.make("Furuta-v0")
+    ep = evaluate.run_episode(env, evaluate.ControllerPolicy("lqr", env), 0, "nominal")
+    assert not ep.success and ep.failure == "never_upright" and ep.time_to_upright is None
+
+
+def test_bad_policy_inputs_raise_value_error(tmp_path):
+    env = gym.make("Furuta-v0")
+    with pytest.raises(ValueError, match="does not exist"):
+        evaluate.load_policy(str(tmp_path / "missing.zip"), env)
+    (tmp_path / "policy.pt").write_bytes(b"x")
+    with pytest.raises(ValueError, match="unknown policy file type '.pt'"):
+        evaluate.load_policy(str(tmp_path / "policy.pt"), env)
+    with pytest.raises(ValueError, match="neither a file"):
+        evaluate.load_policy("pid", env)
+    (tmp_path / "bad.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
+        evaluate.load_policy(str(tmp_path / "bad.zip"), env)
+    with zipfile.ZipFile(tmp_path / "odd.zip", "w") as z:
+        z.writestr("data", json.dumps({"policy_class": {"__module__": "my.algo.policies"}}))
+    with pytest.raises(ValueError, match="pass --algo"):
+        evaluate.load_policy(str(tmp_path / "odd.zip"), env)
+    with pytest.raises(ValueError, match="cannot load policy factory"):
+        evaluate.load_policy("nonexistent_module_xyz:make", env)
+
+
+def test_algorithm_detected_from_zip(tmp_path):
+    cases = [({"policy_class": {"__module__": "stable_baselines3.sac.policies"}}, "sac"),
+             ({"policy_class": {"__module__": "sb3_contrib.tqc.policies"}}, "tqc"),
+             ({"policy_class": {"__module__": "stable_baselines3.common.policies"}, "clip_range": 0.2}, "ppo"),
+             ({"policy_class": {"__module__": "stable_baselines3.common.policies"}}, None)]
+    for i, (data, algo) in enumerate(cases):
+        path = tmp_path / f"{i}.zip"
+        with zipfile.ZipFile(path, "w") as z:
+            z.writestr("data", json.dumps(data))
+        if algo is None:
+            with pytest.raises(ValueError, match="pass --algo"):
+                evaluate.sb3_algorithm(path)
+        else:
+            assert evaluate.sb3_algorithm(path) == algo
+
+
+def test_sb3_zip_with_vecnormalize_stats(tmp_path):
+    """A real (untrained) PPO zip and VecNormalize stats go through the SB3 adapter and the benchmark."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Furuta-v0")]), norm_reward=False)
+    venv.obs_rms.mean[:] = 0.5
+    venv.obs_rms.var[:] = 4.0
+    model = PPO("MlpPolicy", venv, seed=0, device="cpu")
+    model.save(tmp_path / "model.zip")
+    venv.save(str(tmp_path / "vecnormalize.pkl"))
+    env = gym.make("Furuta-v0")
+    policy, desc = evaluate.load_policy(str(tmp_path / "model.zip"), env)  # stats found beside the zip
+    assert desc["algo"] == "ppo" and desc["vecnormalize"] == str(tmp_path / "vecnormalize.pkl")
+    obs = np.linspace(-1, 1, 6).astype(np.float32)
+    np.testing.assert_allclose(policy.normalize(obs), (obs - 0.5) / np.sqrt(4.0 + 1e-8), rtol=1e-6)
+    expected, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+    np.testing.assert_allclose(policy(obs), np.asarray(expected).reshape(1), rtol=1e-6)
+    result = evaluate.benchmark(policy, "Furuta-v0", episodes=1, nominal_episodes=0, seed=0)
+    assert result["summary"]["randomized"]["episodes"] == 1
+
+
+def test_onnx_policy_actions_in_volts(tmp_path):
+    """A tiny ONNX graph (a = obs[4] * 2 V) through the adapter, with volts scaled by 1 / V_cmd_max."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    w = helper.make_tensor("w", TensorProto.FLOAT, [6, 1], [0, 0, 0, 0, 2.0, 0])
+    graph = helper.make_graph([helper.make_node("MatMul", ["obs", "w"], ["action"])], "g",
+                              [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 6])],
+                              [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 1])], [w])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.save(model, tmp_path / "p.onnx")
+    env = gym.make("Furuta-v0")
+    volts, _ = evaluate.load_policy(str(tmp_path / "p.onnx"), env, onnx_actions="volts")
+    normalized, _ = evaluate.load_policy(str(tmp_path / "p.onnx"), env)
+    obs = np.array([1, 0, -1, 0, 0.3, 0], dtype=np.float32)
+    assert volts(obs)[0] == pytest.approx(0.06)  # 0.6 V / 10 V
+    assert normalized(obs)[0] == pytest.approx(0.6)
+    assert normalized(obs * 10)[0] == 1.0  # clipped
+
+
+def test_video_gif_of_a_short_episode(tmp_path):
+    import imageio
+
+    env = gym.make("Furuta-v0")
+    path = evaluate.video(evaluate.ControllerPolicy("energy", env), "Furuta-v0", 0, tmp_path,
+                          env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0})
+    frames = imageio.mimread(path)
+    assert len(frames) == 10 and frames[0].shape[:2] == (240, 320)  # 0.5 s at 20 fps
+    assert not np.array_equal(frames[0], frames[-1])  # the rig moved
