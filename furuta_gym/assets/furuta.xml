@@ -9,8 +9,8 @@
     <quality shadowsize="2048"/>
   </visual>
   <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1=".82 .84 .86" rgb2=".74 .76 .78" width="256" height="256"/>
-    <material name="floor" texture="grid" texrepeat="6 6"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1=".82 .84 .86" rgb2=".74 .76 .78" width="64" height="64"/>
+    <material name="floor" texture="grid" texrepeat="24 24"/>
     <material name="housing" rgba=".15 .15 .17 1"/>
     <material name="aluminium" rgba=".78 .80 .83 1" specular=".6" shininess=".6"/>
     <material name="brass" rgba=".72 .56 .25 1" specular=".5"/>

@@ -1,0 +1,160 @@
+"""Export an SB3 policy to ONNX for the rig's controller: `python -m furuta_gym.export POLICY --onnx out.onnx`.
+
+The ONNX graph maps the raw observation (float32 [1, 6] or [N, 6], the env's observation: cos/sin of
+the encoder angles and the filtered velocity estimates) straight to the action: observation
+normalization (VecNormalize statistics, if given) is folded in, the deterministic action is taken
+(SAC/TQC: tanh of the actor mean; PPO: the Gaussian mean clipped to [-1, 1]), and with
+`--units volts` it is scaled to amplifier command volts (a * V_cmd_max of the rig). A parity check
+against SB3's `predict(deterministic=True)` runs after export and fails loudly above `--tolerance`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .params import FurutaParams, as_params
+
+
+def detect_algorithm(path: str | Path) -> str:
+    """'sac', 'tqc' or 'ppo' from an SB3 zip's stored policy class."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"policy file {path} does not exist")
+    try:
+        with zipfile.ZipFile(path) as zf:
+            data = json.loads(zf.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a Stable-Baselines3 model zip: {exc}") from None
+    policy = json.dumps(data.get("policy_class", "")).lower()
+    for name, marker in (("tqc", "tqc"), ("sac", "sac"), ("ppo", "actorcritic")):
+        if marker in policy:
+            return name
+    raise ValueError(f"cannot tell the algorithm of {path} from its policy class; pass --algo")
+
+
+def load_sb3(path: str | Path, algo: str | None = None):
+    """Load an SB3 model on the CPU."""
+    from sb3_contrib import TQC
+    from stable_baselines3 import PPO, SAC
+
+    algo = algo or detect_algorithm(path)
+    classes = {"sac": SAC, "tqc": TQC, "ppo": PPO}
+    if algo not in classes:
+        raise ValueError(f"unknown algorithm {algo!r}; use one of {sorted(classes)}")
+    return classes[algo].load(str(path), device="cpu")
+
+
+def load_obs_normalizer(path: str | Path | None) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(mean, std, clip) from a VecNormalize pickle, or None."""
+    if path is None:
+        return None
+    import pickle
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"VecNormalize statistics {path} do not exist")
+    with path.open("rb") as f:
+        vn = pickle.load(f)
+    if not getattr(vn, "norm_obs", False):
+        return None
+    rms = vn.obs_rms
+    return np.asarray(rms.mean, np.float64), np.sqrt(np.asarray(rms.var, np.float64) + vn.epsilon), float(vn.clip_obs)
+
+
+def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None, scale: float):
+    """A torch Module: raw observation -> deterministic action (times `scale`)."""
+    import torch
+
+    class Exported(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.policy = model.policy
+            mean, std, clip = normalizer if normalizer is not None else (np.zeros(1), np.ones(1), np.inf)
+            self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+            self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+            self.clip = float(min(clip, 1e9))
+            self.scale = float(scale)
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            x = torch.clamp((obs - self.mean) / self.std, -self.clip, self.clip)
+            action = self.policy._predict(x, deterministic=True)
+            return torch.clamp(action, -1.0, 1.0) * self.scale
+
+    return Exported().eval()
+
+
+def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | None = None, units: str = "normalized",
+                params: Any = None, algo: str | None = None, tolerance: float = 1e-5, n_check: int = 1000,
+                seed: int = 0) -> dict[str, Any]:
+    """Write the ONNX file and return the parity report {max_abs_diff, n, units, ...}."""
+    import torch
+
+    if units not in ("normalized", "volts"):
+        raise ValueError(f"units must be 'normalized' or 'volts', got {units!r}")
+    torch.distributions.Distribution.set_default_validate_args(False)
+    model = load_sb3(policy, algo)
+    normalizer = load_obs_normalizer(vecnormalize)
+    rig: FurutaParams = as_params(params)
+    scale = rig.V_cmd_max if units == "volts" else 1.0
+    module = policy_module(model, normalizer, scale)
+    obs_dim = model.observation_space.shape[0]
+    dummy = torch.zeros(1, obs_dim)
+    torch.onnx.export(module, dummy, str(out), input_names=["observation"], output_names=["action"],
+                      dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, dynamo=False)
+    report = parity_check(out, model, normalizer, scale, n_check, seed)
+    report.update(units=units, V_cmd_max=rig.V_cmd_max, obs_dim=obs_dim, onnx=str(out))
+    if report["max_abs_diff"] > tolerance * max(scale, 1.0):
+        raise RuntimeError(f"ONNX parity check failed: max |diff| {report['max_abs_diff']:.3g} > {tolerance}")
+    return report
+
+
+def sample_observations(n: int, obs_dim: int, seed: int) -> np.ndarray:
+    """Observations spread over what the env produces: unit-circle angles, velocities up to +-20 rad/s."""
+    rng = np.random.default_rng(seed)
+    theta, alpha = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    obs = np.column_stack([np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha), rng.normal(0, 5, (n, 2))])
+    return obs[:, :obs_dim].astype(np.float32)
+
+
+def parity_check(onnx_path: str | Path, model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None,
+                 scale: float, n: int = 1000, seed: int = 0) -> dict[str, Any]:
+    """Max |ONNX(obs) - scale * predict(normalize(obs))| over `n` sampled observations."""
+    import onnxruntime as ort
+
+    obs = sample_observations(n, model.observation_space.shape[0], seed)
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    onnx_actions = sess.run(None, {"observation": obs})[0]
+    x = obs
+    if normalizer is not None:
+        mean, std, clip = normalizer
+        x = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+    sb3_actions, _ = model.predict(x, deterministic=True)
+    diff = float(np.abs(onnx_actions - scale * np.asarray(sb3_actions)).max())
+    return {"max_abs_diff": diff, "n": n}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policy", help="SB3 model .zip")
+    parser.add_argument("--onnx", required=True, help="output .onnx path")
+    parser.add_argument("--vecnormalize", default=None, help="VecNormalize .pkl to fold in (default: beside the zip)")
+    parser.add_argument("--units", default="normalized", choices=["normalized", "volts"])
+    parser.add_argument("--params", default=None, help="rig for --units volts (preset or YAML; default seed-rig)")
+    parser.add_argument("--algo", default=None, choices=["sac", "tqc", "ppo"])
+    parser.add_argument("--tolerance", type=float, default=1e-5)
+    args = parser.parse_args(argv)
+    stats = args.vecnormalize
+    if stats is None and (Path(args.policy).parent / "vecnormalize.pkl").is_file():
+        stats = Path(args.policy).parent / "vecnormalize.pkl"
+    report = export_onnx(args.policy, args.onnx, stats, args.units, args.params, args.algo, args.tolerance)
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""Training entry point (a few hundred steps per algorithm), checkpoint resume, and ONNX export parity."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import furuta_gym  # noqa: F401
+from furuta_gym.export import detect_algorithm, export_onnx
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = {
+    "sac": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
+    "tqc": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
+    "ppo": ["--hyperparams", "n_envs=2", "n_steps=64", "batch_size=64", "n_epochs=1"],
+}
+
+
+def train(tmp_path, algo, steps, *extra):
+    cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--algo", algo, "--n-timesteps", str(steps),
+           "--no-benchmark", "--no-progress", "--eval-freq", "0", "--save-freq", "150",
+           "--log-folder", str(tmp_path), "--env-kwargs", "episode_seconds=1.0", "success_seconds=0.5", *QUICK[algo], *extra]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return tmp_path / f"Furuta-v0_{algo}_s0"
+
+
+@pytest.mark.parametrize("algo", ["sac", "tqc", "ppo"])
+def test_each_algorithm_trains_through_the_entry_point(tmp_path, algo):
+    run = train(tmp_path, algo, 300)
+    assert (run / "model.zip").is_file() and (run / "checkpoints").is_dir()
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config["algo"] == algo and config["hyperparams"]["env_kwargs"]["randomization"] == "default"
+    assert json.loads((run / "train_summary.json").read_text())["timesteps"] >= 300
+    assert detect_algorithm(run / "model.zip") == algo
+    if algo == "ppo":
+        assert (run / "vecnormalize.pkl").is_file()  # PPO normalizes observations
+
+
+def test_resume_from_checkpoint_continues_the_count(tmp_path):
+    run = train(tmp_path, "sac", 300)
+    ckpt = run / "checkpoints" / "rl_model_150_steps.zip"
+    assert ckpt.is_file()
+    run2 = train(tmp_path, "sac", 450, "--resume", str(ckpt), "--run-name", "resumed")
+    del run2
+    summary = json.loads((tmp_path / "resumed" / "train_summary.json").read_text())
+    assert 450 <= summary["timesteps"] < 450 + 8  # SAC collects in chunks of train_freq = 8 steps
+
+
+def test_bad_override_is_a_clear_error(tmp_path):
+    cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--hyperparams", "learning_rate", "--no-benchmark"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "must look like key=value" in out.stderr
+
+
+@pytest.mark.parametrize("algo, units", [("sac", "normalized"), ("ppo", "volts")])
+def test_onnx_export_matches_sb3_predict(tmp_path, algo, units):
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Furuta-v0")]))
+    rng = np.random.default_rng(0)
+    venv.obs_rms.mean = rng.normal(0, 0.5, 6)
+    venv.obs_rms.var = rng.uniform(0.5, 4.0, 6)
+    model = (SAC if algo == "sac" else PPO)("MlpPolicy", venv, seed=0, device="cpu")
+    model.save(tmp_path / "model.zip")
+    venv.save(tmp_path / "vecnormalize.pkl")
+    report = export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl", units=units)
+    assert report["max_abs_diff"] <= 1e-5 * (10.0 if units == "volts" else 1.0)
+    # the parity check can fail: a wrong normalization is caught
+    import onnxruntime as ort
+
+    obs = np.zeros((1, 6), np.float32)
+    onnx_a = ort.InferenceSession(str(tmp_path / "p.onnx")).run(None, {"observation": obs})[0]
+    sb3_raw, _ = model.predict(obs, deterministic=True)  # without normalization: differs
+    scale = 10.0 if units == "volts" else 1.0
+    assert abs(float(onnx_a[0, 0]) - scale * float(np.ravel(sb3_raw)[0])) > 1e-4
+
+
+def test_export_rejects_bad_inputs(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        export_onnx(tmp_path / "missing.zip", tmp_path / "x.onnx")
+    (tmp_path / "junk.zip").write_text("not a zip")
+    with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
+        export_onnx(tmp_path / "junk.zip", tmp_path / "x.onnx")
