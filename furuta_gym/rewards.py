@@ -2,10 +2,12 @@
 
 `tolerance` follows dm_control's `rewards.tolerance` semantics: 1 inside `bounds`, falling smoothly
 outside them to `value_at_margin` at a distance `margin`. The task reward is dm_control's
-cartpole-style product, so it lies in [0, 1] every step:
+cartpole-style product, so it lies in [0, 1] every step. The upright term is linear in |alpha| (not
+dm_control's (1 + cos alpha) / 2, which is flat at the bottom and gives a swing-up learner no signal
+for its first small swings); alpha is wrapped to [-pi, pi):
 
     r = upright * centered * small_control * small_velocity
-    upright        = (1 + cos alpha) / 2                          1 upright, 0 hanging
+    upright        = tolerance(alpha, margin=pi, linear) = 1 - |alpha| / pi   1 upright, 0 hanging
     centered       = (1 + tolerance(theta, margin=theta_margin)) / 2
     small_control  = (4 + tolerance(a, margin=1, value_at_margin=0, quadratic)) / 5
     small_velocity = (1 + tolerance(alpha_dot, margin=velocity_margin)) / 2
@@ -52,7 +54,7 @@ class RewardConfig:
 
     theta_margin: float = np.pi / 2
     velocity_margin: float = 5.0
-    limit_penalty: float = 50.0
+    limit_penalty: float = 10.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -69,7 +71,7 @@ def reward_terms(theta: np.ndarray, alpha: np.ndarray, alpha_dot: np.ndarray, ac
                  config: RewardConfig) -> dict[str, np.ndarray]:
     """The four shaped terms and their product `reward`, each in [0, 1], shape (n,)."""
     terms = {
-        "upright": (1 + np.cos(alpha)) / 2,
+        "upright": tolerance(alpha, margin=np.pi, sigmoid="linear", value_at_margin=0.0),
         "centered": (1 + tolerance(theta, margin=config.theta_margin)) / 2,
         "small_control": (4 + tolerance(action, margin=1.0, value_at_margin=0.0, sigmoid="quadratic")) / 5,
         "small_velocity": (1 + tolerance(alpha_dot, margin=config.velocity_margin)) / 2,

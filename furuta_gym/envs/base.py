@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict, fields
 from typing import Any
 
 import mujoco
@@ -19,16 +20,18 @@ from ..sensors import SensorConfig
 from ..task import FurutaTask, TaskConfig
 
 
+_CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
+
+
 def default_config() -> dict[str, Any]:
-    """Every constructor argument of the Furuta environments with its default (Furuta-v0's)."""
+    """Every constructor argument of the Furuta environments with its default (Furuta-v0's).
+
+    The amplifier, sensor, task and reward defaults are those of their config dataclasses.
+    """
     return dict(
         params="seed-rig", control_freq=100.0, timestep=DEFAULT_TIMESTEP, integrator=DEFAULT_INTEGRATOR,
-        pwm_bits=None, deadband=0.0, latency=0,
-        filter_order=1, cutoff_hz=8.0, zeta=0.9, angle_noise_std=0.0, velocity_noise_std=0.0,
-        observation="trig", start="hanging", init_alpha_range=0.05, init_noise_std=0.01,
-        episode_seconds=10.0, theta_limit=np.pi, fall_alpha=None, success_alpha=0.1, success_seconds=2.0,
-        theta_margin=np.pi / 2, velocity_margin=5.0, limit_penalty=50.0,
-        randomization=None, render_mode=None, width=640, height=480, camera_name="rig",
+        **{k: v for cls in _CONFIGS.values() for k, v in asdict(cls()).items()},
+        observation="trig", randomization=None, render_mode=None, width=640, height=480, camera_name="rig",
     )
 
 
@@ -44,14 +47,11 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
     if frame_skip < 1 or abs(frame_skip * c["timestep"] * c["control_freq"] - 1) > 1e-9:
         raise ValueError(f"the control period 1/{c['control_freq']} s must be a whole number of "
                          f"physics timesteps ({c['timestep']} s)")
+    groups = {name: cls(**{f.name: c[f.name] for f in fields(cls)}) for name, cls in _CONFIGS.items()}
     return dict(
         params=as_params(c["params"]),
         timestep=c["timestep"], integrator=c["integrator"], frame_skip=frame_skip,
-        amplifier=AmplifierConfig(c["pwm_bits"], c["deadband"], c["latency"]),
-        sensors=SensorConfig(c["filter_order"], c["cutoff_hz"], c["zeta"], c["angle_noise_std"], c["velocity_noise_std"]),
-        task=TaskConfig(c["start"], c["init_alpha_range"], c["init_noise_std"], c["episode_seconds"], c["theta_limit"],
-                        c["fall_alpha"], c["success_alpha"], c["success_seconds"]),
-        reward=RewardConfig(c["theta_margin"], c["velocity_margin"], c["limit_penalty"]),
+        **groups,
         observation=c["observation"],
         randomization=as_randomization(c["randomization"]),
         render=dict(render_mode=c["render_mode"], width=c["width"], height=c["height"], camera_name=c["camera_name"]),
