@@ -82,6 +82,21 @@ def rk4_step(p: FurutaParams, x: np.ndarray, torque: float, dt: float, sign: Sig
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+def reference_trajectory(p: FurutaParams, x0: np.ndarray, torques: np.ndarray, hold: float,
+                         dt: float = 1e-4, sign_eps: float = 3e-4) -> np.ndarray:
+    """States after each of `torques` [N m], each held `hold` s, by fine RK4 of the nonlinear EOM.
+
+    Coulomb friction uses tanh(v / sign_eps) [rad/s]; returns an array (len(torques), 4).
+    """
+    sign, n = smooth_sign(sign_eps), int(round(hold / dt))
+    x, out = np.asarray(x0, dtype=float), []
+    for u in torques:
+        for _ in range(n):
+            x = rk4_step(p, x, u, dt, sign)
+        out.append(x)
+    return np.array(out)
+
+
 def energy(p: FurutaParams, x: np.ndarray) -> float:
     """Total mechanical energy T + V [J], V = 0 with the pendulum hanging (alpha = pi)."""
     qd = np.array([x[1], x[3]])

@@ -70,13 +70,8 @@ def test_trajectory_tracks_nonlinear_ode_within_one_count(seed):
     hold, n_hold = 0.01, 300
     torques = rng.uniform(-1, 1, n_hold) * p.torque_max
     x0 = np.array([0.0, 0.0, np.pi - 0.05, 0.0])
-    # reference: fine RK4 of the seed's EOM, Coulomb friction as tanh(v / 3e-4 rad/s)
-    sign, dt_ref = dyn.smooth_sign(3e-4), 1e-4
-    x, ref = x0.copy(), []
-    for u in torques:
-        for _ in range(round(hold / dt_ref)):
-            x = dyn.rk4_step(p, x, u, dt_ref, sign)
-        ref.append(x)
+    # reference: fine RK4 (0.1 ms) of the seed's EOM, Coulomb friction as tanh(v / 3e-4 rad/s)
+    ref = dyn.reference_trajectory(p, x0, torques, hold, dt=1e-4, sign_eps=3e-4)
     m = build_model(p)
     d = mujoco.MjData(m)
     set_state(d, x0)
@@ -85,7 +80,7 @@ def test_trajectory_tracks_nonlinear_ode_within_one_count(seed):
         d.ctrl[0] = u
         mujoco.mj_step(m, d, round(hold / m.opt.timestep))
         sim.append(state(d))
-    err = np.abs(np.array(sim)[:, [0, 2]] - np.array(ref)[:, [0, 2]]).max()
+    err = np.abs(np.array(sim)[:, [0, 2]] - ref[:, [0, 2]]).max()
     assert err <= ONE_COUNT, f"max angle error {err:.3e} rad = {err / ONE_COUNT:.2f} counts"
 
 
