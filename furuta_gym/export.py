@@ -12,59 +12,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .evaluate import SB3Policy
 from .params import FurutaParams, as_params
 
 
-def detect_algorithm(path: str | Path) -> str:
-    """'sac', 'tqc' or 'ppo' from an SB3 zip's stored policy class."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"policy file {path} does not exist")
-    try:
-        with zipfile.ZipFile(path) as zf:
-            data = json.loads(zf.read("data"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} is not a Stable-Baselines3 model zip: {exc}") from None
-    policy = json.dumps(data.get("policy_class", "")).lower()
-    for name, marker in (("tqc", "tqc"), ("sac", "sac"), ("ppo", "actorcritic")):
-        if marker in policy:
-            return name
-    raise ValueError(f"cannot tell the algorithm of {path} from its policy class; pass --algo")
-
-
-def load_sb3(path: str | Path, algo: str | None = None):
-    """Load an SB3 model on the CPU."""
-    from sb3_contrib import TQC
-    from stable_baselines3 import PPO, SAC
-
-    algo = algo or detect_algorithm(path)
-    classes = {"sac": SAC, "tqc": TQC, "ppo": PPO}
-    if algo not in classes:
-        raise ValueError(f"unknown algorithm {algo!r}; use one of {sorted(classes)}")
-    return classes[algo].load(str(path), device="cpu")
-
-
-def load_obs_normalizer(path: str | Path | None) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """(mean, std, clip) from a VecNormalize pickle, or None."""
-    if path is None:
+def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(mean, std, clip) of a loaded policy's VecNormalize observation statistics, or None."""
+    if policy.obs_rms is None or not policy.norm_obs:
         return None
-    import pickle
-
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"VecNormalize statistics {path} do not exist")
-    with path.open("rb") as f:
-        vn = pickle.load(f)
-    if not getattr(vn, "norm_obs", False):
-        return None
-    rms = vn.obs_rms
-    return np.asarray(rms.mean, np.float64), np.sqrt(np.asarray(rms.var, np.float64) + vn.epsilon), float(vn.clip_obs)
+    rms = policy.obs_rms
+    return (np.asarray(rms.mean, np.float64), np.sqrt(np.asarray(rms.var, np.float64) + policy.epsilon),
+            float(policy.clip_obs))
 
 
 def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None, scale: float):
@@ -98,8 +61,11 @@ def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | 
     if units not in ("normalized", "volts"):
         raise ValueError(f"units must be 'normalized' or 'volts', got {units!r}")
     torch.distributions.Distribution.set_default_validate_args(False)
-    model = load_sb3(policy, algo)
-    normalizer = load_obs_normalizer(vecnormalize)
+    for name, path in (("policy", policy), ("VecNormalize statistics", vecnormalize)):
+        if path is not None and not Path(path).is_file():
+            raise ValueError(f"{name} file {path} does not exist")
+    sb3 = SB3Policy(policy, algo, vecnormalize)
+    model, normalizer = sb3.model, obs_normalizer(sb3)
     rig: FurutaParams = as_params(params)
     scale = rig.V_cmd_max if units == "volts" else 1.0
     module = policy_module(model, normalizer, scale)
@@ -107,7 +73,7 @@ def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | 
     dummy = torch.zeros(1, obs_dim)
     torch.onnx.export(module, dummy, str(out), input_names=["observation"], output_names=["action"],
                       dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, dynamo=False)
-    report = parity_check(out, model, normalizer, scale, n_check, seed)
+    report = parity_check(out, sb3, scale, n_check, seed)
     report.update(units=units, V_cmd_max=rig.V_cmd_max, obs_dim=obs_dim, onnx=str(out))
     if report["max_abs_diff"] > tolerance * max(scale, 1.0):
         raise RuntimeError(f"ONNX parity check failed: max |diff| {report['max_abs_diff']:.3g} > {tolerance}")
@@ -122,21 +88,15 @@ def sample_observations(n: int, obs_dim: int, seed: int) -> np.ndarray:
     return obs[:, :obs_dim].astype(np.float32)
 
 
-def parity_check(onnx_path: str | Path, model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None,
-                 scale: float, n: int = 1000, seed: int = 0) -> dict[str, Any]:
-    """Max |ONNX(obs) - scale * predict(normalize(obs))| over `n` sampled observations."""
+def parity_check(onnx_path: str | Path, policy: SB3Policy, scale: float, n: int = 1000, seed: int = 0) -> dict[str, Any]:
+    """Max |ONNX(obs) - scale * SB3 predict(normalize(obs))| over `n` sampled observations."""
     import onnxruntime as ort
 
-    obs = sample_observations(n, model.observation_space.shape[0], seed)
+    obs = sample_observations(n, policy.model.observation_space.shape[0], seed)
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
-    onnx_actions = sess.run(None, {"observation": obs})[0]
-    x = obs
-    if normalizer is not None:
-        mean, std, clip = normalizer
-        x = np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
-    sb3_actions, _ = model.predict(x, deterministic=True)
-    diff = float(np.abs(onnx_actions - scale * np.asarray(sb3_actions)).max())
-    return {"max_abs_diff": diff, "n": n}
+    onnx_actions = sess.run(None, {"observation": obs})[0].reshape(n)
+    sb3_actions = np.array([policy(o)[0] for o in obs])
+    return {"max_abs_diff": float(np.abs(onnx_actions - scale * sb3_actions).max()), "n": n}
 
 
 def main(argv: list[str] | None = None) -> None:

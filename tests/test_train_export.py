@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 import furuta_gym  # noqa: F401
-from furuta_gym.export import detect_algorithm, export_onnx
+from furuta_gym.evaluate import sb3_algorithm
+from furuta_gym.export import export_onnx
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = {
@@ -37,7 +38,7 @@ def test_each_algorithm_trains_through_the_entry_point(tmp_path, algo):
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["algo"] == algo and config["hyperparams"]["env_kwargs"]["randomization"] == "default"
     assert json.loads((run / "train_summary.json").read_text())["timesteps"] >= 300
-    assert detect_algorithm(run / "model.zip") == algo
+    assert sb3_algorithm(run / "model.zip") == algo
     if algo == "ppo":
         assert (run / "vecnormalize.pkl").is_file()  # PPO normalizes observations
 
