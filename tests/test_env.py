@@ -227,3 +227,11 @@ def test_rgb_array_frame_shows_the_rig():
     # the red pendulum is in the picture
     red = (frame[..., 0] > 150) & (frame[..., 1] < 100) & (frame[..., 2] < 100)
     assert red.sum() > 20
+
+
+def test_diverging_physics_is_an_error_not_a_silent_reset():
+    env = gym.make("Furuta-v0").unwrapped
+    env.reset(seed=0)
+    env.data.qvel[:] = [1e9, -1e9]
+    with pytest.raises(RuntimeError, match="diverged"):
+        env.step(np.zeros(1, np.float32))

@@ -58,6 +58,9 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
     )
 
 
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
 class FurutaEnv(MujocoEnv, EzPickle):
     """Base class; see `FurutaSwingUpEnv` (Furuta-v0) and `FurutaBalanceEnv` (FurutaBalance-v0)."""
 
@@ -78,7 +81,6 @@ class FurutaEnv(MujocoEnv, EzPickle):
         high = np.array([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
         observation_space = spaces.Box(-high.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
-        self._last: dict[str, Any] = {}
 
     # ----------------------------------------------------------------- MujocoEnv hooks
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -117,7 +119,6 @@ class FurutaEnv(MujocoEnv, EzPickle):
         if self.randomization.params:
             apply_params(self.model, self.params, self.data)
         self.set_state(qpos, qvel)
-        self._last = {}
         return self.task.reset(0, self.params, qpos, qvel, rng, variation)
 
     def _get_reset_info(self) -> dict[str, Any]:
@@ -128,13 +129,24 @@ class FurutaEnv(MujocoEnv, EzPickle):
         self.data.ctrl[0] = act["torque"][0]
         self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
-        qpos, qvel = self.data.qpos[None], self.data.qvel[None]
-        obs = self.task.sense(qpos, [self.np_random])[0]
-        reward, terminated, truncated, terms = self.task.evaluate(qpos, qvel, act["action"])
-        info = self._get_info(act, terms)
+        if self.data.warning[_BADQACC].number:
+            raise RuntimeError(f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
+                               f"check the rig parameters {self.params}")
+        obs = self._get_obs()
+        reward, terminated, truncated, info = self._get_rew(act)
         if self.render_mode == "human":
             self.render()
-        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        return obs, reward, terminated, truncated, info
+
+    def _get_obs(self) -> np.ndarray:
+        """Read the encoders and update the velocity estimates after a control period."""
+        return self.task.sense(self.data.qpos[None], [self.np_random])[0]
+
+    def _get_rew(self, act: dict[str, np.ndarray]) -> tuple[float, bool, bool, dict[str, Any]]:
+        """(reward, terminated, truncated, info) from the true state after a control period."""
+        reward, terminated, truncated, terms = self.task.evaluate(self.data.qpos[None], self.data.qvel[None],
+                                                                  act["action"])
+        return float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._get_info(act, terms)
 
     def _perturb(self, rng: np.random.Generator) -> None:
         """Per-step randomization: control period jitter and random pushes on the pendulum."""
