@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import numpy as np
-import yaml
+
+from .yamlio import dump_yaml, load_yaml, looks_like_path
 
 DriveMode = Literal["current", "voltage"]
 
@@ -132,20 +133,12 @@ class FurutaParams:
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         """YAML text of every field (floats by repr, so `from_yaml` restores them exactly)."""
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
-        if path is not None:
-            Path(path).write_text(text)
-        return text
+        return dump_yaml(self.to_dict(), path)
 
     @classmethod
     def from_yaml(cls, source: str | Path) -> "FurutaParams":
         """Load from a YAML file path or YAML text. Unknown keys raise ValueError."""
-        text = Path(source).read_text() if _looks_like_path(source) else str(source)
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ValueError(f"FurutaParams YAML does not parse: {exc}") from None
-        return cls.from_dict(data or {})
+        return cls.from_dict(load_yaml(source, "FurutaParams") or {})
 
 
 def as_params(spec: "FurutaParams | str | Path | Mapping[str, Any] | None") -> FurutaParams:
@@ -159,16 +152,10 @@ def as_params(spec: "FurutaParams | str | Path | Mapping[str, Any] | None") -> F
     if isinstance(spec, (str, Path)):
         if str(spec) in PRESETS:
             return FurutaParams.preset(str(spec))
-        if _looks_like_path(spec):
+        if looks_like_path(spec):
             return FurutaParams.from_yaml(spec)
         raise ValueError(f"params {str(spec)!r} is neither a preset ({sorted(PRESETS)}) nor a YAML file")
     raise ValueError(f"params must be FurutaParams, a preset name or a YAML path, got {type(spec).__name__}")
-
-
-def _looks_like_path(source: str | Path) -> bool:
-    if isinstance(source, Path):
-        return True
-    return "\n" not in source and (source.endswith((".yaml", ".yml")) or Path(source).is_file())
 
 
 # --------------------------------------------------------------------------- validation

@@ -24,10 +24,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
 from .params import FurutaParams
 from .task import RigVariation
+from .yamlio import dump_yaml, load_yaml
 
 _DIST_KINDS = ("uniform", "normal", "loguniform", "choice")
 
@@ -206,10 +206,7 @@ class DomainRandomization:
                 "control_jitter": self.control_jitter, "push_rate_hz": self.push_rate_hz, "push_std": self.push_std}
 
     def to_yaml(self, path: str | Path | None = None) -> str:
-        text = yaml.safe_dump(self.to_dict(), sort_keys=False)
-        if path is not None:
-            Path(path).write_text(text)
-        return text
+        return dump_yaml(self.to_dict(), path)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "DomainRandomization":
@@ -226,11 +223,7 @@ class DomainRandomization:
 
     @classmethod
     def from_yaml(cls, source: str | Path) -> "DomainRandomization":
-        text = Path(source).read_text() if Path(source).is_file() else str(source)
-        try:
-            return cls.from_dict(yaml.safe_load(text) or {})
-        except yaml.YAMLError as exc:
-            raise ValueError(f"randomization YAML does not parse: {exc}") from None
+        return cls.from_dict(load_yaml(source, "randomization") or {})
 
 
 def _dist(key: str, spec: Any) -> Dist:
