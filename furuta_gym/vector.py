@@ -42,6 +42,8 @@ from .model import apply_params, build_model
 from .params import FurutaParams
 from .task import FurutaTask
 
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
 #: The single env's info keys: true state, then actuator, then reward terms and episode flags.
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
 ACTUATOR_KEYS = ("voltage", "current", "torque")
@@ -182,7 +184,11 @@ class FurutaVecEnv(VecEnv):
         self.ctrl[:, 0] = act["torque"]
         if self.randomization.per_step:
             self._perturb()
+        bad_before = self.batch.warning[:, _BADQACC, 1].copy()
         self.batch.step(nstep=self.frame_skip)
+        diverged = np.flatnonzero(self.batch.warning[:, _BADQACC, 1] > bad_before)  # MuJoCo reset them
+        if len(diverged):
+            raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
         obs = self.task.sense(self.qpos, self.rngs)
         reward, terminated, truncated, terms = self.task.evaluate(self.qpos, self.qvel, act["action"])
         info = {"theta": self.qpos[:, 0].copy(), "alpha": self.qpos[:, 1].copy(),

@@ -189,3 +189,11 @@ def test_is_a_stable_baselines3_vec_env() -> None:
     assert venv.get_attr("render_mode") == [None, None] and venv.env_is_wrapped(gym.Wrapper) == [False, False]
     with pytest.raises(AttributeError):
         venv.get_attr("no_such_thing")
+
+
+def test_diverging_sim_is_an_error_not_a_silent_reset():
+    venv = make_vec("Furuta-v0", 3)
+    venv.reset()
+    venv.batch.qvel[1] = [1e9, -1e9]
+    with pytest.raises(RuntimeError, match=r"env\(s\) \[1\] diverged"):
+        venv.step(np.zeros((3, 1)))
