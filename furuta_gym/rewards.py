@@ -38,7 +38,10 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
     x = np.asarray(x, dtype=float)
     if margin == 0:
         return ((lower <= x) & (x <= upper)).astype(float)
-    d = np.maximum(np.maximum(lower - x, x - upper), 0.0) / margin  # 0 inside the bounds: every sigmoid gives 1
+    if lower == upper == 0.0:  # the common case, in two operations
+        d = np.abs(x) * (1.0 / margin)
+    else:  # 0 inside the bounds, where every sigmoid gives 1
+        d = np.maximum(np.maximum(lower - x, x - upper), 0.0) * (1.0 / margin)
     if sigmoid == "gaussian":
         return np.exp(np.log(value_at_margin) * (d * d))
     if sigmoid == "quadratic":
