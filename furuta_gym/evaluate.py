@@ -7,7 +7,8 @@
 POLICY is an SB3 zip (PPO/SAC/TQC, detected from the zip or `--algo`; VecNormalize statistics from
 `--vecnormalize` or a `vecnormalize.pkl` beside the zip), an ONNX file (input: observation batch
 (1, obs_dim) float32, output: action (1, 1), normalization folded in), a built-in controller name
-("lqr", "energy", `furuta_gym.controllers`) or "module:factory", a callable `factory(env) -> Policy`.
+("lqr", "energy", `furuta_gym.controllers`), "module:factory" (a callable `factory(env) -> Policy`),
+or "shipped" / "shipped:NAME" for a policy shipped in `furuta_gym/policies/NAME/`.
 
 The benchmark set: episode seeds are `np.random.SeedSequence(seed).generate_state(n)`; the
 randomized set runs `env_id` with `randomization="default"` (a new rig per reset, drawn from the
@@ -36,6 +37,7 @@ import json
 import pickle
 import zipfile
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Protocol, Sequence
 
@@ -150,11 +152,26 @@ class ONNXPolicy:
         return np.clip(np.asarray(out, dtype=np.float32).reshape(-1)[:1] * self.scale, -1.0, 1.0)
 
 
+SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "policies"))
+DEFAULT_SHIPPED = "furuta-v0-sac"
+
+
+def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
+    """Path of a policy shipped with the package (`furuta_gym/policies/<name>/model.zip`)."""
+    path = SHIPPED_DIR / name / "model.zip"
+    if not path.is_file():
+        known = sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "model.zip").is_file()) if SHIPPED_DIR.is_dir() else []
+        raise ValueError(f"no shipped policy {name!r}; shipped: {known}")
+    return path
+
+
 def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None,
                 onnx_actions: str = "normalized") -> tuple[Policy, dict[str, Any]]:
     """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
     if spec in controllers.CONTROLLERS:
         return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
+    if spec == "shipped" or spec.startswith("shipped:"):
+        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
     path = Path(spec)
     if path.suffix in (".zip", ".onnx"):
         if not path.is_file():

@@ -9,7 +9,7 @@ physics themselves and pass the state in, so the two run the same code and canno
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -67,14 +67,10 @@ class RigVariation:
     encoder_offset: tuple[float, float] = (0.0, 0.0)  # [rad]
     angle_noise_std: float = 0.0  # [rad]
     velocity_noise_std: float = 0.0  # [rad/s]
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class FurutaTask:
     """Actuator, sensors, reward and episode bookkeeping for `num_envs` rigs at one control period."""
-
-    OBS_NAMES = ("cos_theta", "sin_theta", "cos_alpha", "sin_alpha", "theta_dot_est", "alpha_dot_est")
-    ANGLE_OBS_NAMES = ("theta", "alpha", "theta_dot_est", "alpha_dot_est")
 
     def __init__(self, num_envs: int, control_period: float, task: TaskConfig, amplifier: AmplifierConfig,
                  sensors: SensorConfig, reward: RewardConfig, observation: str = "trig",

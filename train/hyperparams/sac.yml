@@ -1,7 +1,7 @@
 # RL Zoo-style hyper-parameters for SAC, one entry per environment id.
 # Keys other than n_timesteps, policy, n_envs, normalize, env_kwargs and vec are SAC constructor kwargs.
 Furuta-v0:
-  n_timesteps: 80000
+  n_timesteps: 110000
   policy: MlpPolicy
   n_envs: 1
   normalize: false
@@ -9,7 +9,7 @@ Furuta-v0:
     randomization: default
   learning_rate: 0.001
   buffer_size: 200000
-  batch_size: 256
+  batch_size: 128
   learning_starts: 2000
   gamma: 0.99
   tau: 0.01
@@ -21,7 +21,7 @@ Furuta-v0:
     net_arch: [128, 128]
 
 FurutaBalance-v0:
-  n_timesteps: 20000
+  n_timesteps: 40000
   policy: MlpPolicy
   n_envs: 1
   normalize: false
@@ -29,11 +29,11 @@ FurutaBalance-v0:
     randomization: default
   learning_rate: 0.001
   buffer_size: 100000
-  batch_size: 256
-  learning_starts: 1000
-  gamma: 0.98
+  batch_size: 128
+  learning_starts: 2000
+  gamma: 0.99
   tau: 0.01
   train_freq: 8
   gradient_steps: 8
   policy_kwargs:
-    net_arch: [64, 64]
+    net_arch: [128, 128]
