@@ -1,0 +1,25 @@
+algo: sac
+env: Furuta-v0
+seed: 0
+hyperparams:
+  n_timesteps: 400000
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: false
+  env_kwargs:
+    randomization: default
+  learning_rate: 0.001
+  buffer_size: 200000
+  batch_size: 128
+  learning_starts: 2000
+  gamma: 0.99
+  tau: 0.01
+  train_freq: 8
+  gradient_steps: 8
+  ent_coef: auto
+  use_sde: false
+  policy_kwargs:
+    net_arch:
+    - 128
+    - 128
+furuta_gym: 0.1.0
