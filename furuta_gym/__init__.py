@@ -13,7 +13,6 @@ for _env_id, _entry_point in ENV_IDS.items():
         register(id=_env_id, entry_point=_entry_point)
 
 
-
 def make_vec(env_id: str = "Furuta-v0", num_envs: int = 1, **kwargs):  # noqa: ANN201 (lazy: SB3 imports torch)
     """Batched rigs of a Furuta environment; see `furuta_gym.vector.make_vec`."""
     from .vector import make_vec as _make_vec
