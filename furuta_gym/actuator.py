@@ -80,9 +80,18 @@ def check_action(action: Any) -> np.ndarray:
     return a
 
 
+def clip_action(action: Any) -> np.ndarray:
+    """The checked action (`check_action`) clipped to [-1, 1]."""
+    return np.minimum(np.maximum(check_action(action), -1.0), 1.0)
+
+
 def command_voltage(action: Any, V_cmd_max: Any, pwm_bits: int | None = None, deadband: Any = 0.0) -> np.ndarray:
-    """Amplifier input V_in [V] for normalized actions (clipped to [-1, 1])."""
-    a = np.minimum(np.maximum(check_action(action), -1.0), 1.0)
+    """Amplifier input V_in [V] for normalized actions (checked and clipped to [-1, 1])."""
+    return amplifier_input(clip_action(action), V_cmd_max, pwm_bits, deadband)
+
+
+def amplifier_input(a: np.ndarray, V_cmd_max: Any, pwm_bits: int | None = None, deadband: Any = 0.0) -> np.ndarray:
+    """Amplifier input V_in [V] for an already checked and clipped action `a` (see `clip_action`)."""
     if pwm_bits is not None:
         levels = 2 ** (int(pwm_bits) - 1) - 1
         a = np.round(a * levels) / levels

@@ -6,7 +6,7 @@ theta_dot_est, alpha_dot_est] from the quantized encoders and the filtered backw
 velocity estimates; `observation="angles"` ([theta, alpha, theta_dot_est, alpha_dot_est]) is also
 accepted (pass `observation="angles"` to the constructor).
 
-theta from cos/sin: `AngleTracker` unwraps it by tracking, theta_k = theta_{k-1} + wrap(atan2(s, c) -
+theta from cos/sin: `AngleTracker` unwraps it by tracking, theta_k = theta_{k-1} + wrap_angle(atan2(s, c) -
 theta_{k-1}), which is exact while the arm turns less than pi per control period (true for any
 physical motion at 100 Hz). It starts at atan2(sin, cos) on the first observation after `reset()`.
 
@@ -26,13 +26,9 @@ import scipy.linalg
 
 from . import dynamics
 from .params import FurutaParams, as_params
+from .rewards import wrap_angle
 
 Observation = Sequence[float] | np.ndarray
-
-
-def wrap(angle: float) -> float:
-    """angle wrapped to [-pi, pi) [rad]."""
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 def torque_to_action(params: FurutaParams, torque: float, theta_dot: float = 0.0) -> np.ndarray:
@@ -85,8 +81,8 @@ class AngleTracker:
         elif self.theta is None:
             self.theta = float(theta_raw)
         else:
-            self.theta += wrap(theta_raw - self.theta)
-        return np.array([self.theta, theta_dot, wrap(alpha), alpha_dot])
+            self.theta += float(wrap_angle(theta_raw - self.theta))
+        return np.array([self.theta, theta_dot, float(wrap_angle(alpha)), alpha_dot])
 
 
 def lqr_gain(params: FurutaParams, dt: float, Q: Sequence[float], R: float) -> np.ndarray:

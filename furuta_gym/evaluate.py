@@ -48,6 +48,7 @@ import furuta_gym  # noqa: F401  (registers the environments)
 
 from . import controllers
 from .params import FurutaParams
+from .rewards import wrap_angle
 
 #: Parameter perturbations recorded per episode (rig value / nominal value).
 PERTURBED = ("m2", "l2", "K_T", "B_theta", "Tf_theta", "Tf_alpha")
@@ -239,7 +240,7 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_tra
             frames.append(env.render())
         obs, _, terminated, truncated, info = env.step(policy(obs))
         k += 1
-        t.append(k * dt), alpha.append(controllers.wrap(info["alpha"])), theta.append(info["theta"])
+        t.append(k * dt), alpha.append(float(wrap_angle(info["alpha"]))), theta.append(info["theta"])
         volt.append(info["voltage"])
         mech.append(abs(info["torque"] * info["theta_dot"]) * dt)
         elec.append(abs(info["current"] * (info["current"] * rig.R + rig.K_T * info["theta_dot"])) * dt)

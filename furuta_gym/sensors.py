@@ -94,6 +94,8 @@ class Encoders:
         self.period = period
         self.Ad, self.Bd, self.C = filter_matrices(config.filter_order, config.cutoff_hz, config.zeta, period)
         order = len(self.Bd)
+        # filter state that holds a unit input: x = (I - Ad)^-1 Bd (reset scales it by the velocity)
+        self._x_unit = np.linalg.solve(np.eye(order) - self.Ad, self.Bd) if config.filter_order else np.ones(1)
         self.cpr = np.full(num_envs, 4096.0)
         self._cpr_column = self.cpr[:, None]  # a view: follows writes to cpr
         self.offset = np.zeros((num_envs, 2))
@@ -112,9 +114,7 @@ class Encoders:
         self.offset[index] = offset
         self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
         v = np.asarray(true_velocity, dtype=float)
-        # steady state of x = Ad x + Bd v: x = (I - Ad)^-1 Bd v
-        x_unit = np.linalg.solve(np.eye(len(self.Bd)) - self.Ad, self.Bd) if self.config.filter_order else np.ones(1)
-        self._x[index] = v[..., None] * x_unit
+        self._x[index] = v[..., None] * self._x_unit
         self.velocity[index] = self._x[index] @ self.C
 
     @staticmethod

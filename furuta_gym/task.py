@@ -14,10 +14,20 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .actuator import AmplifierConfig, CommandDelay, MotorConstants, check_action, command_voltage, motor_torque
+from .actuator import AmplifierConfig, CommandDelay, MotorConstants, amplifier_input, clip_action, motor_torque
 from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms, wrap_angle
 from .sensors import Encoders, SensorConfig
+
+
+#: The true-state entries of every environment's info, in this order.
+STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
+
+
+def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
+    """The true-state info entries (STATE_KEYS) from qpos and qvel [..., 2] and time [s] (views, not copies)."""
+    return {"theta": qpos[..., 0], "alpha": qpos[..., 1], "theta_dot": qvel[..., 0], "alpha_dot": qvel[..., 1],
+            "time": time}
 
 
 @dataclass(frozen=True)
@@ -138,8 +148,8 @@ class FurutaTask:
 
         Raises ValueError on a NaN or inf action before anything changes.
         """
-        a = np.minimum(np.maximum(check_action(action).reshape(self.n), -1.0), 1.0)
-        V_cmd = command_voltage(a, self.motor.V_cmd_max, self.amplifier.pwm_bits, self.deadband)
+        a = clip_action(action).reshape(self.n)
+        V_cmd = amplifier_input(a, self.motor.V_cmd_max, self.amplifier.pwm_bits, self.deadband)
         V_in = self.delay.push(V_cmd)
         current, torque = motor_torque(V_in, theta_dot, self.motor)
         return {"action": a, "voltage": V_in, "current": current, "torque": torque}

@@ -40,12 +40,11 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .envs.base import FurutaEnv, split_config
 from .model import apply_params, build_model
 from .params import FurutaParams
-from .task import FurutaTask
+from .task import STATE_KEYS, FurutaTask, state_info
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
-#: The single env's info keys: true state, then actuator, then reward terms and episode flags.
-STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
+#: The actuator entries of the single env's info (after the true state, before the reward terms and flags).
 ACTUATOR_KEYS = ("voltage", "current", "torque")
 
 
@@ -157,9 +156,7 @@ class FurutaVecEnv(VecEnv):
             self.batch.set_models(self._models)  # as mujoco.batch asks after editing caller models
 
     def _state_info(self, i: int) -> dict[str, float]:
-        q, v = self.qpos[i], self.qvel[i]
-        return {"theta": float(q[0]), "alpha": float(q[1]), "theta_dot": float(v[0]), "alpha_dot": float(v[1]),
-                "time": float(self.time[i])}
+        return {k: float(v) for k, v in state_info(self.qpos[i], self.qvel[i], self.time[i]).items()}
 
     def reset(self) -> np.ndarray:
         """Reset every env, with the seeds given to `seed()` (once); return observations (n, obs_dim)."""
@@ -191,8 +188,7 @@ class FurutaVecEnv(VecEnv):
             raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
         obs = self.task.sense(self.qpos, self.rngs)
         reward, terminated, truncated, terms = self.task.evaluate(self.qpos, self.qvel, act["action"])
-        info = {"theta": self.qpos[:, 0].copy(), "alpha": self.qpos[:, 1].copy(),
-                "theta_dot": self.qvel[:, 0].copy(), "alpha_dot": self.qvel[:, 1].copy(), "time": self.time.copy()}
+        info = {k: v.copy() for k, v in state_info(self.qpos, self.qvel, self.time).items()}
         info.update({k: act[k] for k in ACTUATOR_KEYS})
         info.update(terms)
         self.step_info, self.last_terminated, self.last_truncated = info, terminated, truncated

@@ -17,7 +17,7 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import FurutaTask, TaskConfig
+from ..task import FurutaTask, TaskConfig, state_info
 
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -162,6 +162,4 @@ class FurutaEnv(MujocoEnv, EzPickle):
         return info
 
     def _state_info(self) -> dict[str, float]:
-        q, v = self.data.qpos, self.data.qvel
-        return {"theta": float(q[0]), "alpha": float(q[1]), "theta_dot": float(v[0]), "alpha_dot": float(v[1]),
-                "time": float(self.data.time)}
+        return {k: float(v) for k, v in state_info(self.data.qpos, self.data.qvel, self.data.time).items()}
