@@ -166,6 +166,12 @@ def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
     return path
 
 
+def vecnormalize_beside(model: str | Path) -> Path | None:
+    """The `vecnormalize.pkl` that training saves beside an SB3 model zip, if there is one."""
+    stats = Path(model).parent / "vecnormalize.pkl"
+    return stats if stats.is_file() else None
+
+
 def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None,
                 onnx_actions: str = "normalized") -> tuple[Policy, dict[str, Any]]:
     """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
@@ -180,8 +186,8 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
         if path.suffix == ".onnx":
             return ONNXPolicy(path, env.unwrapped.nominal_params.V_cmd_max, onnx_actions), \
                 {"kind": "onnx", "path": str(path), "actions": onnx_actions}
-        if vecnormalize is None and (path.parent / "vecnormalize.pkl").is_file():
-            vecnormalize = str(path.parent / "vecnormalize.pkl")
+        if vecnormalize is None and (beside := vecnormalize_beside(path)) is not None:
+            vecnormalize = str(beside)
         if vecnormalize is not None and not Path(vecnormalize).is_file():
             raise ValueError(f"VecNormalize stats file {vecnormalize!r} does not exist")
         policy = SB3Policy(path, algo, vecnormalize)

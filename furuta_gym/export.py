@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .evaluate import SB3Policy
+from .evaluate import SB3Policy, vecnormalize_beside
 from .params import FurutaParams, as_params
 
 
@@ -109,9 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--algo", default=None, choices=["sac", "tqc", "ppo"])
     parser.add_argument("--tolerance", type=float, default=1e-5)
     args = parser.parse_args(argv)
-    stats = args.vecnormalize
-    if stats is None and (Path(args.policy).parent / "vecnormalize.pkl").is_file():
-        stats = Path(args.policy).parent / "vecnormalize.pkl"
+    stats = args.vecnormalize if args.vecnormalize is not None else vecnormalize_beside(args.policy)
     report = export_onnx(args.policy, args.onnx, stats, args.units, args.params, args.algo, args.tolerance)
     print(json.dumps(report, indent=2))
 

@@ -132,10 +132,6 @@ class DomainRandomization:
             raise ValueError(f"control_jitter is a relative std and must be < 0.3, got {self.control_jitter}")
 
     @property
-    def active(self) -> bool:
-        return bool(self.params or self.variation or self.control_jitter or self.push_rate_hz)
-
-    @property
     def per_step(self) -> bool:
         """Whether `perturbation` draws anything (timing jitter or pushes)."""
         return bool(self.control_jitter or self.push_rate_hz)

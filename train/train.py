@@ -175,24 +175,19 @@ def train(args: argparse.Namespace) -> Path:
 
 
 def _vecnormalize_for(checkpoint: Path) -> Path | None:
-    """The VecNormalize stats saved beside a model or checkpoint, if any."""
-    stem = checkpoint.stem
-    for candidate in (checkpoint.with_name(stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl"),
-                      checkpoint.with_name("vecnormalize.pkl")):
-        if candidate.is_file():
-            return candidate
-    return None
+    """The VecNormalize stats saved with a checkpoint (CheckpointCallback's name) or beside a model."""
+    from furuta_gym.evaluate import vecnormalize_beside
+
+    saved = checkpoint.with_name(checkpoint.stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl")
+    return saved if saved.is_file() else vecnormalize_beside(checkpoint)
 
 
 def benchmark(run: Path, env_id: str, episodes: int) -> None:
     """Run the policy evaluation benchmark on a trained run; the report goes to run/benchmark."""
     from furuta_gym import evaluate
 
-    argv = [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
-    stats = _vecnormalize_for(run / "model.zip")
-    if stats is not None:
-        argv += ["--vecnormalize", str(stats)]
-    evaluate.main(argv)
+    # evaluate picks up the run's vecnormalize.pkl beside model.zip by itself
+    evaluate.main([str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")])
 
 
 def main(argv: list[str] | None = None) -> None:
