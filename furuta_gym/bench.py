@@ -114,12 +114,10 @@ def main(argv: list[str] | None = None) -> None:
     env = gym.make("Furuta-v0").unwrapped
     env_dr = gym.make("Furuta-v0", randomization="default").unwrapped
     t_nom, t_dr = reset_seconds(env, 500, args.repeats), reset_seconds(env_dr, 500, args.repeats)
-    model = furuta_gym.build_model()
-    t_build = _median_seconds(lambda: furuta_gym.build_model(), args.repeats)
+    t_build = _median_seconds(furuta_gym.build_model, args.repeats)
     print("\n| reset | time per reset (us) |\n|---|---|")
     print(f"| nominal reset() | {t_nom * 1e6:.0f} |\n| randomized reset() (`default`) | {t_dr * 1e6:.0f} |")
     print(f"| build_model() (XML compile, for comparison) | {t_build * 1e6:.0f} |")
-    del model
 
 
 if __name__ == "__main__":
