@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-import furuta_gym  # noqa: F401  (registers the envs)
+import furuta_gym  # registers the envs
 
 
 def _median_seconds(fn: Callable[[], None], repeats: int) -> float:
