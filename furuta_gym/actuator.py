@@ -1,7 +1,9 @@
 """The actuator chain: normalized action -> PWM servo-amplifier -> motor current -> torque.
 
-Written once over arrays with a leading batch dimension (a scalar works too); the single and the
-batched environments, the controllers' plant models and system identification all call it.
+Each formula is written once, as a compiled scalar function (numba): the single and the batched
+environments run them through one per-period kernel (`drive`), and the array functions
+(`motor_current`, ...) that the controllers' plant models and system identification call map the
+same functions over arrays (any shape, broadcast).
 
     a in [-1, 1]  --clip, PWM duty quantization-->  V_in = a V_cmd_max          [V]
     V_in          --deadband-->                     sign(V_in) max(|V_in| - V_db, 0)
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
+from numba import njit
 
 from .params import FurutaParams
 
@@ -48,28 +51,98 @@ class AmplifierConfig:
             raise ValueError(f"latency must be a whole number of control periods >= 0, got {self.latency!r}")
 
 
-@dataclass(frozen=True)
-class MotorConstants:
-    """Per-rig motor and amplifier constants as arrays of shape (n,), for batched evaluation."""
+_MOTOR_FIELDS = ("K_T", "K_A", "R", "i_max", "V_supply", "V_cmd_max", "voltage_mode")
 
-    K_T: np.ndarray
-    K_A: np.ndarray
-    R: np.ndarray
-    i_max: np.ndarray
-    V_supply: np.ndarray
-    V_cmd_max: np.ndarray
-    voltage_mode: np.ndarray  # bool
+
+class MotorConstants:
+    """Per-rig motor and amplifier constants for batched evaluation.
+
+    `table` (n, 7) holds the columns K_T [N m/A], K_A [A/V], R [ohm], i_max [A], V_supply [V],
+    V_cmd_max [V] and voltage_mode (1.0: voltage drive, 0.0: current drive); each is also an attribute
+    (a view of its column, shape (n,)).
+    """
+
+    FIELDS = _MOTOR_FIELDS
+
+    def __init__(self, table: np.ndarray) -> None:
+        self.table = np.ascontiguousarray(table, dtype=float)
+        if self.table.ndim != 2 or self.table.shape[1] != len(_MOTOR_FIELDS):
+            raise ValueError(f"motor table must have shape (n, {len(_MOTOR_FIELDS)}), got {self.table.shape}")
 
     @classmethod
     def from_params(cls, params: FurutaParams | Sequence[FurutaParams]) -> "MotorConstants":
         rigs = [params] if isinstance(params, FurutaParams) else list(params)
-        col = lambda name: np.array([getattr(p, name) for p in rigs], dtype=float)
-        return cls(col("K_T"), col("K_A"), col("R"), col("i_max"), col("V_supply"), col("V_cmd_max"),
-                   np.array([p.drive == "voltage" for p in rigs]))
+        return cls(np.array([[*(float(getattr(p, f)) for f in _MOTOR_FIELDS[:-1]), float(p.drive == "voltage")]
+                             for p in rigs]).reshape(len(rigs), len(_MOTOR_FIELDS)))
+
+
+for _j, _name in enumerate(_MOTOR_FIELDS):
+    setattr(MotorConstants, _name, property(lambda self, j=_j: self.table[:, j]))
 
 
 def _voltage_mode(p: Any) -> Any:
-    return p.drive == "voltage" if isinstance(p, FurutaParams) else p.voltage_mode
+    return p.drive == "voltage" if isinstance(p, FurutaParams) else p.voltage_mode.astype(bool)
+
+
+# ---------------------------------------------------------------------------- scalar cores
+# Each formula is written once, here, as a compiled scalar function: the environments' per-period
+# kernels (`drive`, below) call them directly, the array functions further down map them over arrays.
+
+@njit(cache=True)
+def amplifier_input_scalar(a: float, V_cmd_max: float, levels: int, deadband: float) -> float:
+    """V_in [V] for a clipped action a; `levels` PWM levels per polarity (0: continuous), deadband [V]."""
+    if levels > 0:
+        a = np.round(a * levels) / levels
+    v = a * V_cmd_max
+    # deadband: sign(v) max(|v| - V_db, 0), written as v minus its part inside the band
+    return v - min(max(v, -deadband), deadband)
+
+
+@njit(cache=True)
+def motor_current_scalar(V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float,
+                         V_supply: float, voltage_mode: bool) -> float:
+    """Motor current [A]; see `motor_current`."""
+    emf = K_T * theta_dot
+    i = (K_A * V_in - emf) / R if voltage_mode else K_A * V_in
+    i = min(max(i, (-V_supply - emf) / R), (V_supply - emf) / R)
+    return min(max(i, -i_max), i_max)
+
+
+def pwm_levels(pwm_bits: int | None) -> int:
+    """Duty-cycle levels per polarity for a PWM resolution in bits (0 for None: continuous)."""
+    return 0 if pwm_bits is None else 2 ** (int(pwm_bits) - 1) - 1
+
+
+@njit(cache=True)
+def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband: np.ndarray, levels: int,
+          queue: np.ndarray, head: np.ndarray, latency: np.ndarray, out: np.ndarray) -> bool:
+    """One control period of the actuator chain for n rigs, in place.
+
+    action (n,) raw actions; theta_dot (n,) arm speeds [rad/s]; motor (n, 7) `MotorConstants.table`;
+    queue (n, L + 1), head (1,) and latency (n,) the `CommandDelay` state; out (n, 4) receives
+    [clipped action, V_in [V] reaching the amplifier, current [A], torque [N m]]. Returns False, with
+    nothing changed, when an action is NaN or inf.
+    """
+    n = action.shape[0]
+    for k in range(n):
+        if not np.isfinite(action[k]):
+            return False
+    size = queue.shape[1]
+    h = (head[0] + 1) % size
+    head[0] = h
+    for k in range(n):
+        a = min(max(action[k], -1.0), 1.0)
+        m = motor[k]
+        queue[k, h] = amplifier_input_scalar(a, m[5], levels, deadband[k])
+        V_in = queue[k, (h - latency[k]) % size]
+        i = motor_current_scalar(V_in, theta_dot[k], m[0], m[1], m[2], m[3], m[4], m[6] != 0.0)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = a, V_in, i, m[0] * i
+    return True
+
+
+# ---------------------------------------------------------------------------- array functions
+_amplifier_input = np.vectorize(amplifier_input_scalar, otypes=[float])
+_motor_current = np.vectorize(motor_current_scalar, otypes=[float])
 
 
 def check_action(action: Any) -> np.ndarray:
@@ -92,12 +165,7 @@ def command_voltage(action: Any, V_cmd_max: Any, pwm_bits: int | None = None, de
 
 def amplifier_input(a: np.ndarray, V_cmd_max: Any, pwm_bits: int | None = None, deadband: Any = 0.0) -> np.ndarray:
     """Amplifier input V_in [V] for an already checked and clipped action `a` (see `clip_action`)."""
-    if pwm_bits is not None:
-        levels = 2 ** (int(pwm_bits) - 1) - 1
-        a = np.round(a * levels) / levels
-    v = a * V_cmd_max
-    # deadband: sign(v) max(|v| - V_db, 0), written as v minus its part inside the band
-    return v - np.minimum(np.maximum(v, -deadband), deadband)
+    return _amplifier_input(np.asarray(a, dtype=float), V_cmd_max, pwm_levels(pwm_bits), deadband)
 
 
 def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> np.ndarray:
@@ -107,10 +175,8 @@ def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -
     is limited first by what the supply can drive through the winding against the back-EMF,
     |i R + K_T theta_dot| <= V_supply, then by the amplifier's current limit |i| <= i_max.
     """
-    emf = p.K_T * theta_dot
-    i = np.where(_voltage_mode(p), (p.K_A * V_in - emf) / p.R, p.K_A * V_in)
-    i = np.minimum(np.maximum(i, (-p.V_supply - emf) / p.R), (p.V_supply - emf) / p.R)
-    return np.minimum(np.maximum(i, -p.i_max), p.i_max)
+    return _motor_current(np.asarray(V_in, dtype=float), np.asarray(theta_dot, dtype=float), p.K_T, p.K_A, p.R,
+                          p.i_max, p.V_supply, _voltage_mode(p))
 
 
 def motor_torque(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> tuple[np.ndarray, np.ndarray]:
@@ -120,27 +186,20 @@ def motor_torque(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) ->
 
 
 class CommandDelay:
-    """Per-env FIFO that delays amplifier commands by a whole number of control periods."""
+    """Per-env FIFO that delays amplifier commands by a whole number of control periods.
+
+    `queue` (n, max_latency + 1) is a ring buffer written at column `head[0]`; `drive` advances it.
+    """
 
     def __init__(self, num_envs: int, max_latency: int) -> None:
-        self._buf = np.zeros((num_envs, max_latency + 1))
-        self._rows = np.arange(num_envs)
-        self._head = 0
-        self.latency = np.zeros(num_envs, dtype=int)
+        self.queue = np.zeros((num_envs, max_latency + 1))
+        self.head = np.zeros(1, dtype=np.int64)
+        self.latency = np.zeros(num_envs, dtype=np.int64)
 
     def reset(self, index: Any, latency: Any) -> None:
         """Clear the queue of envs `index` and set their latencies [periods]."""
         latency = np.asarray(latency, dtype=int)
-        if np.any(latency < 0) or np.any(latency >= self._buf.shape[1]):
-            raise ValueError(f"latency must be in [0, {self._buf.shape[1] - 1}] control periods, got {latency}")
-        self._buf[index] = 0.0
+        if np.any(latency < 0) or np.any(latency >= self.queue.shape[1]):
+            raise ValueError(f"latency must be in [0, {self.queue.shape[1] - 1}] control periods, got {latency}")
+        self.queue[index] = 0.0
         self.latency[index] = latency
-
-    def push(self, command: np.ndarray) -> np.ndarray:
-        """Queue this period's command; return the one that reaches the amplifier now."""
-        size = self._buf.shape[1]
-        if size == 1:
-            return np.asarray(command, dtype=float)
-        self._head = (self._head + 1) % size
-        self._buf[:, self._head] = command
-        return self._buf[self._rows, (self._head - self.latency) % size]

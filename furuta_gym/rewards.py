@@ -1,4 +1,5 @@
-"""Reward shaping shared by every environment, over arrays with a leading batch dimension.
+"""Reward shaping shared by every environment: compiled scalar functions (numba) that the task
+layer's kernel calls per rig, and array functions (`tolerance`, `reward_terms`) that map them.
 
 `tolerance` follows dm_control's `rewards.tolerance` semantics: 1 inside `bounds`, falling smoothly
 outside them to `value_at_margin` at a distance `margin`. The task reward is dm_control's
@@ -21,6 +22,27 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+
+SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_scalar`
+
+
+@njit(cache=True)
+def tolerance_scalar(x: float, lower: float, upper: float, margin: float, sigmoid: int,
+                     value_at_margin: float) -> float:
+    """`tolerance` of one value, with the sigmoid as its index in SIGMOIDS (arguments not checked)."""
+    if margin == 0:
+        return 1.0 if lower <= x <= upper else 0.0
+    d = max(max(lower - x, x - upper), 0.0) * (1.0 / margin)  # 0 inside the bounds, where every sigmoid is 1
+    if sigmoid == 0:
+        return np.exp(np.log(value_at_margin) * (d * d))
+    if sigmoid == 1:
+        return max(1.0 - (1.0 - value_at_margin) * (d * d), 0.0)
+    return max(1.0 - (1.0 - value_at_margin) * d, 0.0)
+
+
+_tolerance = np.vectorize(tolerance_scalar, otypes=[float])
 
 
 def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 0.0,
@@ -35,20 +57,10 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
         raise ValueError(f"tolerance bounds must be ordered, got {bounds}")
     if margin < 0:
         raise ValueError(f"tolerance margin must be >= 0, got {margin}")
-    x = np.asarray(x, dtype=float)
-    if margin == 0:
-        return ((lower <= x) & (x <= upper)).astype(float)
-    if lower == upper == 0.0:  # the common case, in two operations
-        d = np.abs(x) * (1.0 / margin)
-    else:  # 0 inside the bounds, where every sigmoid gives 1
-        d = np.maximum(np.maximum(lower - x, x - upper), 0.0) * (1.0 / margin)
-    if sigmoid == "gaussian":
-        return np.exp(np.log(value_at_margin) * (d * d))
-    if sigmoid == "quadratic":
-        return np.maximum(1.0 - (1.0 - value_at_margin) * (d * d), 0.0)
-    if sigmoid == "linear":
-        return np.maximum(1.0 - (1.0 - value_at_margin) * d, 0.0)
-    raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
+    if sigmoid not in SIGMOIDS:
+        raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
+    return _tolerance(np.asarray(x, dtype=float), float(lower), float(upper), float(margin),
+                      SIGMOIDS.index(sigmoid), float(value_at_margin))
 
 
 @dataclass(frozen=True)
@@ -65,19 +77,41 @@ class RewardConfig:
                 raise ValueError(f"reward {name} must be >= 0, got {value!r}")
 
 
-def wrap_angle(x: Any) -> np.ndarray:
+@njit(cache=True)
+def wrap_angle_scalar(x: float) -> float:
     """Angle wrapped to [-pi, pi) [rad]."""
-    return (np.asarray(x) + np.pi) % (2 * np.pi) - np.pi
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+_wrap_angle = np.vectorize(wrap_angle_scalar, otypes=[float])
+
+
+def wrap_angle(x: Any) -> np.ndarray:
+    """Angles wrapped to [-pi, pi) [rad] (any shape)."""
+    return _wrap_angle(np.asarray(x, dtype=float))
+
+
+REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "reward")
+
+
+@njit(cache=True)
+def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float,
+                        velocity_margin: float) -> tuple[float, float, float, float, float]:
+    """The four shaped terms and their product (REWARD_TERMS) for one rig; alpha wrapped [rad]."""
+    upright = tolerance_scalar(alpha, 0.0, 0.0, np.pi, 2, 0.0)
+    centered = (1 + tolerance_scalar(theta, 0.0, 0.0, theta_margin, 0, 0.1)) / 2
+    small_control = (4 + tolerance_scalar(action, 0.0, 0.0, 1.0, 1, 0.0)) / 5
+    small_velocity = (1 + tolerance_scalar(alpha_dot, 0.0, 0.0, velocity_margin, 0, 0.1)) / 2
+    return upright, centered, small_control, small_velocity, upright * centered * small_control * small_velocity
+
+
+_reward_terms = np.vectorize(reward_terms_scalar, otypes=[float] * 5)
 
 
 def reward_terms(theta: np.ndarray, alpha: np.ndarray, alpha_dot: np.ndarray, action: np.ndarray,
                  config: RewardConfig) -> dict[str, np.ndarray]:
     """The four shaped terms and their product `reward`, each in [0, 1], shape (n,)."""
-    terms = {
-        "upright": tolerance(alpha, margin=np.pi, sigmoid="linear", value_at_margin=0.0),
-        "centered": (1 + tolerance(theta, margin=config.theta_margin)) / 2,
-        "small_control": (4 + tolerance(action, margin=1.0, value_at_margin=0.0, sigmoid="quadratic")) / 5,
-        "small_velocity": (1 + tolerance(alpha_dot, margin=config.velocity_margin)) / 2,
-    }
-    terms["reward"] = terms["upright"] * terms["centered"] * terms["small_control"] * terms["small_velocity"]
-    return terms
+    values = _reward_terms(np.asarray(theta, dtype=float), np.asarray(alpha, dtype=float),
+                           np.asarray(alpha_dot, dtype=float), np.asarray(action, dtype=float),
+                           config.theta_margin, config.velocity_margin)
+    return dict(zip(REWARD_TERMS, values))

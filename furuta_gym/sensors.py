@@ -1,6 +1,8 @@
 """Incremental optical encoders and the controller's velocity estimator.
 
-Written once over arrays with a leading batch dimension, shape (n, 2) for [theta, alpha].
+The reading is written once, as a compiled scalar function (`quantize_scalar`, numba); the
+environments run one per-period kernel (`read_and_estimate`) over (n, 2) arrays of [theta, alpha] for
+n rigs, and `quantize` maps the same function over arrays.
 
 Encoder: an up/down counter, angle_meas = floor((angle + offset + noise) / res) * res with
 res = 2 pi / encoder_cpr [rad]; `offset` models an index (zero) misalignment.
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -50,10 +53,46 @@ class SensorConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-def quantize(angle: Any, cpr: Any) -> np.ndarray:
+@njit(cache=True)
+def quantize_scalar(angle: float, cpr: float) -> float:
     """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
-    cpr = np.asarray(cpr, dtype=float)
-    return np.floor(np.asarray(angle) * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
+    return np.floor(angle * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
+
+
+_quantize = np.vectorize(quantize_scalar, otypes=[float])
+
+
+def quantize(angle: Any, cpr: Any) -> np.ndarray:
+    """Encoder reading [rad] of angles [rad] (any shape, broadcast with cpr): `quantize_scalar`."""
+    return _quantize(np.asarray(angle, dtype=float), np.asarray(cpr, dtype=float))
+
+
+@njit(cache=True)
+def read_and_estimate(true_angle: np.ndarray, offset: np.ndarray, angle_noise: np.ndarray,
+                      velocity_noise: np.ndarray, cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray,
+                      C: np.ndarray, angle: np.ndarray, x: np.ndarray, velocity: np.ndarray) -> None:
+    """One controller period of both encoders and estimators of n rigs, in place.
+
+    true_angle, offset, angle_noise, velocity_noise (n, 2) [rad, rad/s]; cpr (n,); the state
+    angle (n, 2) (last reading), x (n, 2, order) (filter) and velocity (n, 2) (estimate) is updated.
+    Filter order 0 (Ad = 0, Bd = C = 1) is the raw backward difference.
+    """
+    order = Bd.shape[0]
+    for k in range(true_angle.shape[0]):
+        for j in range(2):
+            reading = quantize_scalar(true_angle[k, j] + offset[k, j] + angle_noise[k, j], cpr[k])
+            u = (reading - angle[k, j]) * (1.0 / period)
+            angle[k, j] = reading
+            xs = x[k, j].copy()
+            y = 0.0
+            for r in range(order):
+                acc = 0.0
+                for c in range(order):
+                    acc += xs[c] * Ad[r, c]
+                acc += u * Bd[r]
+                x[k, j, r] = acc
+                y += C[r] * acc
+            velocity[k, j] = y + velocity_noise[k, j]
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
@@ -97,11 +136,11 @@ class Encoders:
         # filter state that holds a unit input: x = (I - Ad)^-1 Bd (reset scales it by the velocity)
         self._x_unit = np.linalg.solve(np.eye(order) - self.Ad, self.Bd) if config.filter_order else np.ones(1)
         self.cpr = np.full(num_envs, 4096.0)
-        self._cpr_column = self.cpr[:, None]  # a view: follows writes to cpr
         self.offset = np.zeros((num_envs, 2))
         self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
         self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]
         self._x = np.zeros((num_envs, 2, order))
+        self.zeros = np.zeros((num_envs, 2))  # the noise when there is none (never written)
 
     def reset(self, index: Any, true_angle: np.ndarray, true_velocity: np.ndarray, cpr: Any,
               offset: Any, angle_noise_std: Any, rng: np.random.Generator) -> None:
@@ -130,21 +169,19 @@ class Encoders:
                velocity_noise_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Read the encoders after a control period; return (angle_meas, velocity_est), (n, 2).
 
-        Noise for env i comes from rngs[i], with stds angle_noise_std[i] [rad], velocity_noise_std[i] [rad/s].
+        Noise for env i comes from rngs[i], with stds angle_noise_std[i] [rad], velocity_noise_std[i]
+        [rad/s]: first every angle noise, then every velocity noise (the order of the draws is fixed).
         """
-        reading = true_angle + self.offset
-        if angle_noise_std.any():
-            for i in np.flatnonzero(angle_noise_std > 0):
-                reading[i] += rngs[i].normal(0.0, angle_noise_std[i], 2)
-        reading = quantize(reading, self._cpr_column)
-        u = (reading - self.angle) * (1.0 / self.period)
-        self.angle = reading
-        if self.config.filter_order == 0:
-            self.velocity = u
-        else:
-            self._x = self._x @ self.Ad.T + u[..., None] * self.Bd
-            self.velocity = self._x @ self.C
-        if velocity_noise_std.any():
-            for i in np.flatnonzero(velocity_noise_std > 0):
-                self.velocity[i] += rngs[i].normal(0.0, velocity_noise_std[i], 2)
+        read_and_estimate(true_angle, self.offset, self.noise(rngs, angle_noise_std),
+                          self.noise(rngs, velocity_noise_std), self.cpr, self.period, self.Ad, self.Bd, self.C,
+                          self.angle, self._x, self.velocity)
         return self.angle, self.velocity
+
+    def noise(self, rngs: Sequence[np.random.Generator], std: np.ndarray) -> np.ndarray:
+        """(n, 2) white noise with per-env std, drawn from rngs[i] only where std[i] > 0."""
+        if not std.any():
+            return self.zeros
+        noise = np.zeros_like(self.zeros)
+        for i in np.flatnonzero(std > 0):
+            noise[i] = rngs[i].normal(0.0, std[i], 2)
+        return noise

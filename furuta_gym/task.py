@@ -5,6 +5,11 @@ amplifier and motor (`actuator`), the encoders and velocity estimator (`sensors`
 (`rewards`), and the episode rules (start state, termination, success). It never touches MuJoCo: the
 single environment (n = 1, one MjData) and the batched simulator (n rigs, `mujoco.batch`) step the
 physics themselves and pass the state in, so the two run the same code and cannot drift apart.
+
+Each control period costs three calls of compiled (numba) kernels over the n rigs, `actuator.drive`
+before the physics and `_sense` and `_evaluate` after it, so the realism costs a few microseconds
+per step at n = 1 and vectorizes at any n. The state they update lives in arrays owned by this
+object, its `delay` and its `encoders`.
 """
 
 from __future__ import annotations
@@ -14,14 +19,22 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .actuator import AmplifierConfig, CommandDelay, MotorConstants, amplifier_input, clip_action, motor_torque
+from numba import njit
+
+from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .params import FurutaParams
-from .rewards import RewardConfig, reward_terms, wrap_angle
-from .sensors import Encoders, SensorConfig
+from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
+from .sensors import Encoders, SensorConfig, read_and_estimate
 
 
 #: The true-state entries of every environment's info, in this order.
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
+#: Columns of `FurutaTask.actuate`'s result.
+ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
+#: Columns of `FurutaTask.evaluate`'s values: the step reward (penalty included), then the info entries.
+VALUE_COLUMNS = ("step_reward", "upright", "centered", "small_control", "small_velocity", "reward", "upright_time")
+#: Columns of `FurutaTask.evaluate`'s flags: terminated, truncated, then the info entries.
+FLAG_COLUMNS = ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
 
 
 def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
@@ -99,8 +112,17 @@ class FurutaTask:
         self.deadband = np.full(num_envs, amplifier.deadband)
         self.angle_noise = np.full(num_envs, sensors.angle_noise_std)
         self.velocity_noise = np.full(num_envs, sensors.velocity_noise_std)
-        self.steps = np.zeros(num_envs, dtype=int)
-        self.upright_steps = np.zeros(num_envs, dtype=int)
+        self.steps = np.zeros(num_envs, dtype=np.int64)
+        self.upright_steps = np.zeros(num_envs, dtype=np.int64)
+        self._pwm_levels = pwm_levels(amplifier.pwm_bits)
+        self._trig = observation == "trig"
+        self._obs_dim = 6 if self._trig else 4
+        self._noisy = bool(sensors.angle_noise_std or sensors.velocity_noise_std)  # any rig's noise on
+        # the episode rules and reward constants, in `_evaluate`'s order
+        self._rules = np.array([self.max_steps, self.success_steps, control_period, task.theta_limit,
+                                np.inf if task.fall_alpha is None else task.fall_alpha, task.fall_alpha is not None,
+                                task.success_alpha, reward.theta_margin, reward.velocity_margin, reward.limit_penalty],
+                               dtype=float)
 
     # ------------------------------------------------------------------ episode start
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -131,10 +153,10 @@ class FurutaTask:
               rng: np.random.Generator, variation: RigVariation | None = None) -> np.ndarray:
         """Start rig `index` on `params`; return its first observation."""
         v = variation or self.base_variation()
-        for name, value in vars(MotorConstants.from_params(params)).items():
-            getattr(self.motor, name)[index] = value[0]
+        self.motor.table[index] = MotorConstants.from_params(params).table[0]
         self.deadband[index] = v.deadband
         self.angle_noise[index], self.velocity_noise[index] = v.angle_noise_std, v.velocity_noise_std
+        self._noisy = bool(self.angle_noise.any() or self.velocity_noise.any())
         self.delay.reset(index, v.latency)
         self.encoders.reset(index, qpos, qvel, params.encoder_cpr, np.asarray(v.encoder_offset),
                             self.angle_noise[index], rng)
@@ -143,53 +165,98 @@ class FurutaTask:
         return self._obs(np.array([index]))[0]
 
     # ------------------------------------------------------------------ actuator
-    def actuate(self, action: Any, theta_dot: np.ndarray) -> dict[str, np.ndarray]:
-        """Action (n,) -> command volts, delayed amplifier input, current and torque, each (n,).
+    def actuate(self, action: Any, theta_dot: np.ndarray) -> np.ndarray:
+        """Action (n,) -> (n, 4) [clipped action, delayed amplifier input V, current A, torque N m]
+        (ACTUATOR_COLUMNS).
 
         Raises ValueError on a NaN or inf action before anything changes.
         """
-        a = clip_action(action).reshape(self.n)
-        V_cmd = amplifier_input(a, self.motor.V_cmd_max, self.amplifier.pwm_bits, self.deadband)
-        V_in = self.delay.push(V_cmd)
-        current, torque = motor_torque(V_in, theta_dot, self.motor)
-        return {"action": a, "voltage": V_in, "current": current, "torque": torque}
+        a = np.asarray(action, dtype=float).reshape(self.n)
+        out = np.empty((self.n, 4))
+        if not drive(a, np.asarray(theta_dot, dtype=float), self.motor.table, self.deadband, self._pwm_levels,
+                     self.delay.queue, self.delay.head, self.delay.latency, out):
+            raise ValueError(f"action must be finite, got {np.asarray(action).tolist()}")
+        return out
 
     # ------------------------------------------------------------------ sensing and reward
     def sense(self, qpos: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """Read the encoders after a control period; return observations (n, obs_dim) float32."""
-        self.encoders.update(qpos, rngs, self.angle_noise, self.velocity_noise)
-        return self._obs(slice(None))
-
-    def _obs(self, index: Any) -> np.ndarray:
-        angle, vel = self.encoders.angle[index], self.encoders.velocity[index]
-        if self.observation == "angles":
-            obs = np.empty((len(angle), 4), np.float32)
-            obs[:, 0], obs[:, 1], obs[:, 2:] = angle[:, 0], wrap_angle(angle[:, 1]), vel
+        e = self.encoders
+        obs = np.empty((self.n, self._obs_dim), np.float32)
+        if self._noisy:  # angle noise of every rig first, then velocity noise
+            angle_noise, velocity_noise = e.noise(rngs, self.angle_noise), e.noise(rngs, self.velocity_noise)
         else:
-            obs = np.empty((len(angle), 6), np.float32)
-            obs[:, 0:4:2], obs[:, 1:4:2], obs[:, 4:] = np.cos(angle), np.sin(angle), vel
+            angle_noise = velocity_noise = e.zeros
+        _sense(qpos, e.offset, angle_noise, velocity_noise, e.cpr, e.period, e.Ad, e.Bd, e.C, e.angle, e._x,
+               e.velocity, self._trig, obs)
+        return obs
+
+    def _obs(self, index: np.ndarray) -> np.ndarray:
+        e = self.encoders
+        obs = np.empty((len(index), self._obs_dim), np.float32)
+        _observe(e.angle[index], e.velocity[index], self._trig, obs)
         return obs
 
     def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        """(reward, terminated, truncated, terms) after a control period, from the true state."""
-        t = self.task
-        self.steps += 1
-        alpha = wrap_angle(qpos[:, 1])
-        terms = reward_terms(qpos[:, 0], alpha, qvel[:, 1], action, self.reward_config)
-        abs_alpha = np.abs(alpha)
-        self.upright_steps = (self.upright_steps + 1) * (abs_alpha < t.success_alpha)
-        out_of_limit = np.abs(qpos[:, 0]) > t.theta_limit
-        fallen = abs_alpha > t.fall_alpha if t.fall_alpha is not None else np.zeros(self.n, dtype=bool)
-        terminated = out_of_limit | fallen
-        truncated = (self.steps >= self.max_steps) & ~terminated
-        reward = terms["reward"]
-        if out_of_limit.any():
-            reward = np.where(out_of_limit, -self.reward_config.limit_penalty, reward)
-        if t.fall_alpha is not None:  # balance: success is lasting the episode
-            success = truncated.copy()
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(values (n, 7) float, flags (n, 5) bool) after a control period, from the true state.
+
+        Columns VALUE_COLUMNS (the step reward, the reward terms, upright_time [s]) and FLAG_COLUMNS
+        (terminated, truncated, out_of_limit, fallen, is_success); `terms` makes them a dict.
+        """
+        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
+        _evaluate(qpos, qvel, action, self.steps, self.upright_steps, self._rules, values, flags)
+        return values, flags
+
+
+def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
+    """The info entries of `FurutaTask.evaluate`'s result as a dict of (n,) columns (views)."""
+    out = {name: values[:, j] for j, name in enumerate(VALUE_COLUMNS) if j}
+    out.update({name: flags[:, j] for j, name in enumerate(FLAG_COLUMNS) if j >= 2})
+    return out
+
+
+@njit(cache=True)
+def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray) -> None:
+    """Observations from the encoder readings and estimates (n, 2), into obs (n, 6 | 4) float32."""
+    for k in range(angle.shape[0]):
+        if trig:
+            obs[k, 0], obs[k, 1] = np.cos(angle[k, 0]), np.sin(angle[k, 0])
+            obs[k, 2], obs[k, 3] = np.cos(angle[k, 1]), np.sin(angle[k, 1])
+            obs[k, 4], obs[k, 5] = velocity[k, 0], velocity[k, 1]
         else:
-            success = truncated & (self.upright_steps >= self.success_steps)
-        terms.update(out_of_limit=out_of_limit, fallen=fallen, is_success=success,
-                     upright_time=self.upright_steps * self.period)
-        return reward, terminated, truncated, terms
+            obs[k, 0], obs[k, 1] = angle[k, 0], wrap_angle_scalar(angle[k, 1])
+            obs[k, 2], obs[k, 3] = velocity[k, 0], velocity[k, 1]
+
+
+@njit(cache=True)
+def _sense(qpos, offset, angle_noise, velocity_noise, cpr, period, Ad, Bd, C, angle, x, velocity, trig, obs):
+    """`read_and_estimate` then `_observe`, in one call."""
+    read_and_estimate(qpos, offset, angle_noise, velocity_noise, cpr, period, Ad, Bd, C, angle, x, velocity)
+    _observe(angle, velocity, trig, obs)
+
+
+@njit(cache=True)
+def _evaluate(qpos, qvel, action, steps, upright_steps, rules, values, flags):
+    """The episode rules and reward of n rigs after a control period (see `FurutaTask.evaluate`)."""
+    max_steps, success_steps, period, theta_limit, fall_alpha = rules[0], rules[1], rules[2], rules[3], rules[4]
+    balance, success_alpha, theta_margin, velocity_margin, limit_penalty = (rules[5] != 0.0, rules[6], rules[7],
+                                                                            rules[8], rules[9])
+    for k in range(qpos.shape[0]):
+        steps[k] += 1
+        alpha = wrap_angle_scalar(qpos[k, 1])
+        upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
+            qpos[k, 0], alpha, qvel[k, 1], action[k], theta_margin, velocity_margin)
+        abs_alpha = abs(alpha)
+        upright_steps[k] = upright_steps[k] + 1 if abs_alpha < success_alpha else 0
+        out_of_limit = abs(qpos[k, 0]) > theta_limit
+        fallen = abs_alpha > fall_alpha
+        terminated = out_of_limit or fallen
+        truncated = steps[k] >= max_steps and not terminated
+        # balance: success is lasting the episode; swing-up: upright over the last success_seconds
+        success = truncated if balance else truncated and upright_steps[k] >= success_steps
+        values[k, 0] = -limit_penalty if out_of_limit else reward
+        values[k, 1], values[k, 2], values[k, 3], values[k, 4] = upright, centered, small_control, small_velocity
+        values[k, 5], values[k, 6] = reward, upright_steps[k] * period
+        flags[k, 0], flags[k, 1], flags[k, 2], flags[k, 3], flags[k, 4] = (terminated, truncated, out_of_limit,
+                                                                            fallen, success)

@@ -40,12 +40,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .envs.base import FurutaEnv, split_config
 from .model import apply_params, build_model
 from .params import FurutaParams
-from .task import STATE_KEYS, FurutaTask, state_info
+from .task import ACTUATOR_COLUMNS, STATE_KEYS, FurutaTask, state_info, terms
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-
-#: The actuator entries of the single env's info (after the true state, before the reward terms and flags).
-ACTUATOR_KEYS = ("voltage", "current", "torque")
 
 
 def available_cores() -> int:
@@ -178,7 +175,7 @@ class FurutaVecEnv(VecEnv):
         if a.shape not in ((n,), (n, 1)):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
         act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
-        self.ctrl[:, 0] = act["torque"]
+        self.ctrl[:, 0] = act[:, 3]
         if self.randomization.per_step:
             self._perturb()
         bad_before = self.batch.warning[:, _BADQACC, 1].copy()
@@ -187,10 +184,11 @@ class FurutaVecEnv(VecEnv):
         if len(diverged):
             raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
         obs = self.task.sense(self.qpos, self.rngs)
-        reward, terminated, truncated, terms = self.task.evaluate(self.qpos, self.qvel, act["action"])
+        values, flags = self.task.evaluate(self.qpos, self.qvel, act[:, 0])
+        reward, terminated, truncated = values[:, 0], flags[:, 0], flags[:, 1]
         info = {k: v.copy() for k, v in state_info(self.qpos, self.qvel, self.time).items()}
-        info.update({k: act[k] for k in ACTUATOR_KEYS})
-        info.update(terms)
+        info.update({k: act[:, j] for j, k in enumerate(ACTUATOR_COLUMNS) if j})
+        info.update(terms(values, flags))
         self.step_info, self.last_terminated, self.last_truncated = info, terminated, truncated
         dones = terminated | truncated
         infos: list[dict[str, Any]]
@@ -205,7 +203,7 @@ class FurutaVecEnv(VecEnv):
             for k, i in enumerate(done_ids):
                 infos[i]["terminal_observation"] = self.last_terminal_obs[k]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                infos[i]["is_success"] = bool(terms["is_success"][i])
+                infos[i]["is_success"] = bool(info["is_success"][i])
             self._reset_envs(done_ids)
         return self._obs, reward, dones, infos
 

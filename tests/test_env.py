@@ -96,11 +96,11 @@ def test_nan_action_raises_and_leaves_state_untouched():
     env.reset(seed=0)
     env.step(np.array([0.4], np.float32))
     before = (env.data.qpos.copy(), env.data.qvel.copy(), env.data.time, env.task.steps.copy(),
-              env.task.encoders.angle.copy(), env.task.delay._buf.copy())
+              env.task.encoders.angle.copy(), env.task.delay.queue.copy())
     for bad in [np.nan, np.inf, -np.inf]:
         with pytest.raises(ValueError, match="finite"):
             env.step(np.array([bad], np.float32))
-    after = (env.data.qpos, env.data.qvel, env.data.time, env.task.steps, env.task.encoders.angle, env.task.delay._buf)
+    after = (env.data.qpos, env.data.qvel, env.data.time, env.task.steps, env.task.encoders.angle, env.task.delay.queue)
     for x, y in zip(before, after):
         np.testing.assert_array_equal(x, y)
 

@@ -17,7 +17,7 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import FurutaTask, TaskConfig, state_info
+from ..task import ACTUATOR_COLUMNS, FLAG_COLUMNS, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
 
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -59,6 +59,8 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
 
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: The info entries of a step after the true state: actuator, reward terms, flags.
+_STEP_INFO_KEYS = (*ACTUATOR_COLUMNS[1:], *VALUE_COLUMNS[1:], *FLAG_COLUMNS[2:])
 
 
 class FurutaEnv(MujocoEnv, EzPickle):
@@ -126,7 +128,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         act = self.task.actuate(action, self.data.qvel[:1])  # raises on NaN before anything changes
-        self.data.ctrl[0] = act["torque"][0]
+        self.data.ctrl[0] = act[0, 3]
         self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         if self.data.warning[_BADQACC].number:
@@ -142,11 +144,13 @@ class FurutaEnv(MujocoEnv, EzPickle):
         """Read the encoders and update the velocity estimates after a control period."""
         return self.task.sense(self.data.qpos[None], [self.np_random])[0]
 
-    def _get_rew(self, act: dict[str, np.ndarray]) -> tuple[float, bool, bool, dict[str, Any]]:
+    def _get_rew(self, act: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
         """(reward, terminated, truncated, info) from the true state after a control period."""
-        reward, terminated, truncated, terms = self.task.evaluate(self.data.qpos[None], self.data.qvel[None],
-                                                                  act["action"])
-        return float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._get_info(act, terms)
+        values, flags = self.task.evaluate(self.data.qpos[None], self.data.qvel[None], act[:, 0])
+        v, f = values[0].tolist(), flags[0].tolist()
+        info = self._state_info()
+        info.update(zip(_STEP_INFO_KEYS, [*act[0, 1:].tolist(), *v[1:], *f[2:]]))
+        return v[0], f[0], f[1], info
 
     def _perturb(self, rng: np.random.Generator) -> None:
         """Per-step randomization: control period jitter and random pushes on the pendulum."""
@@ -154,12 +158,6 @@ class FurutaEnv(MujocoEnv, EzPickle):
             period_factor, push = self.randomization.perturbation(rng, self.task.period)
             self.model.opt.timestep = self._timestep * period_factor
             self.data.qvel[1] += push
-
-    def _get_info(self, act: dict[str, np.ndarray], terms: dict[str, np.ndarray]) -> dict[str, Any]:
-        info = self._state_info()
-        info.update({k: float(v[0]) for k, v in act.items() if k != "action"})
-        info.update({k: v[0].item() for k, v in terms.items()})
-        return info
 
     def _state_info(self) -> dict[str, float]:
         return {k: float(v) for k, v in state_info(self.data.qpos, self.data.qvel, self.data.time).items()}
