@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import yaml
 
 ROOT = Path(__file__).resolve().parent
@@ -31,7 +30,7 @@ import furuta_gym  # noqa: E402  (registers the envs)
 
 DEFAULT_ALGO = "sac"
 DEFAULT_ENV = "Furuta-v0"
-_NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec")
+_NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec")
 
 
 def algorithms() -> dict[str, type]:
@@ -86,6 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="override algorithm hyper-parameters")
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="override environment kwargs")
+    p.add_argument("--train-env-kwargs", nargs="*", metavar="KEY=VALUE",
+                   help="override environment kwargs of the training env only (evaluation keeps --env-kwargs)")
     p.add_argument("--log-folder", default="runs")
     p.add_argument("--run-name", default=None, help="default: <env>_<algo>_s<seed>")
     p.add_argument("--resume", default=None, help="checkpoint .zip to continue training from")
@@ -112,13 +113,17 @@ def train(args: argparse.Namespace) -> Path:
     if args.n_timesteps is not None:
         hp["n_timesteps"] = args.n_timesteps
     env_kwargs = {**(hp.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs, "--env-kwargs")}
+    # the training env alone may differ (e.g. a wider start distribution); evaluation uses env_kwargs
+    train_env_kwargs = {**env_kwargs, **(hp.get("train_env_kwargs") or {}),
+                        **parse_overrides(args.train_env_kwargs, "--train-env-kwargs")}
     n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
     vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
     algo_kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}
 
     run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
     run.mkdir(parents=True, exist_ok=True)
-    config = {"algo": args.algo, "env": args.env, "seed": args.seed, "hyperparams": {**hp, "env_kwargs": env_kwargs},
+    config = {"algo": args.algo, "env": args.env, "seed": args.seed,
+              "hyperparams": {**hp, "env_kwargs": env_kwargs, "train_env_kwargs": train_env_kwargs},
               "furuta_gym": furuta_gym.__version__}
     (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
@@ -126,7 +131,7 @@ def train(args: argparse.Namespace) -> Path:
 
     torch.set_num_threads(args.torch_threads)
     set_random_seed(args.seed)
-    venv = make_vec_env(args.env, n_envs, vec, args.seed, env_kwargs)
+    venv = make_vec_env(args.env, n_envs, vec, args.seed, train_env_kwargs)
     eval_env = make_vec_env(args.env, 1, "dummy", args.seed + 10_000, env_kwargs)
     if normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
