@@ -53,6 +53,26 @@ def test_resume_from_checkpoint_continues_the_count(tmp_path):
     assert 450 <= summary["timesteps"] < 450 + 8  # SAC collects in chunks of train_freq = 8 steps
 
 
+def test_linear_schedule_and_training_env_kwargs(tmp_path):
+    sys.path.insert(0, str(ROOT / "train"))
+    from train import schedule
+
+    lr = schedule("learning_rate", "lin_1e-3")
+    assert lr(1.0) == pytest.approx(1e-3) and lr(0.25) == pytest.approx(2.5e-4)
+    assert schedule("gamma", 0.99) == 0.99
+    with pytest.raises(ValueError, match="learning_rate"):
+        schedule("learning_rate", "lin_fast")
+    run = train(tmp_path, "sac", 200, "--hyperparams", "learning_rate=lin_1e-3", "learning_starts=100",
+                "--train-env-kwargs", "init_alpha_range=3.0")
+    config = yaml.safe_load((run / "config.yaml").read_text())["hyperparams"]
+    assert config["learning_rate"] == "lin_1e-3"
+    assert config["train_env_kwargs"]["init_alpha_range"] == 3.0 and "init_alpha_range" not in config["env_kwargs"]
+    from stable_baselines3 import SAC
+
+    model = SAC.load(run / "model.zip")  # the schedule is saved with the model
+    assert model.lr_schedule(0.5) == pytest.approx(5e-4)
+
+
 def test_bad_override_is_a_clear_error(tmp_path):
     cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--hyperparams", "learning_rate", "--no-benchmark"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

@@ -51,6 +51,17 @@ def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
+def schedule(key: str, value: Any) -> Any:
+    """RL Zoo's `lin_<x>` notation: a schedule falling linearly from x to 0 over training (else `value`)."""
+    if not (isinstance(value, str) and value.startswith("lin_")):
+        return value
+    try:
+        start = float(value[4:])
+    except ValueError:
+        raise ValueError(f"{key}: {value!r} is not a linear schedule lin_<number>") from None
+    return lambda progress_remaining: progress_remaining * start
+
+
 def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The hyper-parameters of `algo` on `env_id` from train/hyperparams, with `overrides` applied."""
     path = ROOT / "hyperparams" / f"{algo}.yml"
@@ -118,7 +129,7 @@ def train(args: argparse.Namespace) -> Path:
                         **parse_overrides(args.train_env_kwargs, "--train-env-kwargs")}
     n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
     vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
-    algo_kwargs = {k: v for k, v in hp.items() if k not in _NON_ALGO_KEYS}
+    algo_kwargs = {k: schedule(k, v) for k, v in hp.items() if k not in _NON_ALGO_KEYS}
 
     run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
     run.mkdir(parents=True, exist_ok=True)
