@@ -4,7 +4,8 @@ Prints, in one run, env.step() throughput of Furuta-v0 (nominal and with `defaul
 bare-engine limit for the same physics (the same physics steps, each episode replayed from its start
 state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the same two figures for Gymnasium's InvertedPendulum-v5, the
 per-step overhead (env.step time minus bare-engine time) of each, and the cost of a randomized reset.
-Figures are medians of `--repeats` runs; compare ratios, not absolute numbers (shared machines are noisy).
+Step figures are the best of `--repeats` interleaved rounds (env, then engine); reset figures are medians.
+Compare ratios, not absolute numbers (shared machines are noisy).
 """
 
 from __future__ import annotations
@@ -80,6 +81,17 @@ def bare_step_seconds(model: mujoco.MjModel, frame_skip: int, episodes: list[tup
     return _median_seconds(run, repeats) / sum(len(c) for _, c in episodes)
 
 
+def interleaved_seconds(env: gym.Env, steps: int, repeats: int) -> tuple[float, float]:
+    """(env.step() seconds, bare-engine seconds) per step, each the best of `repeats` rounds; every round
+    times the env, then the engine alone on the episodes it just ran, so machine load hits both alike."""
+    env_times, bare_times = [], []
+    for _ in range(repeats):
+        t_env, episodes = env_step_seconds(env, steps, 1)
+        env_times.append(t_env)
+        bare_times.append(bare_step_seconds(env.model, env.frame_skip, episodes, 1))
+    return min(env_times), min(bare_times)
+
+
 def reset_seconds(env: gym.Env, n: int, repeats: int) -> float:
     seeds = iter(range(10**9))
 
@@ -101,8 +113,7 @@ def main(argv: list[str] | None = None) -> None:
                                   ("Furuta-v0, timestep=2 ms", "Furuta-v0", {"timestep": 0.002}),
                                   ("InvertedPendulum-v5", "InvertedPendulum-v5", {})]:
         env = gym.make(env_id, **kwargs).unwrapped
-        t_env, episodes = env_step_seconds(env, args.steps, args.repeats)
-        t_bare = bare_step_seconds(env.model, env.frame_skip, episodes, args.repeats)
+        t_env, t_bare = interleaved_seconds(env, args.steps, args.repeats)
         rows.append((label, env.frame_skip, 1 / t_env, 1 / t_bare, t_bare / t_env, (t_env - t_bare) * 1e6))
     print("| env | physics steps / env step | env.step() steps/s | bare-engine limit steps/s | env / bare | overhead per step (us) |")
     print("|---|---|---|---|---|---|")

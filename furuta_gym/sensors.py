@@ -169,19 +169,26 @@ class Encoders:
                velocity_noise_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Read the encoders after a control period; return (angle_meas, velocity_est), (n, 2).
 
-        Noise for env i comes from rngs[i], with stds angle_noise_std[i] [rad], velocity_noise_std[i]
-        [rad/s]: first every angle noise, then every velocity noise (the order of the draws is fixed).
+        Noise for env i comes from rngs[i] (see `noise`), with stds angle_noise_std[i] [rad] and
+        velocity_noise_std[i] [rad/s].
         """
-        read_and_estimate(true_angle, self.offset, self.noise(rngs, angle_noise_std),
-                          self.noise(rngs, velocity_noise_std), self.cpr, self.period, self.Ad, self.Bd, self.C,
-                          self.angle, self._x, self.velocity)
+        angle_noise, velocity_noise = self.noise(rngs, angle_noise_std, velocity_noise_std)
+        read_and_estimate(true_angle, self.offset, angle_noise, velocity_noise, self.cpr, self.period, self.Ad,
+                          self.Bd, self.C, self.angle, self._x, self.velocity)
         return self.angle, self.velocity
 
-    def noise(self, rngs: Sequence[np.random.Generator], std: np.ndarray) -> np.ndarray:
-        """(n, 2) white noise with per-env std, drawn from rngs[i] only where std[i] > 0."""
-        if not std.any():
-            return self.zeros
-        noise = np.zeros_like(self.zeros)
-        for i in np.flatnonzero(std > 0):
-            noise[i] = rngs[i].normal(0.0, std[i], 2)
-        return noise
+    def noise(self, rngs: Sequence[np.random.Generator], angle_std: np.ndarray, velocity_std: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(angle noise [rad], velocity noise [rad/s]), each (n, 2), for one control period.
+
+        Env i draws once, four standard normals from rngs[i] (angles, then velocities), and only when
+        one of its stds is > 0; without noise anywhere both are `zeros`.
+        """
+        noisy = np.flatnonzero((angle_std > 0) | (velocity_std > 0))
+        if not len(noisy):
+            return self.zeros, self.zeros
+        angle, velocity = np.zeros_like(self.zeros), np.zeros_like(self.zeros)
+        for i in noisy:
+            z = rngs[i].standard_normal(4)
+            angle[i], velocity[i] = z[:2] * angle_std[i], z[2:] * velocity_std[i]
+        return angle, velocity

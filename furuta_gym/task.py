@@ -183,10 +183,8 @@ class FurutaTask:
         """Read the encoders after a control period; return observations (n, obs_dim) float32."""
         e = self.encoders
         obs = np.empty((self.n, self._obs_dim), np.float32)
-        if self._noisy:  # angle noise of every rig first, then velocity noise
-            angle_noise, velocity_noise = e.noise(rngs, self.angle_noise), e.noise(rngs, self.velocity_noise)
-        else:
-            angle_noise = velocity_noise = e.zeros
+        angle_noise, velocity_noise = (e.noise(rngs, self.angle_noise, self.velocity_noise) if self._noisy
+                                       else (e.zeros, e.zeros))
         _sense(qpos, e.offset, angle_noise, velocity_noise, e.cpr, e.period, e.Ad, e.Bd, e.C, e.angle, e._x,
                e.velocity, self._trig, obs)
         return obs
