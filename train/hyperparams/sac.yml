@@ -1,7 +1,14 @@
 # RL Zoo-style hyper-parameters for SAC, one entry per environment id.
-# Keys other than n_timesteps, policy, n_envs, normalize, env_kwargs and vec are SAC constructor kwargs.
+# Keys other than n_timesteps, policy, n_envs, normalize, env_kwargs, train_env_kwargs (the training env
+# alone) and vec are SAC constructor kwargs; a learning rate "lin_<x>" falls linearly from x to 0.
+# Furuta-v0: the default command's settings. Measured (seed 0, `default` randomization, the benchmark's
+# 100 randomized rigs): gamma 0.98 at 150,000 steps 96 %; gamma 0.99 at 110,000 / 180,000 steps 81 % / 93 %;
+# lin_1e-3 instead of a constant learning rate 49-54 % (96 % at gamma 0.98 and 180,000 steps);
+# (gamma 0.99) net_arch [64, 64] at 220,000 steps 87 %; random start angles (train_env_kwargs
+# init_alpha_range: pi, 110,000 steps) collapsed to 0 %. Adam's fused CPU kernel makes each gradient
+# step ~13 % cheaper.
 Furuta-v0:
-  n_timesteps: 110000
+  n_timesteps: 150000
   policy: MlpPolicy
   n_envs: 1
   normalize: false
@@ -11,7 +18,7 @@ Furuta-v0:
   buffer_size: 200000
   batch_size: 128
   learning_starts: 2000
-  gamma: 0.99
+  gamma: 0.98
   tau: 0.01
   train_freq: 8
   gradient_steps: 8
@@ -19,6 +26,7 @@ Furuta-v0:
   use_sde: false
   policy_kwargs:
     net_arch: [128, 128]
+    optimizer_kwargs: {fused: true}
 
 FurutaBalance-v0:
   n_timesteps: 40000
