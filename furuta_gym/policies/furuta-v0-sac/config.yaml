@@ -2,7 +2,7 @@ algo: sac
 env: Furuta-v0
 seed: 0
 hyperparams:
-  n_timesteps: 400000
+  n_timesteps: 150000
   policy: MlpPolicy
   n_envs: 1
   normalize: false
@@ -12,7 +12,7 @@ hyperparams:
   buffer_size: 200000
   batch_size: 128
   learning_starts: 2000
-  gamma: 0.99
+  gamma: 0.98
   tau: 0.01
   train_freq: 8
   gradient_steps: 8
@@ -22,4 +22,8 @@ hyperparams:
     net_arch:
     - 128
     - 128
+    optimizer_kwargs:
+      fused: true
+  train_env_kwargs:
+    randomization: default
 furuta_gym: 0.1.0
