@@ -52,6 +52,7 @@ class AmplifierConfig:
 
 
 _MOTOR_FIELDS = ("K_T", "K_A", "R", "i_max", "V_supply", "V_cmd_max", "voltage_mode")
+_K_T, _K_A, _R, _I_MAX, _V_SUPPLY, _V_CMD_MAX, _VOLTAGE_MODE = range(len(_MOTOR_FIELDS))  # their columns
 
 
 class MotorConstants:
@@ -61,8 +62,6 @@ class MotorConstants:
     V_cmd_max [V] and voltage_mode (1.0: voltage drive, 0.0: current drive); each is also an attribute
     (a view of its column, shape (n,)).
     """
-
-    FIELDS = _MOTOR_FIELDS
 
     def __init__(self, table: np.ndarray) -> None:
         self.table = np.ascontiguousarray(table, dtype=float)
@@ -133,10 +132,11 @@ def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband
     for k in range(n):
         a = min(max(action[k], -1.0), 1.0)
         m = motor[k]
-        queue[k, h] = amplifier_input_scalar(a, m[5], levels, deadband[k])
+        queue[k, h] = amplifier_input_scalar(a, m[_V_CMD_MAX], levels, deadband[k])
         V_in = queue[k, (h - latency[k]) % size]
-        i = motor_current_scalar(V_in, theta_dot[k], m[0], m[1], m[2], m[3], m[4], m[6] != 0.0)
-        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = a, V_in, i, m[0] * i
+        i = motor_current_scalar(V_in, theta_dot[k], m[_K_T], m[_K_A], m[_R], m[_I_MAX], m[_V_SUPPLY],
+                                 m[_VOLTAGE_MODE] != 0.0)
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = a, V_in, i, m[_K_T] * i
     return True
 
 

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-
 from numba import njit
 
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
@@ -31,6 +30,7 @@ from .sensors import Encoders, SensorConfig, read_and_estimate
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
 #: Columns of `FurutaTask.actuate`'s result.
 ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
+TORQUE = ACTUATOR_COLUMNS.index("torque")
 #: Columns of `FurutaTask.evaluate`'s values: the step reward (penalty included), then the info entries.
 VALUE_COLUMNS = ("step_reward", "upright", "centered", "small_control", "small_velocity", "reward", "upright_time")
 #: Columns of `FurutaTask.evaluate`'s flags: terminated, truncated, then the info entries.
@@ -228,15 +228,18 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
 
 
 @njit(cache=True)
-def _sense(qpos, offset, angle_noise, velocity_noise, cpr, period, Ad, Bd, C, angle, x, velocity, trig, obs):
+def _sense(qpos: np.ndarray, offset: np.ndarray, angle_noise: np.ndarray, velocity_noise: np.ndarray, cpr: np.ndarray,
+           period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray, x: np.ndarray,
+           velocity: np.ndarray, trig: bool, obs: np.ndarray) -> None:
     """`read_and_estimate` then `_observe`, in one call."""
     read_and_estimate(qpos, offset, angle_noise, velocity_noise, cpr, period, Ad, Bd, C, angle, x, velocity)
     _observe(angle, velocity, trig, obs)
 
 
 @njit(cache=True)
-def _evaluate(qpos, qvel, action, steps, upright_steps, rules, values, flags):
-    """The episode rules and reward of n rigs after a control period (see `FurutaTask.evaluate`)."""
+def _evaluate(qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
+              rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+    """The episode rules and reward of n rigs after a control period (see `FurutaTask.evaluate`), in place."""
     max_steps, success_steps, period, theta_limit, fall_alpha = rules[0], rules[1], rules[2], rules[3], rules[4]
     balance, success_alpha, theta_margin, velocity_margin, limit_penalty = (rules[5] != 0.0, rules[6], rules[7],
                                                                             rules[8], rules[9])

@@ -40,7 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .envs.base import FurutaEnv, split_config
 from .model import apply_params, build_model
 from .params import FurutaParams
-from .task import ACTUATOR_COLUMNS, STATE_KEYS, FurutaTask, state_info, terms
+from .task import ACTUATOR_COLUMNS, STATE_KEYS, TORQUE, FurutaTask, state_info, terms
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -175,7 +175,7 @@ class FurutaVecEnv(VecEnv):
         if a.shape not in ((n,), (n, 1)):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
         act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
-        self.ctrl[:, 0] = act[:, 3]
+        self.ctrl[:, 0] = act[:, TORQUE]
         if self.randomization.per_step:
             self._perturb()
         bad_before = self.batch.warning[:, _BADQACC, 1].copy()

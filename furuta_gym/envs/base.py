@@ -17,7 +17,7 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import ACTUATOR_COLUMNS, FLAG_COLUMNS, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
+from ..task import ACTUATOR_COLUMNS, FLAG_COLUMNS, TORQUE, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
 
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -128,7 +128,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         act = self.task.actuate(action, self.data.qvel[:1])  # raises on NaN before anything changes
-        self.data.ctrl[0] = act[0, 3]
+        self.data.ctrl[0] = act[0, TORQUE]
         self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         if self.data.warning[_BADQACC].number:
