@@ -83,6 +83,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
         high = np.array([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
         observation_space = spaces.Box(-high.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
+        self._bad_qacc = self.data.warning[_BADQACC]  # a live view of MuJoCo's counter
 
     # ----------------------------------------------------------------- MujocoEnv hooks
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -131,7 +132,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
         self.data.ctrl[0] = act[0, TORQUE]
         self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
-        if self.data.warning[_BADQACC].number:
+        if self._bad_qacc.number:
             raise RuntimeError(f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
                                f"check the rig parameters {self.params}")
         obs = self._get_obs()
