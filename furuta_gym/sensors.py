@@ -140,17 +140,22 @@ class Encoders:
         self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
         self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]
         self._x = np.zeros((num_envs, 2, order))
-        self.zeros = np.zeros((num_envs, 2))  # the noise when there is none (never written)
+        self.angle_noise_std = np.full(num_envs, config.angle_noise_std)  # [rad], per rig
+        self.velocity_noise_std = np.full(num_envs, config.velocity_noise_std)  # [rad/s], per rig
+        self._noisy = bool(config.angle_noise_std or config.velocity_noise_std)  # any rig's noise on
+        self._zeros = np.zeros((num_envs, 2))  # the noise when there is none (never written)
 
     def reset(self, index: Any, true_angle: np.ndarray, true_velocity: np.ndarray, cpr: Any,
-              offset: Any, angle_noise_std: Any, rng: np.random.Generator) -> None:
-        """Start envs `index` in the filter's steady state for `true_velocity`.
+              offset: Any, angle_noise_std: Any, velocity_noise_std: Any, rng: np.random.Generator) -> None:
+        """Start envs `index` in the filter's steady state for `true_velocity`, with these noise stds.
 
         The controller is taken to have been running: the filter holds the true velocity (zero at a
         resting start) and the previous reading is the current one.
         """
         self.cpr[index] = cpr
         self.offset[index] = offset
+        self.angle_noise_std[index], self.velocity_noise_std[index] = angle_noise_std, velocity_noise_std
+        self._noisy = bool(self.angle_noise_std.any() or self.velocity_noise_std.any())
         self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
         v = np.asarray(true_velocity, dtype=float)
         self._x[index] = v[..., None] * self._x_unit
@@ -165,30 +170,24 @@ class Encoders:
             angle = angle + rng.normal(0.0, noise_std, 2)
         return quantize(angle, cpr)
 
-    def update(self, true_angle: np.ndarray, rngs: Sequence[np.random.Generator], angle_noise_std: np.ndarray,
-               velocity_noise_std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, true_angle: np.ndarray, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
         """Read the encoders after a control period; return (angle_meas, velocity_est), (n, 2).
 
-        Noise for env i comes from rngs[i] (see `noise`), with stds angle_noise_std[i] [rad] and
-        velocity_noise_std[i] [rad/s].
+        Noise for env i comes from rngs[i] (see `noise`).
         """
-        angle_noise, velocity_noise = self.noise(rngs, angle_noise_std, velocity_noise_std)
+        angle_noise, velocity_noise = self.noise(rngs) if self._noisy else (self._zeros, self._zeros)
         read_and_estimate(true_angle, self.offset, angle_noise, velocity_noise, self.cpr, self.period, self.Ad,
                           self.Bd, self.C, self.angle, self._x, self.velocity)
         return self.angle, self.velocity
 
-    def noise(self, rngs: Sequence[np.random.Generator], angle_std: np.ndarray, velocity_std: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+    def noise(self, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
         """(angle noise [rad], velocity noise [rad/s]), each (n, 2), for one control period.
 
         Env i draws once, four standard normals from rngs[i] (angles, then velocities), and only when
-        one of its stds is > 0; without noise anywhere both are `zeros`.
+        one of its stds is > 0.
         """
-        noisy = np.flatnonzero((angle_std > 0) | (velocity_std > 0))
-        if not len(noisy):
-            return self.zeros, self.zeros
-        angle, velocity = np.zeros_like(self.zeros), np.zeros_like(self.zeros)
-        for i in noisy:
+        angle, velocity = np.zeros_like(self._zeros), np.zeros_like(self._zeros)
+        for i in np.flatnonzero((self.angle_noise_std > 0) | (self.velocity_noise_std > 0)):
             z = rngs[i].standard_normal(4)
-            angle[i], velocity[i] = z[:2] * angle_std[i], z[2:] * velocity_std[i]
+            angle[i], velocity[i] = z[:2] * self.angle_noise_std[i], z[2:] * self.velocity_noise_std[i]
         return angle, velocity

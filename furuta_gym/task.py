@@ -6,9 +6,10 @@ amplifier and motor (`actuator`), the encoders and velocity estimator (`sensors`
 single environment (n = 1, one MjData) and the batched simulator (n rigs, `mujoco.batch`) step the
 physics themselves and pass the state in, so the two run the same code and cannot drift apart.
 
-Each control period costs three calls of compiled (numba) kernels over the n rigs, `actuator.drive`
-before the physics and `_sense` and `_evaluate` after it, so the realism costs a few microseconds
-per step at n = 1 and vectorizes at any n. The state they update lives in arrays owned by this
+Each control period costs four calls of compiled (numba) kernels over the n rigs: `actuator.drive`
+before the physics; `sensors.read_and_estimate` (through `Encoders.update`), `_observe` and
+`_evaluate` after it. So the realism costs a few microseconds per step at n = 1 and vectorizes at
+any n. The state they update lives in arrays owned by this
 object, its `delay` and its `encoders`.
 """
 
@@ -23,7 +24,7 @@ from numba import njit
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
-from .sensors import Encoders, SensorConfig, read_and_estimate
+from .sensors import Encoders, SensorConfig
 
 
 #: The true-state entries of every environment's info, in this order.
@@ -110,14 +111,11 @@ class FurutaTask:
         self.encoders = Encoders(num_envs, sensors, control_period)
         self.motor = MotorConstants.from_params([FurutaParams()] * num_envs)
         self.deadband = np.full(num_envs, amplifier.deadband)
-        self.angle_noise = np.full(num_envs, sensors.angle_noise_std)
-        self.velocity_noise = np.full(num_envs, sensors.velocity_noise_std)
         self.steps = np.zeros(num_envs, dtype=np.int64)
         self.upright_steps = np.zeros(num_envs, dtype=np.int64)
         self._pwm_levels = pwm_levels(amplifier.pwm_bits)
         self._trig = observation == "trig"
         self._obs_dim = 6 if self._trig else 4
-        self._noisy = bool(sensors.angle_noise_std or sensors.velocity_noise_std)  # any rig's noise on
         # the episode rules and reward constants, in `_evaluate`'s order
         self._rules = np.array([self.max_steps, self.success_steps, control_period, task.theta_limit,
                                 np.inf if task.fall_alpha is None else task.fall_alpha, task.fall_alpha is not None,
@@ -155,11 +153,9 @@ class FurutaTask:
         v = variation or self.base_variation()
         self.motor.table[index] = MotorConstants.from_params(params).table[0]
         self.deadband[index] = v.deadband
-        self.angle_noise[index], self.velocity_noise[index] = v.angle_noise_std, v.velocity_noise_std
-        self._noisy = bool(self.angle_noise.any() or self.velocity_noise.any())
         self.delay.reset(index, v.latency)
         self.encoders.reset(index, qpos, qvel, params.encoder_cpr, np.asarray(v.encoder_offset),
-                            self.angle_noise[index], rng)
+                            v.angle_noise_std, v.velocity_noise_std, rng)
         self.steps[index] = 0
         self.upright_steps[index] = 0
         return self._obs(np.array([index]))[0]
@@ -181,12 +177,9 @@ class FurutaTask:
     # ------------------------------------------------------------------ sensing and reward
     def sense(self, qpos: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """Read the encoders after a control period; return observations (n, obs_dim) float32."""
-        e = self.encoders
+        angle, velocity = self.encoders.update(qpos, rngs)
         obs = np.empty((self.n, self._obs_dim), np.float32)
-        angle_noise, velocity_noise = (e.noise(rngs, self.angle_noise, self.velocity_noise) if self._noisy
-                                       else (e.zeros, e.zeros))
-        _sense(qpos, e.offset, angle_noise, velocity_noise, e.cpr, e.period, e.Ad, e.Bd, e.C, e.angle, e._x,
-               e.velocity, self._trig, obs)
+        _observe(angle, velocity, self._trig, obs)
         return obs
 
     def _obs(self, index: np.ndarray) -> np.ndarray:
@@ -225,15 +218,6 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
         else:
             obs[k, 0], obs[k, 1] = angle[k, 0], wrap_angle_scalar(angle[k, 1])
             obs[k, 2], obs[k, 3] = velocity[k, 0], velocity[k, 1]
-
-
-@njit(cache=True)
-def _sense(qpos: np.ndarray, offset: np.ndarray, angle_noise: np.ndarray, velocity_noise: np.ndarray, cpr: np.ndarray,
-           period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray, x: np.ndarray,
-           velocity: np.ndarray, trig: bool, obs: np.ndarray) -> None:
-    """`read_and_estimate` then `_observe`, in one call."""
-    read_and_estimate(qpos, offset, angle_noise, velocity_noise, cpr, period, Ad, Bd, C, angle, x, velocity)
-    _observe(angle, velocity, trig, obs)
 
 
 @njit(cache=True)

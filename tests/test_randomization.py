@@ -101,7 +101,7 @@ def test_variation_reaches_the_task_layer():
     env.reset(seed=11)
     t = env.task
     assert 0 <= t.delay.latency[0] <= 2 and 0 <= t.deadband[0] <= 0.5
-    assert np.any(t.encoders.offset[0] != 0) and t.velocity_noise[0] > 0
+    assert np.any(t.encoders.offset[0] != 0) and t.encoders.velocity_noise_std[0] > 0
 
 
 def test_pushes_and_jitter_are_seeded():
