@@ -68,19 +68,20 @@ def quantize(angle: Any, cpr: Any) -> np.ndarray:
 
 
 @njit(cache=True)
-def read_and_estimate(true_angle: np.ndarray, offset: np.ndarray, angle_noise: np.ndarray,
-                      velocity_noise: np.ndarray, cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray,
-                      C: np.ndarray, angle: np.ndarray, x: np.ndarray, velocity: np.ndarray) -> None:
+def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndarray, cpr: np.ndarray,
+                      period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
+                      x: np.ndarray, velocity: np.ndarray) -> None:
     """One controller period of both encoders and estimators of n rigs, in place.
 
-    true_angle, offset, angle_noise, velocity_noise (n, 2) [rad, rad/s]; cpr (n,); the state
-    angle (n, 2) (last reading), x (n, 2, order) (filter) and velocity (n, 2) (estimate) is updated.
-    Filter order 0 (Ad = 0, Bd = C = 1) is the raw backward difference.
+    true_angle, offset (n, 2) [rad]; noise (n, 4) [angle noise of theta, alpha [rad], velocity noise
+    of theta, alpha [rad/s]]; cpr (n,); the state angle (n, 2) (last reading), x (n, 2, order)
+    (filter) and velocity (n, 2) (estimate) is updated. Filter order 0 (Ad = 0, Bd = C = 1) is the raw
+    backward difference. `Encoders.kernel_args` holds every argument after true_angle.
     """
     order = Bd.shape[0]
     for k in range(true_angle.shape[0]):
         for j in range(2):
-            reading = quantize_scalar(true_angle[k, j] + offset[k, j] + angle_noise[k, j], cpr[k])
+            reading = quantize_scalar(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
             u = (reading - angle[k, j]) * (1.0 / period)
             angle[k, j] = reading
             xs = x[k, j].copy()
@@ -92,7 +93,7 @@ def read_and_estimate(true_angle: np.ndarray, offset: np.ndarray, angle_noise: n
                 acc += u * Bd[r]
                 x[k, j, r] = acc
                 y += C[r] * acc
-            velocity[k, j] = y + velocity_noise[k, j]
+            velocity[k, j] = y + noise[k, 2 + j]
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
@@ -143,7 +144,11 @@ class Encoders:
         self.angle_noise_std = np.full(num_envs, config.angle_noise_std)  # [rad], per rig
         self.velocity_noise_std = np.full(num_envs, config.velocity_noise_std)  # [rad/s], per rig
         self._noisy = bool(config.angle_noise_std or config.velocity_noise_std)  # any rig's noise on
-        self._zeros = np.zeros((num_envs, 2))  # the noise when there is none (never written)
+        # this period's noise [rad, rad, rad/s, rad/s] (`draw_noise`); a rig's row stays 0 while its stds are 0
+        self.noise = np.zeros((num_envs, 4))
+        #: `read_and_estimate`'s arguments after the true angle (the arrays are only ever updated in place)
+        self.kernel_args = (self.noise, self.offset, self.cpr, period, self.Ad, self.Bd, self.C, self.angle,
+                            self._x, self.velocity)
 
     def reset(self, index: Any, true_angle: np.ndarray, true_velocity: np.ndarray, cpr: Any,
               offset: Any, angle_noise_std: Any, velocity_noise_std: Any, rng: np.random.Generator) -> None:
@@ -156,6 +161,7 @@ class Encoders:
         self.offset[index] = offset
         self.angle_noise_std[index], self.velocity_noise_std[index] = angle_noise_std, velocity_noise_std
         self._noisy = bool(self.angle_noise_std.any() or self.velocity_noise_std.any())
+        self.noise[index] = 0.0
         self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
         v = np.asarray(true_velocity, dtype=float)
         self._x[index] = v[..., None] * self._x_unit
@@ -173,21 +179,20 @@ class Encoders:
     def update(self, true_angle: np.ndarray, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
         """Read the encoders after a control period; return (angle_meas, velocity_est), (n, 2).
 
-        Noise for env i comes from rngs[i] (see `noise`).
+        Noise for env i comes from rngs[i] (see `draw_noise`).
         """
-        angle_noise, velocity_noise = self.noise(rngs) if self._noisy else (self._zeros, self._zeros)
-        read_and_estimate(true_angle, self.offset, angle_noise, velocity_noise, self.cpr, self.period, self.Ad,
-                          self.Bd, self.C, self.angle, self._x, self.velocity)
+        self.draw_noise(rngs)
+        read_and_estimate(true_angle, *self.kernel_args)
         return self.angle, self.velocity
 
-    def noise(self, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
-        """(angle noise [rad], velocity noise [rad/s]), each (n, 2), for one control period.
+    def draw_noise(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Fill `noise` for one control period (before `read_and_estimate`).
 
         Env i draws once, four standard normals from rngs[i] (angles, then velocities), and only when
         one of its stds is > 0.
         """
-        angle, velocity = np.zeros_like(self._zeros), np.zeros_like(self._zeros)
+        if not self._noisy:
+            return
         for i in np.flatnonzero((self.angle_noise_std > 0) | (self.velocity_noise_std > 0)):
             z = rngs[i].standard_normal(4)
-            angle[i], velocity[i] = z[:2] * self.angle_noise_std[i], z[2:] * self.velocity_noise_std[i]
-        return angle, velocity
+            self.noise[i, :2], self.noise[i, 2:] = z[:2] * self.angle_noise_std[i], z[2:] * self.velocity_noise_std[i]

@@ -6,11 +6,12 @@ amplifier and motor (`actuator`), the encoders and velocity estimator (`sensors`
 single environment (n = 1, one MjData) and the batched simulator (n rigs, `mujoco.batch`) step the
 physics themselves and pass the state in, so the two run the same code and cannot drift apart.
 
-Each control period costs four calls of compiled (numba) kernels over the n rigs: `actuator.drive`
-before the physics; `sensors.read_and_estimate` (through `Encoders.update`), `_observe` and
-`_evaluate` after it. So the realism costs a few microseconds per step at n = 1 and vectorizes at
-any n. The state they update lives in arrays owned by this
-object, its `delay` and its `encoders`.
+Each control period costs two calls of compiled (numba) kernels over the n rigs: `actuate`
+(`actuator.drive`) before the physics, and `finish_period` after it, one kernel that runs the encoders
+and estimator (`sensors.read_and_estimate`), builds the observations and applies the reward and the
+episode rules. So the realism costs a few microseconds per step at n = 1 and vectorizes at any n.
+The state they update lives in arrays owned by this object, its `delay` and its `encoders`, which
+the kernels receive as ready-made argument tuples.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from numba import njit
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
-from .sensors import Encoders, SensorConfig
+from .sensors import Encoders, SensorConfig, read_and_estimate
 
 
 #: The true-state entries of every environment's info, in this order.
@@ -32,9 +33,12 @@ STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
 #: Columns of `FurutaTask.actuate`'s result.
 ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
 TORQUE = ACTUATOR_COLUMNS.index("torque")
-#: Columns of `FurutaTask.evaluate`'s values: the step reward (penalty included), then the info entries.
-VALUE_COLUMNS = ("step_reward", "upright", "centered", "small_control", "small_velocity", "reward", "upright_time")
-#: Columns of `FurutaTask.evaluate`'s flags: terminated, truncated, then the info entries.
+#: Columns of `FurutaTask.finish_period`'s values: the step reward (penalty included), then info entries:
+#: the true state (STATE_KEYS but time), the actuator's output (ACTUATOR_COLUMNS but the action), the
+#: reward terms and the time upright [s].
+VALUE_COLUMNS = ("step_reward", *STATE_KEYS[:4], *ACTUATOR_COLUMNS[1:], "upright", "centered", "small_control",
+                 "small_velocity", "reward", "upright_time")
+#: Columns of `FurutaTask.finish_period`'s flags: terminated, truncated, then the info entries.
 FLAG_COLUMNS = ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
 
 
@@ -116,11 +120,16 @@ class FurutaTask:
         self._pwm_levels = pwm_levels(amplifier.pwm_bits)
         self._trig = observation == "trig"
         self._obs_dim = 6 if self._trig else 4
+        self._action_shape = (num_envs,)
         # the episode rules and reward constants, in `_evaluate`'s order
         self._rules = np.array([self.max_steps, self.success_steps, control_period, task.theta_limit,
                                 np.inf if task.fall_alpha is None else task.fall_alpha, task.fall_alpha is not None,
                                 task.success_alpha, reward.theta_margin, reward.velocity_margin, reward.limit_penalty],
                                dtype=float)
+        #: the kernels' state arguments (arrays only ever updated in place)
+        self._drive_args = (self.motor.table, self.deadband, self._pwm_levels, self.delay.queue, self.delay.head,
+                            self.delay.latency)
+        self._rule_args = (self.steps, self.upright_steps, self._rules)
 
     # ------------------------------------------------------------------ episode start
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -158,50 +167,56 @@ class FurutaTask:
                             v.angle_noise_std, v.velocity_noise_std, rng)
         self.steps[index] = 0
         self.upright_steps[index] = 0
-        return self._obs(np.array([index]))[0]
+        return self.observations(np.array([index]))[0]
 
     # ------------------------------------------------------------------ actuator
     def actuate(self, action: Any, theta_dot: np.ndarray) -> np.ndarray:
         """Action (n,) -> (n, 4) [clipped action, delayed amplifier input V, current A, torque N m]
-        (ACTUATOR_COLUMNS).
+        (ACTUATOR_COLUMNS), from the arm speeds theta_dot (n,) [rad/s] at the start of the period.
 
         Raises ValueError on a NaN or inf action before anything changes.
         """
-        a = np.asarray(action, dtype=float).reshape(self.n)
+        a = np.asarray(action)
+        if a.dtype not in _KERNEL_FLOATS:
+            a = a.astype(float)
+        if a.shape != self._action_shape:
+            a = a.reshape(self.n)
         out = np.empty((self.n, 4))
-        if not drive(a, np.asarray(theta_dot, dtype=float), self.motor.table, self.deadband, self._pwm_levels,
-                     self.delay.queue, self.delay.head, self.delay.latency, out):
+        if not drive(a, theta_dot, *self._drive_args, out):
             raise ValueError(f"action must be finite, got {np.asarray(action).tolist()}")
         return out
 
     # ------------------------------------------------------------------ sensing and reward
-    def sense(self, qpos: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """Read the encoders after a control period; return observations (n, obs_dim) float32."""
-        angle, velocity = self.encoders.update(qpos, rngs)
-        obs = np.empty((self.n, self._obs_dim), np.float32)
-        _observe(angle, velocity, self._trig, obs)
-        return obs
+    def finish_period(self, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray,
+                      rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """After the physics of a control period: read the encoders, then apply the reward and the rules.
 
-    def _obs(self, index: np.ndarray) -> np.ndarray:
+        qpos, qvel (n, 2) the true state; act (n, 4) this period's `actuate` result; encoder noise for
+        env i comes from rngs[i]. Returns (observations (n, obs_dim) float32, values (n, 14) float,
+        flags (n, 5) bool): VALUE_COLUMNS (the step reward, the true state, the actuator, the reward
+        terms, upright_time [s]) and FLAG_COLUMNS (terminated, truncated, out_of_limit, fallen,
+        is_success); `terms` makes the info entries of the last two a dict.
+        """
+        e = self.encoders
+        e.draw_noise(rngs)
+        obs = np.empty((self.n, self._obs_dim), np.float32)
+        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
+        _finish_period(qpos, qvel, act, *e.kernel_args, self._trig, obs, *self._rule_args, values, flags)
+        return obs, values, flags
+
+    def observations(self, index: np.ndarray) -> np.ndarray:
+        """Observations (len(index), obs_dim) float32 of rigs `index` from their last encoder readings."""
         e = self.encoders
         obs = np.empty((len(index), self._obs_dim), np.float32)
         _observe(e.angle[index], e.velocity[index], self._trig, obs)
         return obs
 
-    def evaluate(self, qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(values (n, 7) float, flags (n, 5) bool) after a control period, from the true state.
 
-        Columns VALUE_COLUMNS (the step reward, the reward terms, upright_time [s]) and FLAG_COLUMNS
-        (terminated, truncated, out_of_limit, fallen, is_success); `terms` makes them a dict.
-        """
-        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
-        _evaluate(qpos, qvel, action, self.steps, self.upright_steps, self._rules, values, flags)
-        return values, flags
+_KERNEL_FLOATS = (np.dtype(np.float64), np.dtype(np.float32))  # action dtypes the kernels take as they are
 
 
 def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
-    """The info entries of `FurutaTask.evaluate`'s result as a dict of (n,) columns (views)."""
+    """The info entries of `FurutaTask.finish_period`'s values and flags as a dict of (n,) columns (views)."""
     out = {name: values[:, j] for j, name in enumerate(VALUE_COLUMNS) if j}
     out.update({name: flags[:, j] for j, name in enumerate(FLAG_COLUMNS) if j >= 2})
     return out
@@ -221,9 +236,20 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
 
 
 @njit(cache=True)
-def _evaluate(qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
+def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: np.ndarray, offset: np.ndarray,
+                   cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
+                   x: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray, steps: np.ndarray,
+                   upright_steps: np.ndarray, rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+    """`FurutaTask.finish_period` in one call: encoders and estimator, observations, reward and rules."""
+    read_and_estimate(qpos, noise, offset, cpr, period, Ad, Bd, C, angle, x, velocity)
+    _observe(angle, velocity, trig, obs)
+    _evaluate(qpos, qvel, act, steps, upright_steps, rules, values, flags)
+
+
+@njit(cache=True)
+def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
               rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
-    """The episode rules and reward of n rigs after a control period (see `FurutaTask.evaluate`), in place."""
+    """The episode rules and reward of n rigs after a control period (see `FurutaTask.finish_period`), in place."""
     max_steps, success_steps, period, theta_limit, fall_alpha = rules[0], rules[1], rules[2], rules[3], rules[4]
     balance, success_alpha, theta_margin, velocity_margin, limit_penalty = (rules[5] != 0.0, rules[6], rules[7],
                                                                             rules[8], rules[9])
@@ -231,7 +257,7 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray, steps: np.
         steps[k] += 1
         alpha = wrap_angle_scalar(qpos[k, 1])
         upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
-            qpos[k, 0], alpha, qvel[k, 1], action[k], theta_margin, velocity_margin)
+            qpos[k, 0], alpha, qvel[k, 1], act[k, 0], theta_margin, velocity_margin)
         abs_alpha = abs(alpha)
         upright_steps[k] = upright_steps[k] + 1 if abs_alpha < success_alpha else 0
         out_of_limit = abs(qpos[k, 0]) > theta_limit
@@ -241,7 +267,9 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, action: np.ndarray, steps: np.
         # balance: success is lasting the episode; swing-up: upright over the last success_seconds
         success = truncated if balance else truncated and upright_steps[k] >= success_steps
         values[k, 0] = -limit_penalty if out_of_limit else reward
-        values[k, 1], values[k, 2], values[k, 3], values[k, 4] = upright, centered, small_control, small_velocity
-        values[k, 5], values[k, 6] = reward, upright_steps[k] * period
+        values[k, 1], values[k, 2], values[k, 3], values[k, 4] = qpos[k, 0], qpos[k, 1], qvel[k, 0], qvel[k, 1]
+        values[k, 5], values[k, 6], values[k, 7] = act[k, 1], act[k, 2], act[k, 3]
+        values[k, 8], values[k, 9], values[k, 10], values[k, 11] = upright, centered, small_control, small_velocity
+        values[k, 12], values[k, 13] = reward, upright_steps[k] * period
         flags[k, 0], flags[k, 1], flags[k, 2], flags[k, 3], flags[k, 4] = (terminated, truncated, out_of_limit,
                                                                             fallen, success)

@@ -40,7 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .envs.base import FurutaEnv, split_config
 from .model import apply_params, build_model
 from .params import FurutaParams
-from .task import ACTUATOR_COLUMNS, STATE_KEYS, TORQUE, FurutaTask, state_info, terms
+from .task import STATE_KEYS, TORQUE, FurutaTask, state_info, terms
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
@@ -183,12 +183,10 @@ class FurutaVecEnv(VecEnv):
         diverged = np.flatnonzero(self.batch.warning[:, _BADQACC, 1] > bad_before)  # MuJoCo reset them
         if len(diverged):
             raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
-        obs = self.task.sense(self.qpos, self.rngs)
-        values, flags = self.task.evaluate(self.qpos, self.qvel, act[:, 0])
+        obs, values, flags = self.task.finish_period(self.qpos, self.qvel, act, self.rngs)
         reward, terminated, truncated = values[:, 0], flags[:, 0], flags[:, 1]
-        info = {k: v.copy() for k, v in state_info(self.qpos, self.qvel, self.time).items()}
-        info.update({k: act[:, j] for j, k in enumerate(ACTUATOR_COLUMNS) if j})
-        info.update(terms(values, flags))
+        info = terms(values, flags)
+        info["time"] = self.time.copy()
         self.step_info, self.last_terminated, self.last_truncated = info, terminated, truncated
         dones = terminated | truncated
         infos: list[dict[str, Any]]

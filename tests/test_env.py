@@ -124,13 +124,13 @@ def test_velocity_estimate_of_constant_rotation_converges():
     w, T = 3.0, env.task.period
     for k in range(1, 300):
         qpos = np.array([[w * k * T, np.pi]])
-        env.task.sense(qpos, [env.np_random])
+        env.task.encoders.update(qpos, [env.np_random])
     est = env.task.encoders.velocity[0, 0]
     assert est == pytest.approx(w, abs=2 * np.pi / 4096 / T)  # within one count per period
     # and averaged over several periods the quantization error vanishes
     ests = []
     for k in range(300, 400):
-        env.task.sense(np.array([[w * k * T, np.pi]]), [env.np_random])
+        env.task.encoders.update(np.array([[w * k * T, np.pi]]), [env.np_random])
         ests.append(env.task.encoders.velocity[0, 0])
     assert np.mean(ests) == pytest.approx(w, rel=1e-3)
 

@@ -11,7 +11,7 @@ from furuta_gym import FurutaParams
 from furuta_gym.actuator import AmplifierConfig, MotorConstants, amplifier_input, clip_action, motor_torque
 from furuta_gym.rewards import RewardConfig, reward_terms, wrap_angle
 from furuta_gym.sensors import SensorConfig
-from furuta_gym.task import FLAG_COLUMNS, VALUE_COLUMNS, FurutaTask, TaskConfig, terms
+from furuta_gym.task import ACTUATOR_COLUMNS, FLAG_COLUMNS, VALUE_COLUMNS, FurutaTask, TaskConfig, terms
 
 
 def random_rigs(rng, n):
@@ -62,7 +62,7 @@ def test_actuator_kernel_equals_array_functions_with_latency():
 
 
 @pytest.mark.parametrize("fall_alpha", [None, 0.35])
-def test_evaluate_kernel_equals_reward_terms_and_rules(fall_alpha):
+def test_finish_period_kernel_equals_reward_terms_and_rules(fall_alpha):
     rng = np.random.default_rng(4)
     n = 64
     task = make_task(n, fall_alpha=fall_alpha, episode_seconds=0.05, success_seconds=0.02)
@@ -72,10 +72,15 @@ def test_evaluate_kernel_equals_reward_terms_and_rules(fall_alpha):
     for step in range(1, 6):
         qpos = np.column_stack([rng.uniform(-3.5, 3.5, n), rng.choice([0.05, 0.3, 3.0, 7.0], n)])
         qvel = rng.normal(0.0, 5.0, (n, 2))
-        action = rng.uniform(-1.0, 1.0, n)
-        values, flags = task.evaluate(qpos, qvel, action)
+        act = task.actuate(rng.uniform(-1.0, 1.0, n), qvel[:, 0])
+        action = act[:, 0]
+        _, values, flags = task.finish_period(qpos, qvel, act, [rng] * n)
         got = terms(values, flags)
         want = reward_terms(qpos[:, 0], wrap_angle(qpos[:, 1]), qvel[:, 1], action, cfg)
+        for j, k in enumerate(("theta", "alpha", "theta_dot", "alpha_dot")):
+            np.testing.assert_array_equal(got[k], (qpos if j < 2 else qvel)[:, j % 2])
+        for j, k in enumerate(ACTUATOR_COLUMNS[1:], start=1):
+            np.testing.assert_array_equal(got[k], act[:, j])
         for k in ("upright", "centered", "small_control", "small_velocity", "reward"):
             np.testing.assert_allclose(got[k], want[k], rtol=1e-15, atol=0)
         abs_alpha = np.abs(wrap_angle(qpos[:, 1]))

@@ -17,7 +17,7 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import ACTUATOR_COLUMNS, FLAG_COLUMNS, TORQUE, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
+from ..task import FLAG_COLUMNS, TORQUE, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
 
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -59,8 +59,8 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
 
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-#: The info entries of a step after the true state: actuator, reward terms, flags.
-_STEP_INFO_KEYS = (*ACTUATOR_COLUMNS[1:], *VALUE_COLUMNS[1:], *FLAG_COLUMNS[2:])
+#: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
+_VALUE_INFO_KEYS, _FLAG_INFO_KEYS = VALUE_COLUMNS[1:], FLAG_COLUMNS[2:]
 
 
 class FurutaEnv(MujocoEnv, EzPickle):
@@ -83,7 +83,10 @@ class FurutaEnv(MujocoEnv, EzPickle):
         high = np.array([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
         observation_space = spaces.Box(-high.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
-        self._bad_qacc = self.data.warning[_BADQACC]  # a live view of MuJoCo's counter
+        # live views of the MjData arrays that every step reads (made once: each attribute access builds one)
+        self._bad_qacc = self.data.warning[_BADQACC]
+        self._qpos, self._qvel, self._ctrl = self.data.qpos[None], self.data.qvel[None], self.data.ctrl
+        self._theta_dot = self.data.qvel[:1]
 
     # ----------------------------------------------------------------- MujocoEnv hooks
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -128,37 +131,37 @@ class FurutaEnv(MujocoEnv, EzPickle):
         return {**self._state_info(), "params": self.params}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        act = self.task.actuate(action, self.data.qvel[:1])  # raises on NaN before anything changes
-        self.data.ctrl[0] = act[0, TORQUE]
-        self._perturb(self.np_random)
+        act = self.task.actuate(action, self._theta_dot)  # raises on NaN before anything changes
+        self._ctrl[0] = act[0, TORQUE]
+        if self.randomization.per_step:
+            self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         if self._bad_qacc.number:
             raise RuntimeError(f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
                                f"check the rig parameters {self.params}")
-        obs = self._get_obs()
-        reward, terminated, truncated, info = self._get_rew(act)
+        obs, values, flags = self.task.finish_period(self._qpos, self._qvel, act, (self.np_random,))
+        reward, terminated, truncated, info = self._get_rew(values, flags)
         if self.render_mode == "human":
             self.render()
-        return obs, reward, terminated, truncated, info
+        return obs[0], reward, terminated, truncated, info
 
     def _get_obs(self) -> np.ndarray:
-        """Read the encoders and update the velocity estimates after a control period."""
-        return self.task.sense(self.data.qpos[None], [self.np_random])[0]
+        """The observation from the encoders' last readings and velocity estimates."""
+        return self.task.observations(np.zeros(1, int))[0]
 
-    def _get_rew(self, act: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
-        """(reward, terminated, truncated, info) from the true state after a control period."""
-        values, flags = self.task.evaluate(self.data.qpos[None], self.data.qvel[None], act[:, 0])
+    def _get_rew(self, values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
+        """(reward, terminated, truncated, info) from `FurutaTask.finish_period`'s values and flags."""
         v, f = values[0].tolist(), flags[0].tolist()
-        info = self._state_info()
-        info.update(zip(_STEP_INFO_KEYS, [*act[0, 1:].tolist(), *v[1:], *f[2:]]))
+        info = dict(zip(_VALUE_INFO_KEYS, v[1:]))
+        info["time"] = self.data.time
+        info.update(zip(_FLAG_INFO_KEYS, f[2:]))
         return v[0], f[0], f[1], info
 
     def _perturb(self, rng: np.random.Generator) -> None:
         """Per-step randomization: control period jitter and random pushes on the pendulum."""
-        if self.randomization.per_step:
-            period_factor, push = self.randomization.perturbation(rng, self.task.period)
-            self.model.opt.timestep = self._timestep * period_factor
-            self.data.qvel[1] += push
+        period_factor, push = self.randomization.perturbation(rng, self.task.period)
+        self.model.opt.timestep = self._timestep * period_factor
+        self.data.qvel[1] += push
 
     def _state_info(self) -> dict[str, float]:
         return {k: float(v) for k, v in state_info(self.data.qpos, self.data.qvel, self.data.time).items()}
