@@ -2,10 +2,13 @@
 
 Prints, in one run, env.step() throughput of Furuta-v0 (nominal and with `default` randomization), the
 bare-engine limit for the same physics (the same physics steps, each episode replayed from its start
-state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the same two figures for Gymnasium's InvertedPendulum-v5, the
-per-step overhead (env.step time minus bare-engine time) of each, and the cost of a randomized reset.
-Step figures are the best of `--repeats` interleaved rounds (env, then engine); reset figures are medians.
-Compare ratios, not absolute numbers (shared machines are noisy).
+state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the
+same two figures for Gymnasium's InvertedPendulum-v5 (whose step returns a constant reward and a
+one-entry info) and InvertedDoublePendulum-v5 (the nearest Gymnasium env that, like Furuta-v0, reports
+its reward terms in info), the per-step overhead (env.step time minus bare-engine time) of each, and
+the cost of a randomized reset.
+Step figures are medians over pairs of 250 env steps and the engine's replay of them (`paired_seconds`);
+reset figures are medians. Compare ratios, not absolute numbers (shared machines are noisy).
 """
 
 from __future__ import annotations
@@ -32,64 +35,67 @@ def _median_seconds(fn: Callable[[], None], repeats: int) -> float:
     return statistics.median(times)
 
 
-def env_step_seconds(env: gym.Env, steps: int, repeats: int) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
-    """Median over repeats of the mean seconds per env.step() with random actions (resets not timed),
-    and the last run's episodes as (physics state at reset, control applied in each step)."""
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+def _timed_steps(env: gym.Env, actions: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
+    """Seconds spent in env.step() over `actions` (resets not timed), and the physics it ran as
+    episodes segments (physics state at the segment's start, control applied in each step)."""
     model, data = env.model, env.data
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     clock = time.perf_counter
-    runs = []
-    for _ in range(repeats):
-        episodes: list[tuple[np.ndarray, list[np.ndarray]]] = []
+    segments: list[tuple[np.ndarray, list[np.ndarray]]] = []
 
-        def start() -> None:
-            state = np.empty(mujoco.mj_stateSize(model, spec))
-            mujoco.mj_getState(model, data, state, spec)
-            episodes.append((state, []))
+    def start() -> None:
+        state = np.empty(mujoco.mj_stateSize(model, spec))
+        mujoco.mj_getState(model, data, state, spec)
+        segments.append((state, []))
 
-        env.reset(seed=0)
-        start()
-        total = 0.0
-        for a in actions:
-            t0 = clock()
-            _, _, term, trunc, _ = env.step(a)
-            total += clock() - t0
-            episodes[-1][1].append(data.ctrl.copy())
-            if term or trunc:
-                env.reset()
-                start()
-        runs.append(total / steps)
-    return statistics.median(runs), [(s0, np.array(c)) for s0, c in episodes if c]
+    start()
+    total = 0.0
+    for a in actions:
+        t0 = clock()
+        _, _, term, trunc, _ = env.step(a)
+        total += clock() - t0
+        segments[-1][1].append(data.ctrl.copy())
+        if term or trunc:
+            env.reset()
+            start()
+    return total, [(s0, np.array(c)) for s0, c in segments if c]
 
 
-def bare_step_seconds(model: mujoco.MjModel, frame_skip: int, episodes: list[tuple[np.ndarray, np.ndarray]],
-                      repeats: int) -> float:
-    """Median seconds per control period for the engine alone to run the same physics steps.
+def bare_seconds(model: mujoco.MjModel, frame_skip: int, segments: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """Seconds for the engine alone to run the same physics steps.
 
-    One `mujoco.rollout` call (C, one thread) per recorded episode replays it from its start state with
+    One `mujoco.rollout` call (C, one thread) per recorded segment replays it from its start state with
     its recorded controls, each held for frame_skip physics steps: no Python between control periods.
+    (Each call's fixed cost, ~25 us, is counted too: a small bias towards a lower overhead for envs
+    whose episodes last only tens of steps.)
     """
     data = mujoco.MjData(model)
     jobs = []
-    for state0, ctrl in episodes:
+    for state0, ctrl in segments:
         control = np.repeat(ctrl, frame_skip, axis=0)[None]
         jobs.append((state0[None], control, np.empty((1, len(control[0]), len(state0)))))
-    run = lambda: [rollout.rollout(model, data, s0, c, state=out) for s0, c, out in jobs]
-    run()
-    return _median_seconds(run, repeats) / sum(len(c) for _, c in episodes)
+    t0 = time.perf_counter()
+    for s0, c, out in jobs:
+        rollout.rollout(model, data, s0, c, state=out)
+    return time.perf_counter() - t0
 
 
-def interleaved_seconds(env: gym.Env, steps: int, repeats: int) -> tuple[float, float]:
-    """(env.step() seconds, bare-engine seconds) per step, each the best of `repeats` rounds; every round
-    times the env, then the engine alone on the episodes it just ran, so machine load hits both alike."""
-    env_times, bare_times = [], []
-    for _ in range(repeats):
-        t_env, episodes = env_step_seconds(env, steps, 1)
-        env_times.append(t_env)
-        bare_times.append(bare_step_seconds(env.model, env.frame_skip, episodes, 1))
-    return min(env_times), min(bare_times)
+def paired_seconds(env: gym.Env, steps: int, chunk: int = 250) -> tuple[float, float, float]:
+    """(env.step() seconds, bare-engine seconds, overhead seconds) per step.
+
+    The env takes `steps` random actions in chunks of `chunk`; right after each chunk the engine alone
+    replays that chunk's physics, so a change of machine speed hits both halves of a pair alike. Each
+    figure is the median over the pairs (the overhead: of the pairs' differences).
+    """
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+    env.reset(seed=0)
+    _timed_steps(env, actions[:chunk])  # warm-up, not counted
+    pairs = []
+    for c in range(0, steps - chunk + 1, chunk):
+        t_env, segments = _timed_steps(env, actions[c:c + chunk])
+        pairs.append((t_env / chunk, bare_seconds(env.model, env.frame_skip, segments) / chunk))
+    t_env, t_bare = np.array(pairs).T
+    return float(np.median(t_env)), float(np.median(t_bare)), float(np.median(t_env - t_bare))
 
 
 def reset_seconds(env: gym.Env, n: int, repeats: int) -> float:
@@ -104,23 +110,25 @@ def reset_seconds(env: gym.Env, n: int, repeats: int) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=5000, help="env steps per timing run")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=25000, help="timed env steps per env (in pairs of 250)")
+    parser.add_argument("--repeats", type=int, default=5, help="timing runs per reset figure")
     args = parser.parse_args(argv)
     rows = []
     for label, env_id, kwargs in [("Furuta-v0", "Furuta-v0", {}),
                                   ("Furuta-v0, default randomization", "Furuta-v0", {"randomization": "default"}),
                                   ("Furuta-v0, timestep=2 ms", "Furuta-v0", {"timestep": 0.002}),
-                                  ("InvertedPendulum-v5", "InvertedPendulum-v5", {})]:
+                                  ("InvertedPendulum-v5", "InvertedPendulum-v5", {}),
+                                  ("InvertedDoublePendulum-v5", "InvertedDoublePendulum-v5", {})]:
         env = gym.make(env_id, **kwargs).unwrapped
-        t_env, t_bare = interleaved_seconds(env, args.steps, args.repeats)
-        rows.append((label, env.frame_skip, 1 / t_env, 1 / t_bare, t_bare / t_env, (t_env - t_bare) * 1e6))
+        t_env, t_bare, t_over = paired_seconds(env, args.steps)
+        rows.append((label, env.frame_skip, 1 / t_env, 1 / t_bare, t_bare / t_env, t_over * 1e6))
     print("| env | physics steps / env step | env.step() steps/s | bare-engine limit steps/s | env / bare | overhead per step (us) |")
     print("|---|---|---|---|---|---|")
     for label, fs, env_rate, bare_rate, ratio, overhead in rows:
         print(f"| {label} | {fs} | {env_rate:,.0f} | {bare_rate:,.0f} | {ratio:.0%} | {overhead:.1f} |")
-    ip_overhead = rows[-1][5]
-    print(f"\nFuruta-v0 overhead / InvertedPendulum-v5 overhead: {rows[0][5] / ip_overhead:.2f}")
+    print()
+    for peer in rows[-2:]:
+        print(f"Furuta-v0 overhead / {peer[0]} overhead: {rows[0][5] / peer[5]:.2f}")
 
     env = gym.make("Furuta-v0").unwrapped
     env_dr = gym.make("Furuta-v0", randomization="default").unwrapped

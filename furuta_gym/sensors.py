@@ -143,9 +143,9 @@ class Encoders:
         self._x = np.zeros((num_envs, 2, order))
         self.angle_noise_std = np.full(num_envs, config.angle_noise_std)  # [rad], per rig
         self.velocity_noise_std = np.full(num_envs, config.velocity_noise_std)  # [rad/s], per rig
-        self._noisy = bool(config.angle_noise_std or config.velocity_noise_std)  # any rig's noise on
         # this period's noise [rad, rad, rad/s, rad/s] (`draw_noise`); a rig's row stays 0 while its stds are 0
         self.noise = np.zeros((num_envs, 4))
+        self._set_noise_scale()
         #: `read_and_estimate`'s arguments after the true angle (the arrays are only ever updated in place)
         self.kernel_args = (self.noise, self.offset, self.cpr, period, self.Ad, self.Bd, self.C, self.angle,
                             self._x, self.velocity)
@@ -160,7 +160,7 @@ class Encoders:
         self.cpr[index] = cpr
         self.offset[index] = offset
         self.angle_noise_std[index], self.velocity_noise_std[index] = angle_noise_std, velocity_noise_std
-        self._noisy = bool(self.angle_noise_std.any() or self.velocity_noise_std.any())
+        self._set_noise_scale()
         self.noise[index] = 0.0
         self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
         v = np.asarray(true_velocity, dtype=float)
@@ -191,8 +191,11 @@ class Encoders:
         Env i draws once, four standard normals from rngs[i] (angles, then velocities), and only when
         one of its stds is > 0.
         """
-        if not self._noisy:
-            return
-        for i in np.flatnonzero((self.angle_noise_std > 0) | (self.velocity_noise_std > 0)):
-            z = rngs[i].standard_normal(4)
-            self.noise[i, :2], self.noise[i, 2:] = z[:2] * self.angle_noise_std[i], z[2:] * self.velocity_noise_std[i]
+        for i in self._noisy_ids:
+            self.noise[i] = rngs[i].standard_normal(4) * self._noise_scale[i]
+
+    def _set_noise_scale(self) -> None:
+        """Derive `draw_noise`'s per-rig scale [rad, rad, rad/s, rad/s] and noisy rigs from the two stds."""
+        a, v = self.angle_noise_std, self.velocity_noise_std
+        self._noise_scale = np.column_stack([a, a, v, v])
+        self._noisy_ids = np.flatnonzero((a > 0) | (v > 0)).tolist()

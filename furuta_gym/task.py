@@ -212,7 +212,7 @@ class FurutaTask:
         return obs
 
 
-_KERNEL_FLOATS = (np.dtype(np.float64), np.dtype(np.float32))  # action dtypes the kernels take as they are
+_KERNEL_FLOATS = frozenset((np.dtype(np.float64), np.dtype(np.float32)))  # action dtypes the kernels take as they are
 
 
 def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:

@@ -98,3 +98,21 @@ def test_finish_period_kernel_equals_reward_terms_and_rules(fall_alpha):
         step_reward = values[:, VALUE_COLUMNS.index("step_reward")]
         np.testing.assert_array_equal(step_reward, np.where(out, -cfg.limit_penalty, want["reward"]))
     assert got["is_success"].any() and not got["is_success"].all()
+
+
+def test_encoder_noise_stops_when_a_rig_is_reset_without_noise():
+    from furuta_gym.sensors import Encoders, quantize
+
+    rng = np.random.default_rng(5)
+    enc = Encoders(2, SensorConfig(filter_order=0), 0.01)
+    start = np.array([0.3, 3.0])
+    enc.reset(0, start, np.zeros(2), 4096, np.zeros(2), 1e-2, 1.0, rng)
+    enc.reset(1, start, np.zeros(2), 4096, np.zeros(2), 0.0, 0.0, rng)
+    angle, velocity = enc.update(np.array([start, start]), [rng, rng])
+    exact = quantize(start, 4096)
+    assert np.all(angle[0] != exact) and np.all(velocity[0] != 0.0)  # rig 0 is noisy
+    np.testing.assert_array_equal(angle[1], exact)
+    enc.reset(0, start, np.zeros(2), 4096, np.zeros(2), 0.0, 0.0, rng)
+    angle, velocity = enc.update(np.array([start, start]), [rng, rng])
+    np.testing.assert_array_equal(angle, [exact, exact])  # no noise left over from rig 0's last episode
+    np.testing.assert_array_equal(velocity, np.zeros((2, 2)))

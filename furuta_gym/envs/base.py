@@ -60,7 +60,7 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 #: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
-_VALUE_INFO_KEYS, _FLAG_INFO_KEYS = VALUE_COLUMNS[1:], FLAG_COLUMNS[2:]
+_INFO_KEYS = (*VALUE_COLUMNS[1:], *FLAG_COLUMNS[2:])
 
 
 class FurutaEnv(MujocoEnv, EzPickle):
@@ -151,10 +151,9 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     def _get_rew(self, values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
         """(reward, terminated, truncated, info) from `FurutaTask.finish_period`'s values and flags."""
-        v, f = values[0].tolist(), flags[0].tolist()
-        info = dict(zip(_VALUE_INFO_KEYS, v[1:]))
+        (v,), (f,) = values.tolist(), flags.tolist()
+        info = dict(zip(_INFO_KEYS, v[1:] + f[2:]))
         info["time"] = self.data.time
-        info.update(zip(_FLAG_INFO_KEYS, f[2:]))
         return v[0], f[0], f[1], info
 
     def _perturb(self, rng: np.random.Generator) -> None:
