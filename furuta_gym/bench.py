@@ -5,8 +5,8 @@ bare-engine limit for the same physics (the same physics steps, each episode rep
 state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the
 same two figures for Gymnasium's InvertedPendulum-v5 (whose step returns a constant reward and a
 one-entry info) and InvertedDoublePendulum-v5 (the nearest Gymnasium env that, like Furuta-v0, reports
-its reward terms in info), the per-step overhead (env.step time minus bare-engine time) of each, and
-the cost of a randomized reset.
+its reward terms in info), the per-step overhead (env.step time minus bare-engine time) of each, what
+the pieces of Furuta-v0's step cost timed alone, and the cost of a randomized reset.
 Step figures are medians over pairs of 250 env steps and the engine's replay of them (`paired_seconds`);
 reset figures are medians. Compare ratios, not absolute numbers (shared machines are noisy).
 """
@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+import timeit
 from typing import Callable
 
 import gymnasium as gym
@@ -108,6 +109,24 @@ def reset_seconds(env: gym.Env, n: int, repeats: int) -> float:
     return _median_seconds(run, repeats) / n
 
 
+def step_parts_seconds(env: gym.Env, calls: int = 20000) -> list[tuple[str, float]]:
+    """Seconds per call of each piece of Furuta-v0's step outside the physics, each timed alone on a
+    live env (the best of 5 runs of `calls` calls)."""
+    env.reset(seed=0)
+    task, data = env.task, env.data
+    a = np.array([0.3], np.float32)
+    qpos, qvel, theta_dot, rngs = data.qpos[None], data.qvel[None], data.qvel[:1], (env.np_random,)
+    act = task.actuate(a, theta_dot)
+    _, values, flags = task.finish_period(qpos, qvel, act, rngs)
+    parts = [("actuator: `FurutaTask.actuate` (one kernel call)", lambda: task.actuate(a, theta_dot)),
+             ("encoders, observation, reward, rules: `FurutaTask.finish_period` (one kernel call)",
+              lambda: task.finish_period(qpos, qvel, act, rngs)),
+             (f"the {len(env._get_rew(values, flags)[3])}-entry info dict: `_get_rew`",
+              lambda: env._get_rew(values, flags)),
+             ("calling MuJoCo: `mj_step(model, data, nstep=0)`", lambda: mujoco.mj_step(env.model, data, 0))]
+    return [(label, min(timeit.repeat(fn, number=calls, repeat=5)) / calls) for label, fn in parts]
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=25000, help="timed env steps per env (in pairs of 250)")
@@ -131,6 +150,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"Furuta-v0 overhead / {peer[0]} overhead: {rows[0][5] / peer[5]:.2f}")
 
     env = gym.make("Furuta-v0").unwrapped
+    print("\n| part of Furuta-v0's step, timed alone | us per call |\n|---|---|")
+    for label, seconds in step_parts_seconds(env):
+        print(f"| {label} | {seconds * 1e6:.1f} |")
+
     env_dr = gym.make("Furuta-v0", randomization="default").unwrapped
     t_nom, t_dr = reset_seconds(env, 500, args.repeats), reset_seconds(env_dr, 500, args.repeats)
     t_build = _median_seconds(furuta_gym.build_model, args.repeats)
