@@ -145,7 +145,8 @@ class Encoders:
         self.velocity_noise_std = np.full(num_envs, config.velocity_noise_std)  # [rad/s], per rig
         # this period's noise [rad, rad, rad/s, rad/s] (`draw_noise`); a rig's row stays 0 while its stds are 0
         self.noise = np.zeros((num_envs, 4))
-        self._set_noise_scale()
+        self._noise_scale = np.zeros((num_envs, 4))  # the stds per noise column, set with them
+        self._set_noise_std(slice(None), config.angle_noise_std, config.velocity_noise_std)
         #: `read_and_estimate`'s arguments after the true angle (the arrays are only ever updated in place)
         self.kernel_args = (self.noise, self.offset, self.cpr, period, self.Ad, self.Bd, self.C, self.angle,
                             self._x, self.velocity)
@@ -159,8 +160,7 @@ class Encoders:
         """
         self.cpr[index] = cpr
         self.offset[index] = offset
-        self.angle_noise_std[index], self.velocity_noise_std[index] = angle_noise_std, velocity_noise_std
-        self._set_noise_scale()
+        self._set_noise_std(index, angle_noise_std, velocity_noise_std)
         self.noise[index] = 0.0
         self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
         v = np.asarray(true_velocity, dtype=float)
@@ -194,8 +194,10 @@ class Encoders:
         for i in self._noisy_ids:
             self.noise[i] = rngs[i].standard_normal(4) * self._noise_scale[i]
 
-    def _set_noise_scale(self) -> None:
-        """Derive `draw_noise`'s per-rig scale [rad, rad, rad/s, rad/s] and noisy rigs from the two stds."""
-        a, v = self.angle_noise_std, self.velocity_noise_std
-        self._noise_scale = np.column_stack([a, a, v, v])
-        self._noisy_ids = np.flatnonzero((a > 0) | (v > 0)).tolist()
+    def _set_noise_std(self, index: Any, angle_noise_std: Any, velocity_noise_std: Any) -> None:
+        """Set the noise stds of envs `index`, with `draw_noise`'s per-column scale and list of noisy rigs."""
+        self.angle_noise_std[index], self.velocity_noise_std[index] = angle_noise_std, velocity_noise_std
+        scale = self._noise_scale
+        scale[index, 0] = scale[index, 1] = angle_noise_std
+        scale[index, 2] = scale[index, 3] = velocity_noise_std
+        self._noisy_ids = np.flatnonzero(scale.any(axis=1)).tolist()
