@@ -1,8 +1,8 @@
 """Speed benchmark of the single environment: `python -m furuta_gym.bench [--steps N]`.
 
 Prints, in one run, env.step() throughput of Furuta-v0 (nominal and with `default` randomization), the
-bare-engine limit for the same physics (the same physics steps, each episode replayed from its start
-state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the
+bare-engine limit for the same physics (the same physics steps, each episode segment replayed from its
+start state with the recorded controls by one `mujoco.rollout` call: no Python between control periods), the
 same two figures for Gymnasium's InvertedPendulum-v5 (whose step returns a constant reward and a
 one-entry info) and InvertedDoublePendulum-v5 (the nearest Gymnasium env that, like Furuta-v0, reports
 its reward terms in info), the per-step overhead (env.step time minus bare-engine time) of each, what
@@ -38,7 +38,7 @@ def _median_seconds(fn: Callable[[], None], repeats: int) -> float:
 
 def _timed_steps(env: gym.Env, actions: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
     """Seconds spent in env.step() over `actions` (resets not timed), and the physics it ran as
-    episodes segments (physics state at the segment's start, control applied in each step)."""
+    episode segments (physics state at the segment's start, control applied in each step)."""
     model, data = env.model, env.data
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     clock = time.perf_counter

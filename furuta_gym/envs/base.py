@@ -145,10 +145,6 @@ class FurutaEnv(MujocoEnv, EzPickle):
             self.render()
         return obs[0], reward, terminated, truncated, info
 
-    def _get_obs(self) -> np.ndarray:
-        """The observation from the encoders' last readings and velocity estimates."""
-        return self.task.observations(np.zeros(1, int))[0]
-
     def _get_rew(self, values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
         """(reward, terminated, truncated, info) from `FurutaTask.finish_period`'s values and flags."""
         (v,), (f,) = values.tolist(), flags.tolist()
