@@ -26,6 +26,7 @@ from numba import njit
 
 
 SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_scalar`
+_GAUSSIAN, _QUADRATIC, _LINEAR = range(len(SIGMOIDS))
 
 
 @njit(cache=True)
@@ -35,9 +36,9 @@ def tolerance_scalar(x: float, lower: float, upper: float, margin: float, sigmoi
     if margin == 0:
         return 1.0 if lower <= x <= upper else 0.0
     d = max(max(lower - x, x - upper), 0.0) * (1.0 / margin)  # 0 inside the bounds, where every sigmoid is 1
-    if sigmoid == 0:
+    if sigmoid == _GAUSSIAN:
         return np.exp(np.log(value_at_margin) * (d * d))
-    if sigmoid == 1:
+    if sigmoid == _QUADRATIC:
         return max(1.0 - (1.0 - value_at_margin) * (d * d), 0.0)
     return max(1.0 - (1.0 - value_at_margin) * d, 0.0)
 
@@ -98,10 +99,10 @@ REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "rewar
 def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float,
                         velocity_margin: float) -> tuple[float, float, float, float, float]:
     """The four shaped terms and their product (REWARD_TERMS) for one rig; alpha wrapped [rad]."""
-    upright = tolerance_scalar(alpha, 0.0, 0.0, np.pi, 2, 0.0)
-    centered = (1 + tolerance_scalar(theta, 0.0, 0.0, theta_margin, 0, 0.1)) / 2
-    small_control = (4 + tolerance_scalar(action, 0.0, 0.0, 1.0, 1, 0.0)) / 5
-    small_velocity = (1 + tolerance_scalar(alpha_dot, 0.0, 0.0, velocity_margin, 0, 0.1)) / 2
+    upright = tolerance_scalar(alpha, 0.0, 0.0, np.pi, _LINEAR, 0.0)
+    centered = (1 + tolerance_scalar(theta, 0.0, 0.0, theta_margin, _GAUSSIAN, 0.1)) / 2
+    small_control = (4 + tolerance_scalar(action, 0.0, 0.0, 1.0, _QUADRATIC, 0.0)) / 5
+    small_velocity = (1 + tolerance_scalar(alpha_dot, 0.0, 0.0, velocity_margin, _GAUSSIAN, 0.1)) / 2
     return upright, centered, small_control, small_velocity, upright * centered * small_control * small_velocity
 
 

@@ -40,6 +40,11 @@ VALUE_COLUMNS = ("step_reward", *STATE_KEYS[:4], *ACTUATOR_COLUMNS[1:], "upright
                  "small_velocity", "reward", "upright_time")
 #: Columns of `FurutaTask.finish_period`'s flags: terminated, truncated, then the info entries.
 FLAG_COLUMNS = ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
+#: Where the info entries start among those columns (after the step reward; after terminated, truncated).
+INFO_VALUE_START, INFO_FLAG_START = 1, 2
+INFO_VALUE_COLUMNS, INFO_FLAG_COLUMNS = VALUE_COLUMNS[INFO_VALUE_START:], FLAG_COLUMNS[INFO_FLAG_START:]
+
+_KERNEL_FLOATS = frozenset((np.dtype(np.float64), np.dtype(np.float32)))  # action dtypes the kernels take as they are
 
 
 def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
@@ -212,13 +217,10 @@ class FurutaTask:
         return obs
 
 
-_KERNEL_FLOATS = frozenset((np.dtype(np.float64), np.dtype(np.float32)))  # action dtypes the kernels take as they are
-
-
 def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
     """The info entries of `FurutaTask.finish_period`'s values and flags as a dict of (n,) columns (views)."""
-    out = {name: values[:, j] for j, name in enumerate(VALUE_COLUMNS) if j}
-    out.update({name: flags[:, j] for j, name in enumerate(FLAG_COLUMNS) if j >= 2})
+    out = {name: values[:, INFO_VALUE_START + j] for j, name in enumerate(INFO_VALUE_COLUMNS)}
+    out.update({name: flags[:, INFO_FLAG_START + j] for j, name in enumerate(INFO_FLAG_COLUMNS)})
     return out
 
 

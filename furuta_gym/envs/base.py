@@ -17,7 +17,8 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import FLAG_COLUMNS, TORQUE, VALUE_COLUMNS, FurutaTask, TaskConfig, state_info
+from ..task import (INFO_FLAG_COLUMNS, INFO_FLAG_START, INFO_VALUE_COLUMNS, INFO_VALUE_START, TORQUE, FurutaTask,
+                    TaskConfig, state_info)
 
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -60,7 +61,7 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
 
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 #: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
-_INFO_KEYS = (*VALUE_COLUMNS[1:], *FLAG_COLUMNS[2:])
+_INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
 
 
 class FurutaEnv(MujocoEnv, EzPickle):
@@ -148,7 +149,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
     def _get_rew(self, values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
         """(reward, terminated, truncated, info) from `FurutaTask.finish_period`'s values and flags."""
         (v,), (f,) = values.tolist(), flags.tolist()
-        info = dict(zip(_INFO_KEYS, v[1:] + f[2:]))
+        info = dict(zip(_INFO_KEYS, v[INFO_VALUE_START:] + f[INFO_FLAG_START:]))
         info["time"] = self.data.time
         return v[0], f[0], f[1], info
 
