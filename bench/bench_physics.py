@@ -13,16 +13,13 @@ frequencies, stiction drift and `build_model` time.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from furuta_gym import FurutaParams, build_model  # noqa: E402
-from furuta_gym import dynamics as dyn  # noqa: E402
+from furuta_gym import FurutaParams, build_model
+from furuta_gym import dynamics as dyn
 
 COUNT = 2 * np.pi / 4096
 CANDIDATES = [("RK4", 0.0005), ("RK4", 0.001), ("RK4", 0.002), ("implicitfast", 0.0005),

@@ -2,7 +2,7 @@
 
     python bench/bench_ppo_vec.py [--timesteps 65536] [--n-envs 16]
 
-Both runs use train/hyperparams/ppo.yml's Furuta-v0 settings (with --n-envs envs, `default`
+Both runs use furuta_gym/hyperparams/ppo.yml's Furuta-v0 settings (with --n-envs envs, `default`
 randomization, VecNormalize) and the same seed; the table gives seconds and env-steps/s of the
 whole `learn()` (simulation plus PPO updates) and the ratio.
 """
@@ -10,28 +10,22 @@ whole `learn()` (simulation plus PPO updates) and the ratio.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "train"))
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-import torch  # noqa: E402
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize  # noqa: E402
-
-from train import load_hyperparams, make_vec_env  # noqa: E402
+from furuta_gym.train import algo_kwargs, load_hyperparams, make_vec_env
 
 
 def run(vec: str, n_envs: int, timesteps: int, seed: int) -> float:
     hp = load_hyperparams("ppo", "Furuta-v0", {"n_envs": n_envs})
-    algo_kwargs = {k: v for k, v in hp.items() if k not in ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "vec")}
-    algo_kwargs["n_steps"] = min(algo_kwargs["n_steps"], timesteps // n_envs)
-    algo_kwargs["batch_size"] = min(algo_kwargs["batch_size"], algo_kwargs["n_steps"] * n_envs)
+    kwargs = algo_kwargs(hp)
+    kwargs["n_steps"] = min(kwargs["n_steps"], timesteps // n_envs)
+    kwargs["batch_size"] = min(kwargs["batch_size"], kwargs["n_steps"] * n_envs)
     venv = VecNormalize(VecMonitor(make_vec_env("Furuta-v0", n_envs, vec, seed, hp["env_kwargs"])), norm_reward=False)
-    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **algo_kwargs)
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
     t0 = time.perf_counter()
     model.learn(timesteps)
     elapsed = time.perf_counter() - t0

@@ -13,9 +13,7 @@ are the best of interleaved rounds, so load from other processes hits both alike
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 from typing import Callable
 
 import gymnasium as gym
@@ -23,8 +21,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-import furuta_gym  # noqa: F401,E402 (registers the envs)
+import furuta_gym  # noqa: F401 (registers the envs)
 from furuta_gym.model import build_model
 from furuta_gym.vector import available_cores, make_vec
 

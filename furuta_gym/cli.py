@@ -7,10 +7,14 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    from . import evaluate, export, train
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
     sub = parser.add_subparsers(dest="command", required=True)
+    train.add_parser(sub)
+    evaluate.add_parser(sub)
+    export.add_parser(sub)
     sysid_cli.add_parser(sub)
     args = parser.parse_args(argv)
     try:

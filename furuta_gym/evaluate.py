@@ -4,11 +4,10 @@
                                          [--seed 0] [--out DIR] [--no-video] [--vecnormalize STATS.pkl]
                                          [--algo ppo|sac|tqc] [--onnx-actions normalized|volts]
 
-POLICY is an SB3 zip (PPO/SAC/TQC, detected from the zip or `--algo`; VecNormalize statistics from
-`--vecnormalize` or a `vecnormalize.pkl` beside the zip), an ONNX file (input: observation batch
-(1, obs_dim) float32, output: action (1, 1), normalization folded in), a built-in controller name
-("lqr", "energy", `furuta_gym.controllers`), "module:factory" (a callable `factory(env) -> Policy`),
-or "shipped" / "shipped:NAME" for a policy shipped in `furuta_gym/policies/NAME/`.
+POLICY is what `furuta_gym.policies.load_policy` loads: an SB3 zip (PPO/SAC/TQC, detected from the
+zip or `--algo`; VecNormalize statistics from `--vecnormalize` or a `vecnormalize.pkl` beside the
+zip), an ONNX file, a built-in controller name ("lqr", "energy"), "module:factory", or "shipped" /
+"shipped:NAME" for a policy shipped in `furuta_gym/shipped/NAME/`. Also `furuta-gym evaluate`.
 
 The benchmark set: episode seeds are `np.random.SeedSequence(seed).generate_state(n)`; the
 randomized set runs `env_id` with `randomization="default"` (a new rig per reset, drawn from the
@@ -32,177 +31,22 @@ Outputs in --out: results.json, report.md, traces.png, perturbation.png, episode
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
-import pickle
-import zipfile
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 import furuta_gym  # noqa: F401  (registers the environments)
 
-from . import controllers
 from .params import FurutaParams
+from .policies import ALGOS, Policy, load_policy
 from .rewards import wrap_angle
 
 #: Parameter perturbations recorded per episode (rig value / nominal value).
 PERTURBED = ("m2", "l2", "K_T", "B_theta", "Tf_theta", "Tf_alpha")
-SB3_ALGOS = ("ppo", "sac", "tqc")
-
-
-# --------------------------------------------------------------------------- policy adapters
-class Policy(Protocol):
-    """What the benchmark runs: `reset()` at each episode start, `__call__(obs) -> action (1,)`."""
-
-    def reset(self) -> None: ...
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
-
-
-class ControllerPolicy:
-    """A built-in controller of `furuta_gym.controllers`, built for the env's nominal rig and period."""
-
-    def __init__(self, name: str, env: gym.Env) -> None:
-        u = env.unwrapped
-        self.name = name
-        self.controller = controllers.make_controller(name, u.nominal_params, u.dt, observation=u.task.observation)
-
-    def reset(self) -> None:
-        self.controller.reset()
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.controller(obs)
-
-
-def sb3_algorithm(path: Path) -> str:
-    """"ppo", "sac" or "tqc" from the policy class recorded in an SB3 zip's `data` entry."""
-    try:
-        with zipfile.ZipFile(path) as z:
-            data = json.loads(z.read("data"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path} is not a Stable-Baselines3 model zip ({exc})") from None
-    module = str(data.get("policy_class", {}).get("__module__", ""))
-    for algo in SB3_ALGOS:
-        if f".{algo}." in module or module.endswith(f".{algo}"):
-            return algo
-    # PPO's ActorCriticPolicy lives in common.policies: tell the algorithms by their own hyper-parameters
-    for algo, key in (("tqc", "top_quantiles_to_drop_per_net"), ("ppo", "clip_range"), ("sac", "target_entropy")):
-        if key in data:
-            return algo
-    raise ValueError(f"cannot tell the algorithm of {path} from its policy class {module!r}; pass --algo")
-
-
-class SB3Policy:
-    """An SB3 model (`PPO/SAC/TQC.load`), deterministic actions, optional VecNormalize observation stats."""
-
-    def __init__(self, path: str | Path, algo: str | None = None, vecnormalize: str | Path | None = None) -> None:
-        path = Path(path)
-        algo = (algo or sb3_algorithm(path)).lower()
-        if algo not in SB3_ALGOS:
-            raise ValueError(f"unknown SB3 algorithm {algo!r}; use one of {SB3_ALGOS}")
-        if algo == "tqc":
-            from sb3_contrib import TQC as cls
-        else:
-            import stable_baselines3
-            cls = getattr(stable_baselines3, algo.upper())
-        self.algo = algo
-        self.model = cls.load(str(path), device="cpu")
-        self.obs_rms = None
-        if vecnormalize is not None:
-            with open(vecnormalize, "rb") as f:
-                stats = pickle.load(f)  # a VecNormalize without its venv
-            self.obs_rms, self.clip_obs, self.epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
-            self.norm_obs = stats.norm_obs
-
-    def reset(self) -> None:
-        pass
-
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        if self.obs_rms is None or not self.norm_obs:
-            return obs
-        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
-        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(self.normalize(np.asarray(obs, dtype=np.float32)), deterministic=True)
-        return np.asarray(action, dtype=np.float32).reshape(1)
-
-
-class ONNXPolicy:
-    """An ONNX policy (onnxruntime): obs (1, obs_dim) float32 -> action; "volts" actions are divided by V_cmd_max."""
-
-    def __init__(self, path: str | Path, V_cmd_max: float, actions: str = "normalized") -> None:
-        import onnxruntime
-
-        if actions not in ("normalized", "volts"):
-            raise ValueError(f"onnx actions must be 'normalized' or 'volts', got {actions!r}")
-        self.session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-        self.input = self.session.get_inputs()[0].name
-        self.scale = 1.0 / V_cmd_max if actions == "volts" else 1.0
-
-    def reset(self) -> None:
-        pass
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        out = self.session.run(None, {self.input: np.asarray(obs, dtype=np.float32).reshape(1, -1)})[0]
-        return np.clip(np.asarray(out, dtype=np.float32).reshape(-1)[:1] * self.scale, -1.0, 1.0)
-
-
-SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "policies"))
-DEFAULT_SHIPPED = "furuta-v0-sac"
-
-
-def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
-    """Path of a policy shipped with the package (`furuta_gym/policies/<name>/model.zip`)."""
-    path = SHIPPED_DIR / name / "model.zip"
-    if not path.is_file():
-        known = sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "model.zip").is_file()) if SHIPPED_DIR.is_dir() else []
-        raise ValueError(f"no shipped policy {name!r}; shipped: {known}")
-    return path
-
-
-def vecnormalize_beside(model: str | Path) -> Path | None:
-    """The `vecnormalize.pkl` that training saves beside an SB3 model zip, if there is one."""
-    stats = Path(model).parent / "vecnormalize.pkl"
-    return stats if stats.is_file() else None
-
-
-def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None,
-                onnx_actions: str = "normalized") -> tuple[Policy, dict[str, Any]]:
-    """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
-    if spec in controllers.CONTROLLERS:
-        return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
-    if spec == "shipped" or spec.startswith("shipped:"):
-        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
-    path = Path(spec)
-    if path.suffix in (".zip", ".onnx"):
-        if not path.is_file():
-            raise ValueError(f"policy file {spec!r} does not exist")
-        if path.suffix == ".onnx":
-            return ONNXPolicy(path, env.unwrapped.nominal_params.V_cmd_max, onnx_actions), \
-                {"kind": "onnx", "path": str(path), "actions": onnx_actions}
-        if vecnormalize is None and (beside := vecnormalize_beside(path)) is not None:
-            vecnormalize = str(beside)
-        if vecnormalize is not None and not Path(vecnormalize).is_file():
-            raise ValueError(f"VecNormalize stats file {vecnormalize!r} does not exist")
-        policy = SB3Policy(path, algo, vecnormalize)
-        return policy, {"kind": "sb3", "path": str(path), "algo": policy.algo, "vecnormalize": vecnormalize}
-    if ":" in spec and not path.exists():
-        module, _, attr = spec.partition(":")
-        try:
-            factory: Callable[[gym.Env], Policy] = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as exc:
-            raise ValueError(f"cannot load policy factory {spec!r}: {exc}") from None
-        return factory(env), {"kind": "factory", "name": spec}
-    if path.exists():
-        raise ValueError(f"unknown policy file type {path.suffix!r} of {spec!r}; expected .zip (SB3) or .onnx")
-    raise ValueError(f"policy {spec!r} is neither a file (.zip, .onnx), a built-in controller "
-                     f"{sorted(controllers.CONTROLLERS)} nor a 'module:factory'")
 
 
 # --------------------------------------------------------------------------- benchmark
@@ -412,8 +256,8 @@ def video(policy: Policy, env_id: str, seed: int, out: Path, env_kwargs: dict[st
     return path
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(prog="python -m furuta_gym.evaluate", description=__doc__.split("\n")[0])
+def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The benchmark's command-line options (shared by `python -m furuta_gym.evaluate` and `furuta-gym evaluate`)."""
     parser.add_argument("policy", help="SB3 .zip, .onnx, built-in controller (lqr, energy) or module:factory")
     parser.add_argument("--env", default="Furuta-v0", help="environment id (default Furuta-v0)")
     parser.add_argument("--episodes", type=int, default=100, help="randomized episodes (default 100)")
@@ -424,10 +268,26 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--no-video", action="store_true", help="skip the GIF")
     parser.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     parser.add_argument("--vecnormalize", default=None, help="VecNormalize stats .pkl for an SB3 zip")
-    parser.add_argument("--algo", default=None, choices=SB3_ALGOS, help="SB3 algorithm (default: from the zip)")
+    parser.add_argument("--algo", default=None, choices=tuple(ALGOS), help="SB3 algorithm (default: from the zip)")
     parser.add_argument("--onnx-actions", default="normalized", choices=("normalized", "volts"))
-    args = parser.parse_args(argv)
+    return parser
 
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register `furuta-gym evaluate`."""
+    p = add_arguments(subparsers.add_parser("evaluate", help="run the policy evaluation benchmark",
+                                            description=__doc__.split("\n")[0]))
+    p.set_defaults(func=_command)
+    return p
+
+
+def _command(args: argparse.Namespace) -> int:
+    run(args)
+    return 0
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the benchmark of parsed arguments, write its files and print its table; return the report."""
     out = Path(args.out)
     probe = gym.make(args.env)
     policy, desc = load_policy(args.policy, probe, args.algo, args.vecnormalize, args.onnx_actions)
@@ -449,6 +309,11 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     print(markdown(report))
     print("wrote " + ", ".join(str(f) for f in files))
     return report
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(prog="python -m furuta_gym.evaluate", description=__doc__.split("\n")[0])
+    return run(add_arguments(parser).parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import furuta_gym  # noqa: F401
-from furuta_gym import evaluate
+from furuta_gym import evaluate, policies
 
 METRICS = {"episodes", "success_rate", "time_to_upright_median_s", "time_to_upright_mean_s", "rms_alpha_deg_mean",
            "arm_excursion_max_rad", "arm_excursion_median_rad", "mean_abs_voltage_V", "energy_mech_J_mean",
@@ -58,7 +58,7 @@ def test_same_seed_same_numbers_other_seed_other_rigs(energy_report, tmp_path):
 def test_episode_metrics_match_a_hand_rollout():
     """time to upright, RMS alpha and excursion recomputed from an independent loop over info."""
     env = gym.make("Furuta-v0")
-    policy = evaluate.ControllerPolicy("energy", env)
+    policy = policies.ControllerPolicy("energy", env)
     ep = evaluate.run_episode(env, policy, 11, "nominal")
     obs, _ = env.reset(seed=11)
     policy.reset()
@@ -78,33 +78,33 @@ def test_episode_metrics_match_a_hand_rollout():
 
 
 def test_balance_lqr_and_failure_causes():
-    lqr = evaluate.benchmark(evaluate.ControllerPolicy("lqr", gym.make("FurutaBalance-v0")), "FurutaBalance-v0",
+    lqr = evaluate.benchmark(policies.ControllerPolicy("lqr", gym.make("FurutaBalance-v0")), "FurutaBalance-v0",
                              episodes=0, nominal_episodes=2, seed=0)
     assert lqr["summary"]["nominal"]["success_rate"] == 1.0
     # LQR alone never swings up from hanging: every swing-up episode is a "never_upright" failure
     env = gym.make("Furuta-v0")
-    ep = evaluate.run_episode(env, evaluate.ControllerPolicy("lqr", env), 0, "nominal")
+    ep = evaluate.run_episode(env, policies.ControllerPolicy("lqr", env), 0, "nominal")
     assert not ep.success and ep.failure == "never_upright" and ep.time_to_upright is None
 
 
 def test_bad_policy_inputs_raise_value_error(tmp_path):
     env = gym.make("Furuta-v0")
     with pytest.raises(ValueError, match="does not exist"):
-        evaluate.load_policy(str(tmp_path / "missing.zip"), env)
+        policies.load_policy(str(tmp_path / "missing.zip"), env)
     (tmp_path / "policy.pt").write_bytes(b"x")
     with pytest.raises(ValueError, match="unknown policy file type '.pt'"):
-        evaluate.load_policy(str(tmp_path / "policy.pt"), env)
+        policies.load_policy(str(tmp_path / "policy.pt"), env)
     with pytest.raises(ValueError, match="neither a file"):
-        evaluate.load_policy("pid", env)
+        policies.load_policy("pid", env)
     (tmp_path / "bad.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
-        evaluate.load_policy(str(tmp_path / "bad.zip"), env)
+        policies.load_policy(str(tmp_path / "bad.zip"), env)
     with zipfile.ZipFile(tmp_path / "odd.zip", "w") as z:
         z.writestr("data", json.dumps({"policy_class": {"__module__": "my.algo.policies"}}))
     with pytest.raises(ValueError, match="pass --algo"):
-        evaluate.load_policy(str(tmp_path / "odd.zip"), env)
+        policies.load_policy(str(tmp_path / "odd.zip"), env)
     with pytest.raises(ValueError, match="cannot load policy factory"):
-        evaluate.load_policy("nonexistent_module_xyz:make", env)
+        policies.load_policy("nonexistent_module_xyz:make", env)
 
 
 def test_algorithm_detected_from_zip(tmp_path):
@@ -118,9 +118,9 @@ def test_algorithm_detected_from_zip(tmp_path):
             z.writestr("data", json.dumps(data))
         if algo is None:
             with pytest.raises(ValueError, match="pass --algo"):
-                evaluate.sb3_algorithm(path)
+                policies.sb3_algorithm(path)
         else:
-            assert evaluate.sb3_algorithm(path) == algo
+            assert policies.sb3_algorithm(path) == algo
 
 
 def test_sb3_zip_with_vecnormalize_stats(tmp_path):
@@ -135,7 +135,7 @@ def test_sb3_zip_with_vecnormalize_stats(tmp_path):
     model.save(tmp_path / "model.zip")
     venv.save(str(tmp_path / "vecnormalize.pkl"))
     env = gym.make("Furuta-v0")
-    policy, desc = evaluate.load_policy(str(tmp_path / "model.zip"), env)  # stats found beside the zip
+    policy, desc = policies.load_policy(str(tmp_path / "model.zip"), env)  # stats found beside the zip
     assert desc["algo"] == "ppo" and desc["vecnormalize"] == str(tmp_path / "vecnormalize.pkl")
     obs = np.linspace(-1, 1, 6).astype(np.float32)
     np.testing.assert_allclose(policy.normalize(obs), (obs - 0.5) / np.sqrt(4.0 + 1e-8), rtol=1e-6)
@@ -158,8 +158,8 @@ def test_onnx_policy_actions_in_volts(tmp_path):
     model.ir_version = 8
     onnx.save(model, tmp_path / "p.onnx")
     env = gym.make("Furuta-v0")
-    volts, _ = evaluate.load_policy(str(tmp_path / "p.onnx"), env, onnx_actions="volts")
-    normalized, _ = evaluate.load_policy(str(tmp_path / "p.onnx"), env)
+    volts, _ = policies.load_policy(str(tmp_path / "p.onnx"), env, onnx_actions="volts")
+    normalized, _ = policies.load_policy(str(tmp_path / "p.onnx"), env)
     obs = np.array([1, 0, -1, 0, 0.3, 0], dtype=np.float32)
     assert volts(obs)[0] == pytest.approx(0.06)  # 0.6 V / 10 V
     assert normalized(obs)[0] == pytest.approx(0.6)
@@ -170,7 +170,7 @@ def test_video_gif_of_a_short_episode(tmp_path):
     import imageio
 
     env = gym.make("Furuta-v0")
-    path = evaluate.video(evaluate.ControllerPolicy("energy", env), "Furuta-v0", 0, tmp_path,
+    path = evaluate.video(policies.ControllerPolicy("energy", env), "Furuta-v0", 0, tmp_path,
                           env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0})
     frames = imageio.mimread(path)
     assert len(frames) == 10 and frames[0].shape[:2] == (240, 320)  # 0.5 s at 20 fps

@@ -1,11 +1,11 @@
-"""The policy shipped in furuta_gym/policies works out of the box: evaluate and export."""
+"""The policy shipped in furuta_gym/shipped works out of the box: evaluate and export."""
 
 import json
 
 import pytest
 
 from furuta_gym import evaluate
-from furuta_gym.evaluate import shipped_policy
+from furuta_gym.policies import shipped_policy
 from furuta_gym.export import export_onnx
 
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 import furuta_gym  # noqa: F401
-from furuta_gym.evaluate import sb3_algorithm
+from furuta_gym.policies import sb3_algorithm
 from furuta_gym.export import export_onnx
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,8 +54,7 @@ def test_resume_from_checkpoint_continues_the_count(tmp_path):
 
 
 def test_linear_schedule_and_training_env_kwargs(tmp_path):
-    sys.path.insert(0, str(ROOT / "train"))
-    from train import schedule
+    from furuta_gym.train import schedule
 
     lr = schedule("learning_rate", "lin_1e-3")
     assert lr(1.0) == pytest.approx(1e-3) and lr(0.25) == pytest.approx(2.5e-4)
@@ -109,3 +108,18 @@ def test_export_rejects_bad_inputs(tmp_path):
     (tmp_path / "junk.zip").write_text("not a zip")
     with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
         export_onnx(tmp_path / "junk.zip", tmp_path / "x.onnx")
+
+
+def test_one_cli_gathers_the_verbs(capsys):
+    from furuta_gym import cli
+    from furuta_gym.train import HYPERPARAMS_DIR
+
+    assert cli.main(["train", "--hyperparams", "learning_rate", "--no-benchmark"]) == 2
+    assert "must look like key=value" in capsys.readouterr().err
+    for verb in ("train", "evaluate", "export", "sysid"):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main([verb, "--help"])
+        assert exit_.value.code == 0 and f"furuta-gym {verb}" in capsys.readouterr().out
+    # the default hyper-parameters ship inside the package (a wheel install has them without a clone)
+    assert HYPERPARAMS_DIR.parent == Path(furuta_gym.__file__).parent
+    assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == ["ppo", "sac", "tqc"]

@@ -1,0 +1,179 @@
+"""Loading policies: SB3 / ONNX / built-in controller adapters behind one `Policy` protocol.
+
+`load_policy(spec, env)` turns a POLICY argument into a `Policy`: an SB3 zip (PPO/SAC/TQC, detected
+from the zip; VecNormalize statistics from a `vecnormalize.pkl` beside it), an ONNX file (input:
+observation batch (1, obs_dim) float32, output: action (1, 1), normalization folded in), a built-in
+controller name ("lqr", "energy", `furuta_gym.controllers`), "module:factory" (a callable
+`factory(env) -> Policy`), or "shipped" / "shipped:NAME" for a policy shipped in
+`furuta_gym/shipped/NAME/`. `ALGOS` is the one list of the SB3 algorithms the package trains,
+evaluates and exports.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import pickle
+import zipfile
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from . import controllers
+
+#: SB3 algorithm name -> "module:class" (imported on use: SB3 imports torch).
+ALGOS: dict[str, str] = {"sac": "stable_baselines3:SAC", "tqc": "sb3_contrib:TQC", "ppo": "stable_baselines3:PPO"}
+
+#: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
+SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "shipped"))
+DEFAULT_SHIPPED = "furuta-v0-sac"
+
+
+def algorithm_class(algo: str) -> type:
+    """The SB3 class of an algorithm name of `ALGOS`; ValueError for an unknown name."""
+    if algo not in ALGOS:
+        raise ValueError(f"unknown SB3 algorithm {algo!r}; use one of {tuple(ALGOS)}")
+    module, _, name = ALGOS[algo].partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+class Policy(Protocol):
+    """What the benchmark runs: `reset()` at each episode start, `__call__(obs) -> action (1,)`."""
+
+    def reset(self) -> None: ...
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class ControllerPolicy:
+    """A built-in controller of `furuta_gym.controllers`, built for the env's nominal rig and period."""
+
+    def __init__(self, name: str, env: gym.Env) -> None:
+        u = env.unwrapped
+        self.name = name
+        self.controller = controllers.make_controller(name, u.nominal_params, u.dt, observation=u.task.observation)
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.controller(obs)
+
+
+def sb3_algorithm(path: str | Path) -> str:
+    """A name of `ALGOS` from the policy class recorded in an SB3 zip's `data` entry."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path} is not a Stable-Baselines3 model zip ({exc})") from None
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for algo in ALGOS:
+        if f".{algo}." in module or module.endswith(f".{algo}"):
+            return algo
+    # PPO's ActorCriticPolicy lives in common.policies: tell the algorithms by their own hyper-parameters
+    for algo, key in (("tqc", "top_quantiles_to_drop_per_net"), ("ppo", "clip_range"), ("sac", "target_entropy")):
+        if key in data:
+            return algo
+    raise ValueError(f"cannot tell the algorithm of {path} from its policy class {module!r}; pass --algo")
+
+
+class SB3Policy:
+    """An SB3 model (`PPO/SAC/TQC.load`), deterministic actions, optional VecNormalize observation stats."""
+
+    def __init__(self, path: str | Path, algo: str | None = None, vecnormalize: str | Path | None = None) -> None:
+        path = Path(path)
+        algo = (algo or sb3_algorithm(path)).lower()
+        cls: Any = algorithm_class(algo)
+        self.algo = algo
+        self.model = cls.load(str(path), device="cpu")
+        self.obs_rms = None
+        if vecnormalize is not None:
+            with open(vecnormalize, "rb") as f:
+                stats = pickle.load(f)  # a VecNormalize without its venv
+            self.obs_rms, self.clip_obs, self.epsilon = stats.obs_rms, stats.clip_obs, stats.epsilon
+            self.norm_obs = stats.norm_obs
+
+    def reset(self) -> None:
+        pass
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        if self.obs_rms is None or not self.norm_obs:
+            return obs
+        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        action, _ = self.model.predict(self.normalize(np.asarray(obs, dtype=np.float32)), deterministic=True)
+        return np.asarray(action, dtype=np.float32).reshape(1)
+
+
+class ONNXPolicy:
+    """An ONNX policy (onnxruntime): obs (1, obs_dim) float32 -> action; "volts" actions are divided by V_cmd_max."""
+
+    def __init__(self, path: str | Path, V_cmd_max: float, actions: str = "normalized") -> None:
+        import onnxruntime
+
+        if actions not in ("normalized", "volts"):
+            raise ValueError(f"onnx actions must be 'normalized' or 'volts', got {actions!r}")
+        self.session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        self.input = self.session.get_inputs()[0].name
+        self.scale = 1.0 / V_cmd_max if actions == "volts" else 1.0
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        out = self.session.run(None, {self.input: np.asarray(obs, dtype=np.float32).reshape(1, -1)})[0]
+        return np.clip(np.asarray(out, dtype=np.float32).reshape(-1)[:1] * self.scale, -1.0, 1.0)
+
+
+def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
+    """Path of a policy shipped with the package (`furuta_gym/shipped/<name>/model.zip`)."""
+    path = SHIPPED_DIR / name / "model.zip"
+    if not path.is_file():
+        known = sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "model.zip").is_file()) if SHIPPED_DIR.is_dir() else []
+        raise ValueError(f"no shipped policy {name!r}; shipped: {known}")
+    return path
+
+
+def vecnormalize_beside(model: str | Path) -> Path | None:
+    """The `vecnormalize.pkl` that training saves beside an SB3 model zip, if there is one."""
+    stats = Path(model).parent / "vecnormalize.pkl"
+    return stats if stats.is_file() else None
+
+
+def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None,
+                onnx_actions: str = "normalized") -> tuple[Policy, dict[str, Any]]:
+    """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
+    if spec in controllers.CONTROLLERS:
+        return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
+    if spec == "shipped" or spec.startswith("shipped:"):
+        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
+    path = Path(spec)
+    if path.suffix in (".zip", ".onnx"):
+        if not path.is_file():
+            raise ValueError(f"policy file {spec!r} does not exist")
+        if path.suffix == ".onnx":
+            return ONNXPolicy(path, env.unwrapped.nominal_params.V_cmd_max, onnx_actions), \
+                {"kind": "onnx", "path": str(path), "actions": onnx_actions}
+        if vecnormalize is None and (beside := vecnormalize_beside(path)) is not None:
+            vecnormalize = str(beside)
+        if vecnormalize is not None and not Path(vecnormalize).is_file():
+            raise ValueError(f"VecNormalize stats file {vecnormalize!r} does not exist")
+        policy = SB3Policy(path, algo, vecnormalize)
+        return policy, {"kind": "sb3", "path": str(path), "algo": policy.algo, "vecnormalize": vecnormalize}
+    if ":" in spec and not path.exists():
+        module, _, attr = spec.partition(":")
+        try:
+            factory: Callable[[gym.Env], Policy] = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"cannot load policy factory {spec!r}: {exc}") from None
+        return factory(env), {"kind": "factory", "name": spec}
+    if path.exists():
+        raise ValueError(f"unknown policy file type {path.suffix!r} of {spec!r}; expected .zip (SB3) or .onnx")
+    raise ValueError(f"policy {spec!r} is neither a file (.zip, .onnx), a built-in controller "
+                     f"{sorted(controllers.CONTROLLERS)} nor a 'module:factory'")

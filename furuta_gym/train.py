@@ -1,0 +1,240 @@
+"""Train a Stable-Baselines3 policy on a furuta-gym environment, then benchmark it.
+
+Also `furuta-gym train ...` and `python -m furuta_gym.train ...` (same options):
+
+    python train/train.py                                # the defaults: DEFAULT_ALGO on Furuta-v0, `default` randomization
+    python train/train.py --algo ppo --env FurutaBalance-v0 --n-timesteps 200000
+    python train/train.py --hyperparams learning_rate=3e-4 batch_size=512 --env-kwargs latency=1
+    python train/train.py --resume runs/Furuta-v0_sac_s0/checkpoints/rl_model_40000_steps.zip
+
+Hyper-parameters come from `furuta_gym/hyperparams/<algo>.yml`, shipped with the package (RL Zoo
+layout: one entry per env id; the keys of `NON_ALGO_KEYS` configure the run, the others are the
+algorithm's constructor kwargs), then `--hyperparams` overrides. A run writes to `<log-folder>/<env>_<algo>_s<seed>/`: `config.yaml`
+(the resolved settings), `model.zip`, `vecnormalize.pkl` (when normalizing), `checkpoints/`,
+`best/` (evaluation callback), TensorBoard logs in `tb/`, and, unless `--no-benchmark`, the policy
+evaluation benchmark's report in `benchmark/`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from . import __version__, make_vec
+from .policies import ALGOS, algorithm_class, vecnormalize_beside
+
+DEFAULT_ALGO = "sac"
+DEFAULT_ENV = "Furuta-v0"
+#: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
+HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
+#: Hyper-parameter keys that configure the run (steps, envs, normalization); all others go to the algorithm.
+NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec")
+
+
+def algorithms() -> dict[str, type]:
+    """The SB3 classes of `ALGOS` by name (imports SB3 and torch)."""
+    return {algo: algorithm_class(algo) for algo in ALGOS}
+
+
+def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
+    """`key=value` strings to a dict, values parsed as YAML (numbers, lists, dicts, booleans)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{what} override {item!r} must look like key=value")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def schedule(key: str, value: Any) -> Any:
+    """RL Zoo's `lin_<x>` notation: a schedule falling linearly from x to 0 over training (else `value`)."""
+    if not (isinstance(value, str) and value.startswith("lin_")):
+        return value
+    try:
+        start = float(value[4:])
+    except ValueError:
+        raise ValueError(f"{key}: {value!r} is not a linear schedule lin_<number>") from None
+    return lambda progress_remaining: progress_remaining * start
+
+
+def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The hyper-parameters of `algo` on `env_id` from `HYPERPARAMS_DIR`, with `overrides` applied."""
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    if not path.is_file():
+        raise ValueError(f"no hyper-parameter file for algorithm {algo!r} ({path})")
+    table = yaml.safe_load(path.read_text())
+    if env_id not in table:
+        raise ValueError(f"{path.name} has no entry for {env_id!r}; it has {sorted(table)}")
+    return {**table[env_id], **(overrides or {})}
+
+
+def algo_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """The algorithm's constructor kwargs of resolved hyper-parameters: all but `NON_ALGO_KEYS`, schedules built."""
+    return {k: schedule(k, v) for k, v in hp.items() if k not in NON_ALGO_KEYS}
+
+
+def make_vec_env(env_id: str, n_envs: int, vec: str, seed: int, env_kwargs: dict[str, Any]):
+    """An SB3 VecEnv of `n_envs` copies: "batched" (furuta_gym.make_vec), "subproc" or "dummy"."""
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    if vec == "batched":
+        venv = make_vec(env_id, n_envs, **env_kwargs)
+        venv.seed(seed)
+        return venv
+    if vec not in ("subproc", "dummy"):
+        raise ValueError(f"vec must be batched, subproc or dummy, got {vec!r}")
+    return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                            vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The stand-alone parser of `python train/train.py` / `python -m furuta_gym.train`."""
+    p = argparse.ArgumentParser(description="Train an SB3 policy on furuta-gym.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    return add_arguments(p)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register `furuta-gym train`."""
+    p = add_arguments(subparsers.add_parser("train", help="train an SB3 policy, then benchmark it",
+                                            description="Train an SB3 policy on furuta-gym."))
+    p.set_defaults(func=_command)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Training's command-line options."""
+    p.add_argument("--algo", default=DEFAULT_ALGO, choices=list(ALGOS))
+    p.add_argument("--env", default=DEFAULT_ENV)
+    p.add_argument("--n-timesteps", type=int, default=None, help="override the YAML's n_timesteps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="override algorithm hyper-parameters")
+    p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="override environment kwargs")
+    p.add_argument("--train-env-kwargs", nargs="*", metavar="KEY=VALUE",
+                   help="override environment kwargs of the training env only (evaluation keeps --env-kwargs)")
+    p.add_argument("--log-folder", default="runs")
+    p.add_argument("--run-name", default=None, help="default: <env>_<algo>_s<seed>")
+    p.add_argument("--resume", default=None, help="checkpoint .zip to continue training from")
+    p.add_argument("--eval-freq", type=int, default=20000, help="env steps between evaluations (0: off)")
+    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--save-freq", type=int, default=20000, help="env steps between checkpoints (0: off)")
+    p.add_argument("--benchmark-episodes", type=int, default=100, help="randomized episodes of the final benchmark")
+    p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch CPU threads (1 is fastest for these small networks on 2 cores)")
+    return p
+
+
+def train(args: argparse.Namespace) -> Path:
+    """Run one training job; return its run folder."""
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    algos = algorithms()
+    hp = load_hyperparams(args.algo, args.env, parse_overrides(args.hyperparams, "--hyperparams"))
+    if args.n_timesteps is not None:
+        hp["n_timesteps"] = args.n_timesteps
+    env_kwargs = {**(hp.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs, "--env-kwargs")}
+    # the training env alone may differ (e.g. a wider start distribution); evaluation uses env_kwargs
+    train_env_kwargs = {**env_kwargs, **(hp.get("train_env_kwargs") or {}),
+                        **parse_overrides(args.train_env_kwargs, "--train-env-kwargs")}
+    n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
+    vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
+    kwargs = algo_kwargs(hp)
+
+    run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
+    run.mkdir(parents=True, exist_ok=True)
+    config = {"algo": args.algo, "env": args.env, "seed": args.seed,
+              "hyperparams": {**hp, "env_kwargs": env_kwargs, "train_env_kwargs": train_env_kwargs},
+              "furuta_gym": __version__}
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
+    set_random_seed(args.seed)
+    venv = make_vec_env(args.env, n_envs, vec, args.seed, train_env_kwargs)
+    eval_env = make_vec_env(args.env, 1, "dummy", args.seed + 10_000, env_kwargs)
+    if normalize:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
+        eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
+
+    Algo = algos[args.algo]
+    if args.resume:
+        resume = Path(args.resume)
+        if not resume.is_file():
+            raise ValueError(f"--resume checkpoint {resume} does not exist")
+        stats = _vecnormalize_for(resume)
+        if normalize and stats is not None:
+            venv = VecNormalize.load(str(stats), venv.venv)
+        model = Algo.load(str(resume), env=venv, device=args.device, tensorboard_log=str(run / "tb"))
+        replay = resume.with_name(resume.stem.replace("rl_model_", "rl_model_replay_buffer_") + ".pkl")
+        if hasattr(model, "load_replay_buffer") and replay.is_file():
+            model.load_replay_buffer(str(replay))
+        remaining = max(0, n_timesteps - model.num_timesteps)
+    else:
+        model = Algo(hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device, verbose=0,
+                     tensorboard_log=str(run / "tb"), **kwargs)
+        remaining = n_timesteps
+
+    callbacks = []
+    if args.save_freq:
+        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run / "checkpoints"),
+                                            save_replay_buffer=args.algo != "ppo", save_vecnormalize=normalize))
+    if args.eval_freq:
+        callbacks.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                      eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run / "best"),
+                                      log_path=str(run / "eval"), deterministic=True, verbose=0))
+    t0 = time.perf_counter()
+    model.learn(remaining, callback=CallbackList(callbacks), progress_bar=not args.no_progress,
+                reset_num_timesteps=not args.resume, tb_log_name=args.algo)
+    wall = time.perf_counter() - t0
+    model.save(str(run / "model.zip"))
+    if normalize:
+        venv.save(str(run / "vecnormalize.pkl"))
+    summary = {"timesteps": int(model.num_timesteps), "train_seconds": round(wall, 1),
+               "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None}
+    (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
+    venv.close()
+    eval_env.close()
+    return run
+
+
+def _vecnormalize_for(checkpoint: Path) -> Path | None:
+    """The VecNormalize stats saved with a checkpoint (CheckpointCallback's name) or beside a model."""
+    saved = checkpoint.with_name(checkpoint.stem.replace("rl_model_", "rl_model_vecnormalize_") + ".pkl")
+    return saved if saved.is_file() else vecnormalize_beside(checkpoint)
+
+
+def benchmark(run: Path, env_id: str, episodes: int) -> None:
+    """Run the policy evaluation benchmark on a trained run; the report goes to run/benchmark."""
+    from . import evaluate
+
+    # evaluate picks up the run's vecnormalize.pkl beside model.zip by itself
+    evaluate.main([str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")])
+
+
+def main(argv: list[str] | None = None) -> None:
+    _command(build_parser().parse_args(argv))
+
+
+def _command(args: argparse.Namespace) -> int:
+    run = train(args)
+    if not args.no_benchmark:
+        benchmark(run, args.env, args.benchmark_episodes)
+    return 0
+
+
+if __name__ == "__main__":
+    main()
