@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from numba import njit
 
+from .compiled import kernel
 from .params import FurutaParams
 
 
@@ -87,7 +87,7 @@ def _voltage_mode(p: Any) -> Any:
 # Each formula is written once, here, as a compiled scalar function: the environments' per-period
 # kernels (`drive`, below) call them directly, the array functions further down map them over arrays.
 
-@njit(cache=True)
+@kernel
 def amplifier_input_scalar(a: float, V_cmd_max: float, levels: int, deadband: float) -> float:
     """V_in [V] for a clipped action a; `levels` PWM levels per polarity (0: continuous), deadband [V]."""
     if levels > 0:
@@ -97,7 +97,7 @@ def amplifier_input_scalar(a: float, V_cmd_max: float, levels: int, deadband: fl
     return v - min(max(v, -deadband), deadband)
 
 
-@njit(cache=True)
+@kernel
 def motor_current_scalar(V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float,
                          V_supply: float, voltage_mode: bool) -> float:
     """Motor current [A]; see `motor_current`."""
@@ -112,7 +112,7 @@ def pwm_levels(pwm_bits: int | None) -> int:
     return 0 if pwm_bits is None else 2 ** (int(pwm_bits) - 1) - 1
 
 
-@njit(cache=True)
+@kernel
 def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband: np.ndarray, levels: int,
           queue: np.ndarray, head: np.ndarray, latency: np.ndarray, out: np.ndarray) -> bool:
     """One control period of the actuator chain for n rigs, in place.

@@ -22,14 +22,15 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
+
+from .compiled import kernel
 
 
 SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_scalar`
 _GAUSSIAN, _QUADRATIC, _LINEAR = range(len(SIGMOIDS))
 
 
-@njit(cache=True)
+@kernel
 def tolerance_scalar(x: float, lower: float, upper: float, margin: float, sigmoid: int,
                      value_at_margin: float) -> float:
     """`tolerance` of one value, with the sigmoid as its index in SIGMOIDS (arguments not checked)."""
@@ -78,7 +79,7 @@ class RewardConfig:
                 raise ValueError(f"reward {name} must be >= 0, got {value!r}")
 
 
-@njit(cache=True)
+@kernel
 def wrap_angle_scalar(x: float) -> float:
     """Angle wrapped to [-pi, pi) [rad]."""
     return (x + np.pi) % (2 * np.pi) - np.pi
@@ -95,7 +96,7 @@ def wrap_angle(x: Any) -> np.ndarray:
 REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "reward")
 
 
-@njit(cache=True)
+@kernel
 def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float,
                         velocity_margin: float) -> tuple[float, float, float, float, float]:
     """The four shaped terms and their product (REWARD_TERMS) for one rig; alpha wrapped [rad]."""

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from numba import njit
+
+from .compiled import kernel
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class SensorConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-@njit(cache=True)
+@kernel
 def quantize_scalar(angle: float, cpr: float) -> float:
     """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
     return np.floor(angle * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
@@ -67,7 +68,7 @@ def quantize(angle: Any, cpr: Any) -> np.ndarray:
     return _quantize(np.asarray(angle, dtype=float), np.asarray(cpr, dtype=float))
 
 
-@njit(cache=True)
+@kernel
 def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndarray, cpr: np.ndarray,
                       period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
                       x: np.ndarray, velocity: np.ndarray) -> None:

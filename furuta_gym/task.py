@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from numba import njit
 
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
+from .compiled import kernel
 from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
 from .sensors import Encoders, SensorConfig, read_and_estimate
@@ -224,7 +224,7 @@ def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
     return out
 
 
-@njit(cache=True)
+@kernel
 def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray) -> None:
     """Observations from the encoder readings and estimates (n, 2), into obs (n, 6 | 4) float32."""
     for k in range(angle.shape[0]):
@@ -237,7 +237,7 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
             obs[k, 2], obs[k, 3] = velocity[k, 0], velocity[k, 1]
 
 
-@njit(cache=True)
+@kernel
 def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: np.ndarray, offset: np.ndarray,
                    cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
                    x: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray, steps: np.ndarray,
@@ -248,7 +248,7 @@ def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: n
     _evaluate(qpos, qvel, act, steps, upright_steps, rules, values, flags)
 
 
-@njit(cache=True)
+@kernel
 def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
               rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
     """The episode rules and reward of n rigs after a control period (see `FurutaTask.finish_period`), in place."""
