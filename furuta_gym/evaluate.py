@@ -1,37 +1,57 @@
 """Policy evaluation benchmark: the same seeded set of rigs for every policy.
 
-    python -m furuta_gym.evaluate POLICY [--env Furuta-v0] [--episodes 100] [--nominal-episodes 10]
-                                         [--seed 0] [--out DIR] [--no-video] [--vecnormalize STATS.pkl]
-                                         [--algo ppo|sac|tqc] [--onnx-actions normalized|volts]
+    python -m furuta_gym.evaluate POLICY [--env Furuta-v0] [--episodes 500] [--nominal-episodes 100]
+                                         [--seed 0] [--out DIR] [--no-video] [--no-balance]
+                                         [--simulator batched|single] [--batch-size 250]
+                                         [--vecnormalize STATS.pkl] [--algo ppo|sac|tqc|crossq]
+                                         [--onnx-actions normalized|volts] [--video-format mp4|gif]
 
-POLICY is what `furuta_gym.policies.load_policy` loads: an SB3 zip (PPO/SAC/TQC, detected from the
-zip or `--algo`; VecNormalize statistics from `--vecnormalize` or a `vecnormalize.pkl` beside the
-zip), an ONNX file, a built-in controller name ("lqr", "energy"), "module:factory", or "shipped" /
+POLICY is what `furuta_gym.policies.load_policy` loads: an SB3 zip (detected from the zip or
+`--algo`; VecNormalize statistics from `--vecnormalize` or a `vecnormalize.pkl` beside the zip), an
+ONNX file, a built-in controller name ("lqr", "energy"), "module:factory", or "shipped" /
 "shipped:NAME" for a policy shipped in `furuta_gym/shipped/NAME/`. Also `furuta-gym evaluate`.
 
-The benchmark set: episode seeds are `np.random.SeedSequence(seed).generate_state(n)`; the
-randomized set runs `env_id` with `randomization="default"` (a new rig per reset, drawn from the
-episode seed), the nominal set runs the nominal rig. Both are fixed by `--seed`, so numbers compare
-across policies and runs.
+The benchmark set: episode seeds are `np.random.SeedSequence([seed, set]).generate_state(n)`; the
+randomized set (500 by default) runs `env_id` with `randomization="default"` (a new rig per reset,
+drawn from the episode seed), the nominal set (100) the nominal rig from random starts. Both are fixed
+by `--seed`, so numbers compare across policies and runs. On a swing-up env the same seeds also run
+the policy on its balance twin (`BALANCE_ENV`: the same randomized rigs, started near upright) and
+the reference, `lqr` on `FurutaBalance-v0` (`REFERENCE`), on the same rigs with the same encoders.
+
+The episodes run on the batched simulator (`furuta_gym.make_vec`), `--batch-size` rigs at a time, each
+reset with its own episode seed as the single env is: the records are those of `--simulator single`
+bit for bit for the per-rig (numpy) controllers (tests/test_evaluate.py). An SB3 network's forward
+pass over a batch rounds differently from a batch of one (actions differ by ~1e-6), so an SB3
+policy's trajectories on the two simulators can part after a while; its figures agree within their
+intervals (README). A fixed batch size keeps the batched set deterministic.
 
 Per-episode metrics (from the true state in `info`, which the policy never sees):
     success            info["is_success"] on the final step
     time_to_upright    start of the final run of |alpha| < success_alpha that lasts to the end [s]
                        (successful episodes only)
     rms_alpha_deg      RMS of alpha over that run (balancing) [deg]
+    command_change_rms_V  RMS of the step-to-step change of V_in over that run [V per control period]
+    command_hf_share   share of V_in's power above 10 Hz over that run (`stats.command_smoothness`:
+                       Welch, Hann window of 128 samples at the control rate, mean removed)
     arm_excursion      max |theta| over the episode [rad]
     mean_abs_voltage   mean |V_in| of the amplifier command [V]
     energy_mech_J      integral of |T theta_dot| dt, mechanical work of the motor [J]
     energy_elec_J      integral of |i (i R + K_T theta_dot)| dt, electrical input to the winding [J]
     failure            None, "arm_limit" (|theta| > theta_limit), "fell" (was upright but did not
                        hold, or left fall_alpha in balance) or "never_upright"
-Outputs in --out: results.json, report.md, traces.png, perturbation.png, episode.gif (unless --no-video).
+Each set's summary has its success rate with the 95 % Wilson interval (`success_ci95`). V_in is the
+command reaching the amplifier (info["voltage"], after latency, PWM and deadband).
+Outputs in --out: results.json (the swing-up set at the top level as before; `balance` and
+`reference` beside it), report.md, traces.png, perturbation.png, episode.mp4 (episode.gif without
+imageio-ffmpeg) unless --no-video.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -42,11 +62,19 @@ import numpy as np
 import furuta_gym  # noqa: F401  (registers the environments)
 
 from .params import FurutaParams
-from .policies import ALGOS, Policy, load_policy
+from .policies import ALGOS, Policy, PolicyBatch, load_policy
 from .rewards import wrap_angle
+from .stats import command_smoothness, format_rate, wilson_interval
+from .vector import make_vec
 
 #: Parameter perturbations recorded per episode (rig value / nominal value).
 PERTURBED = ("m2", "l2", "K_T", "B_theta", "Tf_theta", "Tf_alpha")
+#: The default benchmark set: randomized rigs, nominal-rig starts, rigs stepped together on the batched simulator.
+DEFAULT_EPISODES, DEFAULT_NOMINAL, DEFAULT_BATCH = 500, 100, 250
+#: The balance twin of each swing-up env, run by default beside it.
+BALANCE_ENV = {"Furuta-v0": "FurutaBalance-v0"}
+#: The reference controller and env of the balance comparison.
+REFERENCE = ("lqr", "FurutaBalance-v0")
 
 
 # --------------------------------------------------------------------------- benchmark
@@ -66,6 +94,8 @@ class Episode:
     steps: int
     time_to_upright: float | None
     rms_alpha_deg: float | None
+    command_change_rms_V: float | None
+    command_hf_share: float | None
     arm_excursion: float
     mean_abs_voltage: float
     energy_mech_J: float
@@ -74,52 +104,116 @@ class Episode:
     trace: dict[str, list[float]] = field(default_factory=dict, repr=False)
 
 
+#: The per-step info entries an episode record is computed from (single env `info`, batched `step_info`).
+TRACE_KEYS = ("alpha", "theta", "voltage", "torque", "theta_dot", "current")
+
+
+def episode_record(set_name: str, seed: int, trace: dict[str, np.ndarray], flags: dict[str, bool], rig: FurutaParams,
+                   nominal: FurutaParams, dt: float, success_alpha: float, keep_trace: bool = False) -> Episode:
+    """An episode's metrics from its per-step TRACE_KEYS arrays and final `is_success`, `out_of_limit`, `fallen`.
+
+    The single env and the batched simulator both end here, so their records agree wherever their traces do.
+    """
+    alpha = wrap_angle(trace["alpha"])
+    theta, volt = np.asarray(trace["theta"], dtype=float), np.asarray(trace["voltage"], dtype=float)
+    torque, theta_dot, current = (np.asarray(trace[k], dtype=float) for k in ("torque", "theta_dot", "current"))
+    k = len(alpha)
+    a = np.abs(alpha)
+    upright = a < success_alpha
+    success = bool(flags["is_success"])
+    not_up = np.flatnonzero(~upright)
+    run_start = int(not_up[-1] + 1) if len(not_up) else 0  # first step of the final upright run
+    if success:
+        failure = None
+    elif flags["out_of_limit"]:
+        failure = "arm_limit"
+    elif flags["fallen"] or upright.any():
+        failure = "fell"
+    else:
+        failure = "never_upright"
+    balancing = a[run_start:] if success else np.array([])
+    smooth = command_smoothness(volt[run_start:], dt) if success else None
+    ep = Episode(
+        set=set_name, seed=seed, success=success, failure=failure, steps=k,
+        time_to_upright=round(run_start * dt, 6) if success else None,
+        rms_alpha_deg=float(np.degrees(np.sqrt(np.mean(balancing**2)))) if len(balancing) else None,
+        command_change_rms_V=smooth[0] if smooth else None, command_hf_share=smooth[1] if smooth else None,
+        arm_excursion=float(np.max(np.abs(theta))), mean_abs_voltage=float(np.mean(np.abs(volt))),
+        energy_mech_J=float(np.sum(np.abs(torque * theta_dot)) * dt),
+        energy_elec_J=float(np.sum(np.abs(current * (current * rig.R + rig.K_T * theta_dot))) * dt),
+        perturbation={name: getattr(rig, name) / getattr(nominal, name) for name in PERTURBED})
+    if keep_trace:
+        ep.trace = {"t": (np.arange(1, k + 1) * dt).tolist(), "alpha": alpha.tolist(), "theta": theta.tolist(),
+                    "voltage": volt.tolist()}
+    return ep
+
+
 def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_trace: bool = False,
                 frames: list[np.ndarray] | None = None, frame_every: int = 5) -> Episode:
-    """Run one episode from `env.reset(seed=seed)`; append rendered frames to `frames` if given."""
+    """Run one episode on a single env from `env.reset(seed=seed)`; append rendered frames to `frames` if given."""
     u = env.unwrapped
     obs, info = env.reset(seed=seed)
     policy.reset()
     rig: FurutaParams = info["params"]
-    nominal: FurutaParams = u.nominal_params
-    success_alpha, dt = u.task.task.success_alpha, u.dt
-    t, alpha, theta, volt, mech, elec = [], [], [], [], [], []
+    columns: dict[str, list[float]] = {key: [] for key in TRACE_KEYS}
     k = 0
     while True:
         if frames is not None and k % frame_every == 0:
             frames.append(env.render())
         obs, _, terminated, truncated, info = env.step(policy(obs))
         k += 1
-        t.append(k * dt), alpha.append(float(wrap_angle(info["alpha"]))), theta.append(info["theta"])
-        volt.append(info["voltage"])
-        mech.append(abs(info["torque"] * info["theta_dot"]) * dt)
-        elec.append(abs(info["current"] * (info["current"] * rig.R + rig.K_T * info["theta_dot"])) * dt)
+        for key in TRACE_KEYS:
+            columns[key].append(info[key])
         if terminated or truncated:
             break
-    a = np.abs(np.array(alpha))
-    upright = a < success_alpha
-    success = bool(info["is_success"])
-    not_up = np.flatnonzero(~upright)
-    run_start = int(not_up[-1] + 1) if len(not_up) else 0  # first step of the final upright run
-    if success:
-        failure = None
-    elif info["out_of_limit"]:
-        failure = "arm_limit"
-    elif info["fallen"] or upright.any():
-        failure = "fell"
-    else:
-        failure = "never_upright"
-    balancing = a[run_start:] if success else np.array([])
-    ep = Episode(
-        set=set_name, seed=seed, success=success, failure=failure, steps=k,
-        time_to_upright=round(run_start * dt, 6) if success else None,
-        rms_alpha_deg=float(np.degrees(np.sqrt(np.mean(balancing**2)))) if len(balancing) else None,
-        arm_excursion=float(np.max(np.abs(theta))), mean_abs_voltage=float(np.mean(np.abs(volt))),
-        energy_mech_J=float(np.sum(mech)), energy_elec_J=float(np.sum(elec)),
-        perturbation={name: getattr(rig, name) / getattr(nominal, name) for name in PERTURBED})
-    if keep_trace:
-        ep.trace = {"t": t, "alpha": alpha, "theta": theta, "voltage": volt}
-    return ep
+    return episode_record(set_name, seed, {key: np.array(v) for key, v in columns.items()}, info, rig,
+                          u.nominal_params, u.dt, u.task.task.success_alpha, keep_trace)
+
+
+def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str, randomization: str | None,
+                env_kwargs: dict[str, Any] | None = None, batch_size: int = DEFAULT_BATCH, traces: int = 0
+                ) -> list[Episode]:
+    """The episodes `reset(seed=s)` for s in `seeds` on the batched simulator (`make_vec`), `batch_size` at a time.
+
+    Each chunk of seeds starts together (env i of the chunk reset with its own seed, as the single env
+    resets) and steps until its every episode has ended; an env whose episode ended goes on (autoreset)
+    but is no longer recorded. The chunking is fixed by `batch_size` alone, so the set is deterministic.
+    """
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+    episodes: list[Episode] = []
+    for start in range(0, len(seeds), batch_size):
+        chunk = list(seeds[start:start + batch_size])
+        n = len(chunk)
+        venv = make_vec(env_id, n, randomization=randomization, **(env_kwargs or {}))
+        obs, _ = venv.as_gymnasium().reset(seed=chunk)
+        rigs = list(venv.params)
+        batch = PolicyBatch(policy, n)
+        batch.reset()
+        steps = venv.task.max_steps
+        columns = {key: np.zeros((steps, n)) for key in TRACE_KEYS}
+        end = np.zeros(n, dtype=int)  # steps of each recorded episode (0: still running)
+        final = {key: np.zeros(n, dtype=bool) for key in ("is_success", "out_of_limit", "fallen")}
+        for t in range(steps):
+            obs, _, dones, _ = venv.step(batch(obs))
+            for key in TRACE_KEYS:
+                columns[key][t] = venv.step_info[key]
+            ended = dones & (end == 0)
+            end[ended] = t + 1
+            for key in final:
+                final[key][ended] = venv.step_info[key][ended]
+            if end.all():
+                break
+        if not end.all():
+            raise RuntimeError(f"episodes of seeds {[s for s, e in zip(chunk, end) if not e]} did not end "
+                               f"within {steps} steps")
+        for i, s in enumerate(chunk):
+            episodes.append(episode_record(
+                set_name, s, {key: columns[key][:end[i], i] for key in TRACE_KEYS},
+                {key: bool(v[i]) for key, v in final.items()}, rigs[i], venv.nominal_params, venv.control_period,
+                venv.task.task.success_alpha, keep_trace=start + i < traces))
+        venv.close()
+    return episodes
 
 
 def _stat(values: Sequence[float | None], fn: Callable[[np.ndarray], float]) -> float | None:
@@ -128,15 +222,20 @@ def _stat(values: Sequence[float | None], fn: Callable[[np.ndarray], float]) -> 
 
 
 def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
-    """Aggregate metrics of one set of episodes."""
+    """Aggregate metrics of one set of episodes (success with its 95 % Wilson interval)."""
     n = len(episodes)
     col = lambda name: [getattr(e, name) for e in episodes]
+    k = int(sum(col("success")))
     return {
         "episodes": n,
-        "success_rate": float(np.mean(col("success"))) if n else None,
+        "successes": k,
+        "success_rate": k / n if n else None,
+        "success_ci95": list(wilson_interval(k, n)) if n else None,
         "time_to_upright_median_s": _stat(col("time_to_upright"), np.median),
         "time_to_upright_mean_s": _stat(col("time_to_upright"), np.mean),
         "rms_alpha_deg_mean": _stat(col("rms_alpha_deg"), np.mean),
+        "command_change_rms_V_mean": _stat(col("command_change_rms_V"), np.mean),
+        "command_hf_share_mean": _stat(col("command_hf_share"), np.mean),
         "arm_excursion_max_rad": _stat(col("arm_excursion"), np.max),
         "arm_excursion_median_rad": _stat(col("arm_excursion"), np.median),
         "mean_abs_voltage_V": _stat(col("mean_abs_voltage"), np.mean),
@@ -146,29 +245,38 @@ def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
     }
 
 
-def benchmark(policy: Policy, env_id: str = "Furuta-v0", episodes: int = 100, nominal_episodes: int = 10,
-              seed: int = 0, randomization: str = "default", env_kwargs: dict[str, Any] | None = None,
-              traces: int = 2) -> dict[str, Any]:
+def benchmark(policy: Policy, env_id: str = "Furuta-v0", episodes: int = DEFAULT_EPISODES,
+              nominal_episodes: int = DEFAULT_NOMINAL, seed: int = 0, randomization: str = "default",
+              env_kwargs: dict[str, Any] | None = None, traces: int = 2, simulator: str = "batched",
+              batch_size: int = DEFAULT_BATCH) -> dict[str, Any]:
     """Run the randomized and nominal sets; return {"summary": {set: metrics}, "episodes": [...]}.
 
+    simulator: "batched" (`make_vec`, default) or "single" (one `gym.make` env, episode after episode).
     The first `traces` episodes of each set keep their alpha/theta/voltage traces (for the plots).
     """
     if episodes < 0 or nominal_episodes < 0:
         raise ValueError(f"episode counts must be >= 0, got {episodes}, {nominal_episodes}")
+    if simulator not in ("batched", "single"):
+        raise ValueError(f"simulator must be 'batched' or 'single', got {simulator!r}")
     results: dict[str, list[Episode]] = {}
     for set_name, n, rand, stream in (("randomized", episodes, randomization, 0), ("nominal", nominal_episodes, None, 1)):
+        seeds = episode_seeds(seed, n, stream)
+        if simulator == "batched":
+            results[set_name] = run_batched(policy, env_id, seeds, set_name, rand, env_kwargs, batch_size, traces)
+            continue
         env = gym.make(env_id, randomization=rand, **(env_kwargs or {}))
-        results[set_name] = [run_episode(env, policy, s, set_name, keep_trace=i < traces)
-                             for i, s in enumerate(episode_seeds(seed, n, stream))]
+        results[set_name] = [run_episode(env, policy, s, set_name, keep_trace=i < traces) for i, s in enumerate(seeds)]
         env.close()
     return {"summary": {name: summarize(eps) for name, eps in results.items()},
             "episodes": [e for eps in results.values() for e in eps]}
 
 
 # --------------------------------------------------------------------------- reports
-_ROWS = (("success_rate", "success rate", "{:.1%}"), ("time_to_upright_median_s", "median time to upright [s]", "{:.2f}"),
+_ROWS = (("time_to_upright_median_s", "median time to upright [s]", "{:.2f}"),
          ("time_to_upright_mean_s", "mean time to upright [s]", "{:.2f}"),
          ("rms_alpha_deg_mean", "RMS alpha while balancing [deg]", "{:.3f}"),
+         ("command_change_rms_V_mean", "command change RMS while balancing [V/period]", "{:.3f}"),
+         ("command_hf_share_mean", "command power above 10 Hz while balancing", "{:.1%}"),
          ("arm_excursion_max_rad", "max arm excursion [rad]", "{:.2f}"),
          ("arm_excursion_median_rad", "median arm excursion [rad]", "{:.2f}"),
          ("mean_abs_voltage_V", "mean abs command [V]", "{:.2f}"),
@@ -176,19 +284,45 @@ _ROWS = (("success_rate", "success rate", "{:.1%}"), ("time_to_upright_median_s"
          ("energy_elec_J_mean", "electrical energy, int abs(i (iR + K_T theta_dot)) [J]", "{:.3f}"))
 
 
-def markdown(report: dict[str, Any]) -> str:
-    """The summary as a Markdown table, one column per set."""
-    sets = list(report["summary"])
-    lines = [f"# Benchmark: {report['policy'].get('name') or report['policy'].get('path')} on {report['env']}", "",
-             f"seed {report['seed']}, randomization `{report['randomization']}`", "",
-             "| metric | " + " | ".join(f"{s} (n={report['summary'][s]['episodes']})" for s in sets) + " |",
-             "|---|" + "---|" * len(sets)]
+def _table(title: str, summary: dict[str, dict[str, Any]]) -> list[str]:
+    sets = list(summary)
+    lines = [f"## {title}", "", "| metric | " + " | ".join(f"{s} (n={summary[s]['episodes']})" for s in sets) + " |",
+             "|---|" + "---|" * len(sets),
+             "| success rate [95 % Wilson interval] | "
+             + " | ".join(format_rate(summary[s]["successes"], summary[s]["episodes"]) for s in sets) + " |"]
     for key, label, fmt in _ROWS:
-        cells = [fmt.format(v) if (v := report["summary"][s][key]) is not None else "-" for s in sets]
+        cells = [fmt.format(v) if (v := summary[s][key]) is not None else "-" for s in sets]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     for cause in ("arm_limit", "never_upright", "fell"):
-        lines.append(f"| failures: {cause} | " + " | ".join(str(report["summary"][s]["failures"][cause]) for s in sets) + " |")
-    return "\n".join(lines) + "\n"
+        lines.append(f"| failures: {cause} | " + " | ".join(str(summary[s]["failures"][cause]) for s in sets) + " |")
+    return lines + [""]
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The report as Markdown: one table per part (the policy on its env, on the balance env, the LQR reference)."""
+    name = report["policy"].get("name") or report["policy"].get("path")
+    lines = [f"# Benchmark: {name} on {report['env']}", "",
+             f"seed {report['seed']}, randomization `{report['randomization']}`, {report.get('simulator', 'single')} "
+             f"simulator (batch {report.get('batch_size', '-')}); success rates with their 95 % Wilson interval; "
+             "command smoothness over the balancing segment (the final upright run of a successful episode): "
+             "RMS of the step-to-step change of V_in, and the share of its power above 10 Hz (Welch, Hann "
+             "window of 128 samples at the control rate, mean removed).", ""]
+    lines += _table(f"{name} on {report['env']}", report["summary"])
+    for part in ("balance", "reference"):
+        if part in report:
+            r = report[part]
+            label = r["policy"].get("name") or r["policy"].get("path")
+            lines += _table(f"{label} on {r['env']}" + (" (reference)" if part == "reference" else ""), r["summary"])
+    if "balance" in report and "reference" in report:
+        b, ref = report["balance"]["summary"]["randomized"], report["reference"]["summary"]["randomized"]
+        keys = (("rms_alpha_deg_mean", "RMS alpha"), ("command_change_rms_V_mean", "command change RMS"),
+                ("command_hf_share_mean", "power above 10 Hz"))
+        ratios = [f"{label} {b[k] / ref[k]:.2f}x" for k, label in keys if b[k] is not None and ref[k]]
+        if ratios:
+            lines += [f"Balance, policy / reference on the same randomized rigs: {', '.join(ratios)}.", ""]
+    if "wall_seconds" in report:
+        lines += [f"Benchmark wall clock: {report['wall_seconds']:.0f} s.", ""]
+    return "\n".join(lines)
 
 
 def plot(episodes: Sequence[Episode], out: Path) -> list[Path]:
@@ -242,17 +376,28 @@ def plot(episodes: Sequence[Episode], out: Path) -> list[Path]:
 
 
 def video(policy: Policy, env_id: str, seed: int, out: Path, env_kwargs: dict[str, Any] | None = None,
-          fps: int = 20) -> Path:
-    """episode.gif of the first nominal-set episode (MUJOCO_GL=egl for headless rendering)."""
+          fps: int = 20, fmt: str | None = None) -> Path:
+    """episode.mp4 (or episode.gif) of the first nominal-set episode (MUJOCO_GL=egl for headless rendering).
+
+    fmt: "mp4" (H.264 through `imageio-ffmpeg`, whose wheel ships the ffmpeg binary), "gif", or None:
+    MP4 when imageio-ffmpeg is installed, else GIF.
+    """
     import imageio
 
+    if fmt is None:
+        fmt = "mp4" if importlib.util.find_spec("imageio_ffmpeg") is not None else "gif"
+    if fmt not in ("mp4", "gif"):
+        raise ValueError(f"video format must be 'mp4' or 'gif', got {fmt!r}")
     env = gym.make(env_id, render_mode="rgb_array", width=320, height=240, **(env_kwargs or {}))
     frames: list[np.ndarray] = []
     every = max(1, round(1.0 / (env.unwrapped.dt * fps)))
     run_episode(env, policy, episode_seeds(seed, 1, 1)[0], "nominal", frames=frames, frame_every=every)
     env.close()
-    path = out / "episode.gif"
-    imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
+    path = out / f"episode.{fmt}"
+    if fmt == "mp4":
+        imageio.mimsave(path, frames, fps=fps, codec="libx264", quality=7, macro_block_size=16)
+    else:
+        imageio.mimsave(path, frames, duration=1000 / fps, loop=0)
     return path
 
 
@@ -260,12 +405,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The benchmark's command-line options (shared by `python -m furuta_gym.evaluate` and `furuta-gym evaluate`)."""
     parser.add_argument("policy", help="SB3 .zip, .onnx, built-in controller (lqr, energy) or module:factory")
     parser.add_argument("--env", default="Furuta-v0", help="environment id (default Furuta-v0)")
-    parser.add_argument("--episodes", type=int, default=100, help="randomized episodes (default 100)")
-    parser.add_argument("--nominal-episodes", type=int, default=10, help="nominal-rig episodes (default 10)")
+    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
+                        help=f"randomized episodes (default {DEFAULT_EPISODES})")
+    parser.add_argument("--nominal-episodes", type=int, default=DEFAULT_NOMINAL,
+                        help=f"nominal-rig episodes (default {DEFAULT_NOMINAL})")
     parser.add_argument("--seed", type=int, default=0, help="base seed of the benchmark set (default 0)")
     parser.add_argument("--randomization", default="default", help="randomization of the randomized set")
+    parser.add_argument("--simulator", default="batched", choices=("batched", "single"),
+                        help="batched (make_vec, default) or single env, episode after episode")
+    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH,
+                        help=f"rigs stepped together on the batched simulator (default {DEFAULT_BATCH})")
+    parser.add_argument("--no-balance", action="store_true",
+                        help="skip the balance env and its LQR reference (run only --env)")
     parser.add_argument("--out", default="benchmark", help="output directory (default ./benchmark)")
-    parser.add_argument("--no-video", action="store_true", help="skip the GIF")
+    parser.add_argument("--no-video", action="store_true", help="skip the video")
+    parser.add_argument("--video-format", default=None, choices=("mp4", "gif"),
+                        help="default: mp4 with imageio-ffmpeg installed, else gif")
     parser.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     parser.add_argument("--vecnormalize", default=None, help="VecNormalize stats .pkl for an SB3 zip")
     parser.add_argument("--algo", default=None, choices=tuple(ALGOS), help="SB3 algorithm (default: from the zip)")
@@ -286,26 +441,53 @@ def _command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _episodes_json(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in vars(e).items() if k != "trace"} for e in episodes]
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the benchmark of parsed arguments, write its files and print its table; return the report."""
+    """Run the benchmark of parsed arguments, write its files and print its tables; return the report.
+
+    On a swing-up env with a balance twin (BALANCE_ENV) the policy also runs on the balance env, and
+    the LQR reference (REFERENCE) on its env, over the same seeds (so the same randomized rigs).
+    """
+    t0 = time.perf_counter()
     out = Path(args.out)
     probe = gym.make(args.env)
     policy, desc = load_policy(args.policy, probe, args.algo, args.vecnormalize, args.onnx_actions)
     probe.close()
-    result = benchmark(policy, args.env, args.episodes, args.nominal_episodes, args.seed, args.randomization)
+    opts = dict(episodes=args.episodes, nominal_episodes=args.nominal_episodes, seed=args.seed,
+                randomization=args.randomization, simulator=args.simulator, batch_size=args.batch_size)
+    result = benchmark(policy, args.env, **opts)
+    report: dict[str, Any] = {
+        "policy": desc, "env": args.env, "seed": args.seed, "randomization": args.randomization,
+        "simulator": args.simulator, "batch_size": args.batch_size,
+        "episode_seeds": {"randomized": episode_seeds(args.seed, args.episodes, 0),
+                          "nominal": episode_seeds(args.seed, args.nominal_episodes, 1)},
+        "summary": result["summary"], "episodes": _episodes_json(result["episodes"])}
+    if not args.no_balance:
+        balance_env = BALANCE_ENV.get(args.env)
+        if balance_env is not None:
+            b = benchmark(policy, balance_env, traces=0, **opts)
+            report["balance"] = {"policy": desc, "env": balance_env, "summary": b["summary"],
+                                 "episodes": _episodes_json(b["episodes"])}
+        ref_name, ref_env = REFERENCE
+        if (balance_env is not None or args.env == ref_env) and desc != {"kind": "controller", "name": ref_name}:
+            probe = gym.make(ref_env)
+            ref_policy, ref_desc = load_policy(ref_name, probe)
+            probe.close()
+            r = benchmark(ref_policy, ref_env, traces=0, **opts)
+            report["reference"] = {"policy": ref_desc, "env": ref_env, "summary": r["summary"],
+                                   "episodes": _episodes_json(r["episodes"])}
+    report["wall_seconds"] = round(time.perf_counter() - t0, 1)
     out.mkdir(parents=True, exist_ok=True)
-    report = {"policy": desc, "env": args.env, "seed": args.seed, "randomization": args.randomization,
-              "episode_seeds": {"randomized": episode_seeds(args.seed, args.episodes, 0),
-                                "nominal": episode_seeds(args.seed, args.nominal_episodes, 1)},
-              "summary": result["summary"],
-              "episodes": [{k: v for k, v in vars(e).items() if k != "trace"} for e in result["episodes"]]}
     (out / "results.json").write_text(json.dumps(report, indent=1))
     (out / "report.md").write_text(markdown(report))
     files = [out / "results.json", out / "report.md"]
     if not args.no_plots:
         files += plot(result["episodes"], out)
     if not args.no_video:
-        files.append(video(policy, args.env, args.seed, out))
+        files.append(video(policy, args.env, args.seed, out, fmt=args.video_format))
     print(markdown(report))
     print("wrote " + ", ".join(str(f) for f in files))
     return report

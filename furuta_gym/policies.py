@@ -11,6 +11,7 @@ evaluates and exports.
 
 from __future__ import annotations
 
+import copy
 import importlib
 import json
 import pickle
@@ -25,7 +26,8 @@ import numpy as np
 from . import controllers
 
 #: SB3 algorithm name -> "module:class" (imported on use: SB3 imports torch).
-ALGOS: dict[str, str] = {"sac": "stable_baselines3:SAC", "tqc": "sb3_contrib:TQC", "ppo": "stable_baselines3:PPO"}
+ALGOS: dict[str, str] = {"sac": "stable_baselines3:SAC", "tqc": "sb3_contrib:TQC", "ppo": "stable_baselines3:PPO",
+                         "crossq": "sb3_contrib:CrossQ"}
 
 #: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
 SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "shipped"))
@@ -46,6 +48,29 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
     def __call__(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class PolicyBatch:
+    """One policy for n rigs stepped together: `__call__(obs (n, obs_dim)) -> actions (n, 1)`.
+
+    A stateless policy with an `act_batch` method (SB3, ONNX) runs once on the whole batch; any other
+    (the built-in controllers, which track the arm angle, or a factory's policy) runs as one deep copy
+    per rig, each reset by `reset()`.
+    """
+
+    def __init__(self, policy: Policy, n: int) -> None:
+        self.policy, self.n = policy, n
+        self._batch: Callable[[np.ndarray], np.ndarray] | None = getattr(policy, "act_batch", None)
+        self.copies = None if self._batch is not None else [copy.deepcopy(policy) for _ in range(n)]
+
+    def reset(self) -> None:
+        for p in self.copies if self.copies is not None else [self.policy]:
+            p.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self._batch is not None:
+            return np.asarray(self._batch(obs), dtype=np.float32).reshape(self.n, 1)
+        return np.array([np.asarray(p(o), dtype=np.float32).reshape(1) for p, o in zip(self.copies, obs)])
 
 
 class ControllerPolicy:
@@ -107,8 +132,12 @@ class SB3Policy:
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.act_batch(np.asarray(obs, dtype=np.float32)[None]).reshape(1)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions (n, 1) of observations (n, obs_dim)."""
         action, _ = self.model.predict(self.normalize(np.asarray(obs, dtype=np.float32)), deterministic=True)
-        return np.asarray(action, dtype=np.float32).reshape(1)
+        return np.asarray(action, dtype=np.float32).reshape(-1, 1)
 
 
 class ONNXPolicy:
@@ -121,14 +150,22 @@ class ONNXPolicy:
             raise ValueError(f"onnx actions must be 'normalized' or 'volts', got {actions!r}")
         self.session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
         self.input = self.session.get_inputs()[0].name
+        self._batch_of_one = self.session.get_inputs()[0].shape[0] == 1
         self.scale = 1.0 / V_cmd_max if actions == "volts" else 1.0
 
     def reset(self) -> None:
         pass
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        out = self.session.run(None, {self.input: np.asarray(obs, dtype=np.float32).reshape(1, -1)})[0]
-        return np.clip(np.asarray(out, dtype=np.float32).reshape(-1)[:1] * self.scale, -1.0, 1.0)
+        return self.act_batch(np.asarray(obs, dtype=np.float32).reshape(1, -1)).reshape(1)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions (n, 1) of observations (n, obs_dim); row by row if the graph's batch size is fixed at 1."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if self._batch_of_one and len(obs) != 1:
+            return np.concatenate([self.act_batch(o[None]) for o in obs])
+        out = np.asarray(self.session.run(None, {self.input: obs})[0], dtype=np.float32).reshape(len(obs), -1)
+        return np.clip(out[:, :1] * self.scale, -1.0, 1.0)
 
 
 def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:

@@ -125,7 +125,7 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--eval-freq", type=int, default=20000, help="env steps between evaluations (0: off)")
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--save-freq", type=int, default=20000, help="env steps between checkpoints (0: off)")
-    p.add_argument("--benchmark-episodes", type=int, default=100, help="randomized episodes of the final benchmark")
+    p.add_argument("--benchmark-episodes", type=int, default=500, help="randomized episodes of the final benchmark")
     p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--device", default="cpu")

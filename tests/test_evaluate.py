@@ -11,9 +11,10 @@ import pytest
 
 import furuta_gym  # noqa: F401
 from furuta_gym import evaluate, policies
+from furuta_gym.stats import format_rate, wilson_interval
 
-METRICS = {"episodes", "success_rate", "time_to_upright_median_s", "time_to_upright_mean_s", "rms_alpha_deg_mean",
-           "arm_excursion_max_rad", "arm_excursion_median_rad", "mean_abs_voltage_V", "energy_mech_J_mean",
+METRICS = {"episodes", "successes", "success_rate", "success_ci95", "time_to_upright_median_s", "time_to_upright_mean_s",
+           "rms_alpha_deg_mean", "command_change_rms_V_mean", "command_hf_share_mean", "arm_excursion_max_rad", "arm_excursion_median_rad", "mean_abs_voltage_V", "energy_mech_J_mean",
            "energy_elec_J_mean", "failures"}
 
 
@@ -39,8 +40,17 @@ def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
         eps = [e for e in data["episodes"] if e["set"] == s]
         assert sum(data["summary"][s]["failures"].values()) == sum(not e["success"] for e in eps)
     assert data["summary"]["nominal"]["success_rate"] == 1.0  # the swing-up works on the nominal rig
+    assert data["summary"]["nominal"]["success_ci95"] == list(wilson_interval(2, 2))
+    # the balance twin and the LQR reference ran on the same seeds, so on the same randomized rigs
+    assert data["balance"]["env"] == "FurutaBalance-v0" and data["reference"]["policy"]["name"] == "lqr"
+    for part in ("balance", "reference"):
+        assert set(data[part]["summary"]["randomized"]) == METRICS
+        assert [e["perturbation"] for e in data[part]["episodes"]] == [e["perturbation"] for e in data["episodes"]]
     md = (out / "report.md").read_text()
-    assert "| success rate |" in md and "| failures: arm_limit |" in md
+    r = data["summary"]["randomized"]
+    assert f"| success rate [95 % Wilson interval] | {format_rate(r['successes'], 3)} | 100.0 % [34.2, 100.0] (2/2) |" in md
+    assert "| failures: arm_limit |" in md and "lqr on FurutaBalance-v0 (reference)" in md
+    assert "command power above 10 Hz" in md
     assert (out / "traces.png").stat().st_size > 0 and (out / "perturbation.png").stat().st_size > 0
 
 
@@ -53,6 +63,34 @@ def test_same_seed_same_numbers_other_seed_other_rigs(energy_report, tmp_path):
                            "--out", str(tmp_path / "b"), "--no-video", "--no-plots"])
     assert other["episode_seeds"]["randomized"] != first["episode_seeds"]["randomized"]
     assert [e["perturbation"] for e in other["episodes"]] != [e["perturbation"] for e in first["episodes"][:3]]
+
+
+@pytest.mark.parametrize("env_id, name", [("Furuta-v0", "energy"), ("FurutaBalance-v0", "lqr")])
+def test_batched_episodes_are_the_single_env_episodes(env_id, name):
+    """Same seeds, same records (metrics and traces) on the batched simulator as on the single env,
+    over two chunks (batch_size 2 of 3 seeds) and both sets."""
+    policy = policies.ControllerPolicy(name, gym.make(env_id))
+    kwargs = dict(episodes=3, nominal_episodes=1, seed=5, traces=3)
+    single = evaluate.benchmark(policy, env_id, simulator="single", **kwargs)
+    batched = evaluate.benchmark(policy, env_id, simulator="batched", batch_size=2, **kwargs)
+    assert [vars(e) for e in batched["episodes"]] == [vars(e) for e in single["episodes"]]
+    assert all(e.trace for e in batched["episodes"])
+
+
+def test_sb3_batch_actions_are_the_single_actions_to_rounding():
+    """An SB3 network on a batch rounds differently from a batch of one: the actions agree to 1e-5."""
+    env = gym.make("Furuta-v0")
+    policy, _ = policies.load_policy("shipped", env)
+    obs = np.random.default_rng(0).normal(size=(64, 6)).astype(np.float32)
+    batch = policies.PolicyBatch(policy, 64)
+    np.testing.assert_allclose(batch(obs), np.array([policy(o) for o in obs]), atol=1e-5, rtol=0)
+    assert batch.copies is None  # stateless: one batched call, no copies
+
+
+def test_stateful_policies_get_one_copy_per_rig():
+    env = gym.make("Furuta-v0")
+    batch = policies.PolicyBatch(policies.ControllerPolicy("energy", env), 3)
+    assert len({id(p.controller) for p in batch.copies}) == 3
 
 
 def test_episode_metrics_match_a_hand_rollout():
@@ -166,12 +204,16 @@ def test_onnx_policy_actions_in_volts(tmp_path):
     assert normalized(obs * 10)[0] == 1.0  # clipped
 
 
-def test_video_gif_of_a_short_episode(tmp_path):
+@pytest.mark.parametrize("fmt", ["mp4", "gif"])
+def test_video_of_a_short_episode(tmp_path, fmt):
     import imageio
 
+    if fmt == "mp4":
+        pytest.importorskip("imageio_ffmpeg")
     env = gym.make("Furuta-v0")
     path = evaluate.video(policies.ControllerPolicy("energy", env), "Furuta-v0", 0, tmp_path,
-                          env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0})
+                          env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0}, fmt=fmt)
+    assert path.name == f"episode.{fmt}"
     frames = imageio.mimread(path)
     assert len(frames) == 10 and frames[0].shape[:2] == (240, 320)  # 0.5 s at 20 fps
     assert not np.array_equal(frames[0], frames[-1])  # the rig moved
