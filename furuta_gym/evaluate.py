@@ -72,7 +72,7 @@ PERTURBED = ("m2", "l2", "K_T", "B_theta", "Tf_theta", "Tf_alpha")
 #: The default benchmark set: randomized rigs, nominal-rig starts, rigs stepped together on the batched simulator.
 DEFAULT_EPISODES, DEFAULT_NOMINAL, DEFAULT_BATCH = 500, 100, 250
 #: The balance twin of each swing-up env, run by default beside it.
-BALANCE_ENV = {"Furuta-v0": "FurutaBalance-v0"}
+BALANCE_ENV = {"Furuta-v0": "FurutaBalance-v0", "Furuta-v1": "FurutaBalance-v1"}
 #: The reference controller and env of the balance comparison.
 REFERENCE = ("lqr", "FurutaBalance-v0")
 

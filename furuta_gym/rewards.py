@@ -14,6 +14,18 @@ for its first small swings); alpha is wrapped to [-pi, pi):
     small_velocity = (1 + tolerance(alpha_dot, margin=velocity_margin)) / 2
 
 Leaving the arm's `theta_limit` ends the episode with reward -limit_penalty on that step.
+
+Furuta-v1 multiplies two more factors in (each 1, so absent, when its margin is 0, as in every v0 env,
+whose reward stays bit for bit what it was):
+
+    precise        = (1 + tolerance(alpha, margin=precision_margin)) / 2     (gaussian, 0.1 at the margin)
+    small_change   = (1 + tolerance(a - a_prev, margin=change_margin)) / 2   (gaussian, 0.1 at the margin)
+
+`precise` gives the last degrees of balance a gradient (upright alone is 0.993 at 1.3 deg and 0.997 at
+0.5 deg; with precision_margin = 0.1 rad the product differs by 4 %). `small_change` asks for a smooth
+command, on the change of the clipped action since the previous control period (a_prev = 0 at the
+episode start): 1 for a steady command, 0.55 for a change of `change_margin`. Being factors, both cost
+little while the pendulum hangs (upright ~ 0) and most while balancing.
 """
 
 from __future__ import annotations
@@ -67,11 +79,15 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward shaping constants. theta_margin [rad], velocity_margin [rad/s], limit_penalty."""
+    """Reward shaping constants. theta_margin [rad], velocity_margin [rad/s], limit_penalty,
+    precision_margin [rad] (0: no `precise` factor), change_margin (normalized action per control
+    period; 0: no `small_change` factor)."""
 
     theta_margin: float = np.pi / 2
     velocity_margin: float = 5.0
     limit_penalty: float = 10.0
+    precision_margin: float = 0.0
+    change_margin: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -105,6 +121,14 @@ def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: fl
     small_control = (4 + tolerance_scalar(action, 0.0, 0.0, 1.0, _QUADRATIC, 0.0)) / 5
     small_velocity = (1 + tolerance_scalar(alpha_dot, 0.0, 0.0, velocity_margin, _GAUSSIAN, 0.1)) / 2
     return upright, centered, small_control, small_velocity, upright * centered * small_control * small_velocity
+
+
+@kernel
+def half_tolerance_scalar(x: float, margin: float) -> float:
+    """(1 + tolerance(x, margin, gaussian)) / 2, Furuta-v1's `precise` and `small_change`; 1.0 when margin is 0."""
+    if margin == 0.0:
+        return 1.0
+    return (1 + tolerance_scalar(x, 0.0, 0.0, margin, _GAUSSIAN, 0.1)) / 2
 
 
 _reward_terms = np.vectorize(reward_terms_scalar, otypes=[float] * 5)

@@ -24,7 +24,7 @@ import numpy as np
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .compiled import kernel
 from .params import FurutaParams
-from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
+from .rewards import RewardConfig, half_tolerance_scalar, reward_terms_scalar, wrap_angle_scalar
 from .sensors import Encoders, SensorConfig, read_and_estimate
 
 
@@ -65,6 +65,8 @@ class TaskConfig:
     fall_alpha: |alpha| beyond which the episode terminates [rad] (None: never; balance uses 0.35).
     success_alpha: |alpha| threshold of the success criterion [rad].
     success_seconds: success needs |alpha| < success_alpha continuously over the last this many seconds.
+    observe_command: append the previous clipped action (the command the policy sent one control
+        period before, 0 at the start) to the observation (Furuta-v1).
     """
 
     start: str = "hanging"
@@ -75,6 +77,7 @@ class TaskConfig:
     fall_alpha: float | None = None
     success_alpha: float = 0.1
     success_seconds: float = 2.0
+    observe_command: bool = False
 
     def __post_init__(self) -> None:
         if self.start not in ("hanging", "upright"):
@@ -124,17 +127,18 @@ class FurutaTask:
         self.upright_steps = np.zeros(num_envs, dtype=np.int64)
         self._pwm_levels = pwm_levels(amplifier.pwm_bits)
         self._trig = observation == "trig"
-        self._obs_dim = 6 if self._trig else 4
+        self._obs_dim = (6 if self._trig else 4) + int(task.observe_command)
+        self.prev_action = np.zeros(num_envs)  # the clipped action of the previous control period
         self._action_shape = (num_envs,)
         # the episode rules and reward constants, in `_evaluate`'s order
         self._rules = np.array([self.max_steps, self.success_steps, control_period, task.theta_limit,
                                 np.inf if task.fall_alpha is None else task.fall_alpha, task.fall_alpha is not None,
-                                task.success_alpha, reward.theta_margin, reward.velocity_margin, reward.limit_penalty],
-                               dtype=float)
+                                task.success_alpha, reward.theta_margin, reward.velocity_margin, reward.limit_penalty,
+                                reward.change_margin, task.observe_command, reward.precision_margin], dtype=float)
         #: the kernels' state arguments (arrays only ever updated in place)
         self._drive_args = (self.motor.table, self.deadband, self._pwm_levels, self.delay.queue, self.delay.head,
                             self.delay.latency)
-        self._rule_args = (self.steps, self.upright_steps, self._rules)
+        self._rule_args = (self.steps, self.upright_steps, self.prev_action, self._rules)
 
     # ------------------------------------------------------------------ episode start
     def initial_state(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -172,6 +176,7 @@ class FurutaTask:
                             v.angle_noise_std, v.velocity_noise_std, rng)
         self.steps[index] = 0
         self.upright_steps[index] = 0
+        self.prev_action[index] = 0.0
         return self.observations(np.array([index]))[0]
 
     # ------------------------------------------------------------------ actuator
@@ -214,6 +219,8 @@ class FurutaTask:
         e = self.encoders
         obs = np.empty((len(index), self._obs_dim), np.float32)
         _observe(e.angle[index], e.velocity[index], self._trig, obs)
+        if self.task.observe_command:
+            obs[:, -1] = self.prev_action[index]
         return obs
 
 
@@ -241,25 +248,34 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
 def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: np.ndarray, offset: np.ndarray,
                    cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
                    x: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray, steps: np.ndarray,
-                   upright_steps: np.ndarray, rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+                   upright_steps: np.ndarray, prev_action: np.ndarray, rules: np.ndarray, values: np.ndarray,
+                   flags: np.ndarray) -> None:
     """`FurutaTask.finish_period` in one call: encoders and estimator, observations, reward and rules."""
     read_and_estimate(qpos, noise, offset, cpr, period, Ad, Bd, C, angle, x, velocity)
     _observe(angle, velocity, trig, obs)
-    _evaluate(qpos, qvel, act, steps, upright_steps, rules, values, flags)
+    _evaluate(qpos, qvel, act, steps, upright_steps, prev_action, rules, values, flags)
+    if rules[11] != 0.0:  # observe_command: this period's action is the next observation's previous command
+        for k in range(obs.shape[0]):
+            obs[k, obs.shape[1] - 1] = prev_action[k]
 
 
 @kernel
 def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
-              rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+              prev_action: np.ndarray, rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
     """The episode rules and reward of n rigs after a control period (see `FurutaTask.finish_period`), in place."""
     max_steps, success_steps, period, theta_limit, fall_alpha = rules[0], rules[1], rules[2], rules[3], rules[4]
     balance, success_alpha, theta_margin, velocity_margin, limit_penalty = (rules[5] != 0.0, rules[6], rules[7],
                                                                             rules[8], rules[9])
+    change_margin, precision_margin = rules[10], rules[12]
     for k in range(qpos.shape[0]):
         steps[k] += 1
         alpha = wrap_angle_scalar(qpos[k, 1])
         upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
             qpos[k, 0], alpha, qvel[k, 1], act[k, 0], theta_margin, velocity_margin)
+        if change_margin != 0.0 or precision_margin != 0.0:  # Furuta-v1's factors (v0: the reward untouched)
+            reward = (reward * half_tolerance_scalar(alpha, precision_margin)
+                      * half_tolerance_scalar(act[k, 0] - prev_action[k], change_margin))
+        prev_action[k] = act[k, 0]
         abs_alpha = abs(alpha)
         upright_steps[k] = upright_steps[k] + 1 if abs_alpha < success_alpha else 0
         out_of_limit = abs(qpos[k, 0]) > theta_limit

@@ -39,6 +39,7 @@ CASES = [
     ("FurutaBalance-v0", dict(episode_seconds=0.4, success_seconds=0.1, randomization="default",
                               observation="angles", latency=1, pwm_bits=8)),
     ("Furuta-v0", dict(SHORT, randomization=dict(control_jitter=0.05, push_rate_hz=5.0, push_std=1.0))),
+    ("Furuta-v1", dict(SHORT, randomization="default", latency=1)),  # previous command observed, change factor
 ]
 
 

@@ -81,7 +81,8 @@ class FurutaEnv(MujocoEnv, EzPickle):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / period))}
         self.task = FurutaTask(1, period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
                                cfg["observation"], max_latency=self.randomization.max_latency(cfg["amplifier"].latency))
-        high = np.array([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
+        high = np.array(([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
+                        + [1] * cfg["task"].observe_command)  # the previous command, in [-1, 1]
         observation_space = spaces.Box(-high.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
         # live views of the MjData arrays that every step reads (made once: each attribute access builds one)

@@ -7,7 +7,7 @@
 # (gamma 0.99) net_arch [64, 64] at 220,000 steps 87 %; random start angles (train_env_kwargs
 # init_alpha_range: pi, 110,000 steps) collapsed to 0 %. Adam's fused CPU kernel makes each gradient
 # step ~13 % cheaper.
-Furuta-v0:
+Furuta-v0: &furuta_v0
   n_timesteps: 150000
   policy: MlpPolicy
   n_envs: 1
@@ -27,6 +27,9 @@ Furuta-v0:
   policy_kwargs:
     net_arch: [128, 128]
     optimizer_kwargs: {fused: true}
+
+# Furuta-v1 (previous command observed, precise and small_change reward factors): Furuta-v0's settings.
+Furuta-v1: *furuta_v0
 
 FurutaBalance-v0:
   n_timesteps: 40000
