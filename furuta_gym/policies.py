@@ -188,8 +188,10 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
     """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
     if spec in controllers.CONTROLLERS:
         return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
+    shipped = None
     if spec == "shipped" or spec.startswith("shipped:"):
-        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
+        shipped = f"shipped:{spec.partition(':')[2] or DEFAULT_SHIPPED}"
+        spec = str(shipped_policy(shipped.partition(":")[2]))
     path = Path(spec)
     if path.suffix in (".zip", ".onnx"):
         if not path.is_file():
@@ -202,7 +204,8 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
         if vecnormalize is not None and not Path(vecnormalize).is_file():
             raise ValueError(f"VecNormalize stats file {vecnormalize!r} does not exist")
         policy = SB3Policy(path, algo, vecnormalize)
-        return policy, {"kind": "sb3", "path": str(path), "algo": policy.algo, "vecnormalize": vecnormalize}
+        desc = {"kind": "sb3", "path": str(path), "algo": policy.algo, "vecnormalize": vecnormalize}
+        return policy, {"name": shipped, **desc} if shipped else desc
     if ":" in spec and not path.exists():
         module, _, attr = spec.partition(":")
         try:
