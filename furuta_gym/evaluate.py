@@ -41,8 +41,8 @@ Per-episode metrics (from the true state in `info`, which the policy never sees)
                        hold, or left fall_alpha in balance) or "never_upright"
 Each set's summary has its success rate with the 95 % Wilson interval (`success_ci95`). V_in is the
 command reaching the amplifier (info["voltage"], after latency, PWM and deadband).
-Outputs in --out: results.json (the swing-up set at the top level as before; `balance` and
-`reference` beside it), report.md, traces.png, perturbation.png, episode.mp4 (episode.gif without
+Outputs in --out: results.json (the swing-up set at the top level as before, with every episode's
+record; `balance` and `reference` beside it, with their summaries and failed episodes), report.md, traces.png, perturbation.png, episode.mp4 (episode.gif without
 imageio-ffmpeg) unless --no-video.
 """
 
@@ -441,8 +441,21 @@ def _command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rounded(x: Any) -> Any:
+    """Floats to 7 significant digits (float32 precision is all a record carries), in dicts too."""
+    if isinstance(x, float):
+        return float(f"{x:.7g}")
+    return {k: _rounded(v) for k, v in x.items()} if isinstance(x, dict) else x
+
+
 def _episodes_json(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
-    return [{k: v for k, v in vars(e).items() if k != "trace"} for e in episodes]
+    """Episode records for results.json: no traces, floats to 7 significant digits."""
+    return [{k: _rounded(v) for k, v in vars(e).items() if k != "trace"} for e in episodes]
+
+
+def _failed(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
+    """The failed episodes of a part beside the main one: set, seed and cause."""
+    return [{"set": e.set, "seed": e.seed, "failure": e.failure} for e in episodes if not e.success]
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -470,7 +483,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if balance_env is not None:
             b = benchmark(policy, balance_env, traces=0, **opts)
             report["balance"] = {"policy": desc, "env": balance_env, "summary": b["summary"],
-                                 "episodes": _episodes_json(b["episodes"])}
+                                 "failed": _failed(b["episodes"])}
         ref_name, ref_env = REFERENCE
         if (balance_env is not None or args.env == ref_env) and desc != {"kind": "controller", "name": ref_name}:
             probe = gym.make(ref_env)
@@ -478,7 +491,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             probe.close()
             r = benchmark(ref_policy, ref_env, traces=0, **opts)
             report["reference"] = {"policy": ref_desc, "env": ref_env, "summary": r["summary"],
-                                   "episodes": _episodes_json(r["episodes"])}
+                                   "failed": _failed(r["episodes"])}
     report["wall_seconds"] = round(time.perf_counter() - t0, 1)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1))

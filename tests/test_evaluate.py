@@ -45,7 +45,8 @@ def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
     assert data["balance"]["env"] == "FurutaBalance-v0" and data["reference"]["policy"]["name"] == "lqr"
     for part in ("balance", "reference"):
         assert set(data[part]["summary"]["randomized"]) == METRICS
-        assert [e["perturbation"] for e in data[part]["episodes"]] == [e["perturbation"] for e in data["episodes"]]
+        summary = data[part]["summary"]
+        assert len(data[part]["failed"]) == sum(summary[s]["episodes"] - summary[s]["successes"] for s in summary)
     md = (out / "report.md").read_text()
     r = data["summary"]["randomized"]
     assert f"| success rate [95 % Wilson interval] | {format_rate(r['successes'], 3)} | 100.0 % [34.2, 100.0] (2/2) |" in md
@@ -75,6 +76,16 @@ def test_batched_episodes_are_the_single_env_episodes(env_id, name):
     batched = evaluate.benchmark(policy, env_id, simulator="batched", batch_size=2, **kwargs)
     assert [vars(e) for e in batched["episodes"]] == [vars(e) for e in single["episodes"]]
     assert all(e.trace for e in batched["episodes"])
+
+
+def test_balance_twin_and_reference_run_on_the_swing_up_rigs():
+    swing = evaluate.benchmark(policies.ControllerPolicy("energy", gym.make("Furuta-v0")), "Furuta-v0",
+                               episodes=2, nominal_episodes=0, seed=4)
+    env = gym.make("FurutaBalance-v0")
+    ref = evaluate.benchmark(policies.ControllerPolicy("lqr", env), "FurutaBalance-v0", episodes=2, nominal_episodes=0,
+                             seed=4)
+    assert [e.perturbation for e in ref["episodes"]] == [e.perturbation for e in swing["episodes"]]
+    assert len({e.perturbation["m2"] for e in ref["episodes"]}) == 2
 
 
 def test_sb3_batch_actions_are_the_single_actions_to_rounding():

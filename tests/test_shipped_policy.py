@@ -7,17 +7,27 @@ import pytest
 from furuta_gym import evaluate
 from furuta_gym.policies import shipped_policy
 from furuta_gym.export import export_onnx
+from furuta_gym.stats import wilson_interval
 
 
-def test_shipped_policy_has_its_report():
+def test_shipped_policy_has_its_default_benchmark_report():
+    """The report is the default benchmark's (seed 0, 500 + 100 episodes), its summary that of its episodes."""
     path = shipped_policy()
     report = json.loads((path.parent / "results.json").read_text())
-    assert report["summary"]["nominal"]["success_rate"] == 1.0
+    assert report["seed"] == 0 and report["simulator"] == "batched" and report["batch_size"] == evaluate.DEFAULT_BATCH
+    for name, n, stream in (("randomized", evaluate.DEFAULT_EPISODES, 0), ("nominal", evaluate.DEFAULT_NOMINAL, 1)):
+        summary = report["summary"][name]
+        assert report["episode_seeds"][name] == evaluate.episode_seeds(0, n, stream)
+        successes = sum(e["success"] for e in report["episodes"] if e["set"] == name)
+        assert summary["episodes"] == n and summary["successes"] == successes
+        assert summary["success_ci95"] == pytest.approx(list(wilson_interval(successes, n)))
+    assert report["reference"]["policy"]["name"] == "lqr" and report["balance"]["env"] == "FurutaBalance-v0"
     assert (path.parent / "report.md").is_file() and (path.parent / "config.yaml").is_file()
 
 
 def test_evaluate_shipped_policy_swings_up_the_nominal_rig(tmp_path):
-    report = evaluate.main(["shipped", "--episodes", "0", "--nominal-episodes", "2", "--out", str(tmp_path), "--no-video"])
+    report = evaluate.main(["shipped", "--episodes", "0", "--nominal-episodes", "2", "--out", str(tmp_path), "--no-video",
+                            "--no-balance"])
     nominal = report["summary"]["nominal"]
     assert nominal["success_rate"] == 1.0 and nominal["time_to_upright_median_s"] < 8.0
     assert (tmp_path / "report.md").is_file()
