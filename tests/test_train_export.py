@@ -19,6 +19,7 @@ QUICK = {
     "sac": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
     "tqc": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
     "ppo": ["--hyperparams", "n_envs=2", "n_steps=64", "batch_size=64", "n_epochs=1"],
+    "crossq": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
 }
 
 
@@ -31,7 +32,7 @@ def train(tmp_path, algo, steps, *extra):
     return tmp_path / f"Furuta-v0_{algo}_s0"
 
 
-@pytest.mark.parametrize("algo", ["sac", "tqc", "ppo"])
+@pytest.mark.parametrize("algo", ["sac", "tqc", "ppo", "crossq"])
 def test_each_algorithm_trains_through_the_entry_point(tmp_path, algo):
     run = train(tmp_path, algo, 300)
     assert (run / "model.zip").is_file() and (run / "checkpoints").is_dir()
