@@ -1,0 +1,196 @@
+/* furuta-gym rig wire protocol v1: framing, CRC-16 and payload packing. */
+#include "fr_frame.h"
+
+#include <string.h>
+
+int fr_payload_size(uint8_t type, unsigned accept)
+{
+    if (accept & FR_ACCEPT_HOST) {
+        switch (type) {
+        case FR_HELLO: return (int)FR_HELLO_SIZE;
+        case FR_COMMAND: return (int)FR_COMMAND_SIZE;
+        case FR_SET_WATCHDOG: return (int)FR_SET_WATCHDOG_SIZE;
+        case FR_ENABLE:
+        case FR_DISABLE:
+        case FR_ZERO:
+        case FR_CLEAR_FAULT:
+        case FR_POLL: return 0;
+        default: break;
+        }
+    }
+    if (accept & FR_ACCEPT_RIG) {
+        switch (type) {
+        case FR_HELLO_REPLY: return (int)FR_HELLO_REPLY_SIZE;
+        case FR_STATE: return (int)FR_STATE_SIZE;
+        case FR_FAULT: return (int)FR_FAULT_SIZE;
+        case FR_NACK: return (int)FR_NACK_SIZE;
+        default: break;
+        }
+    }
+    return -1;
+}
+
+uint16_t fr_crc16(const uint8_t *data, size_t n)
+{
+    uint16_t crc = 0xFFFFu;
+    for (size_t i = 0; i < n; ++i) {
+        crc ^= (uint16_t)((uint16_t)data[i] << 8);
+        for (int b = 0; b < 8; ++b)
+            crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
+    }
+    return crc;
+}
+
+void fr_put_u16(uint8_t *p, uint16_t v)
+{
+    p[0] = (uint8_t)(v & 0xFFu);
+    p[1] = (uint8_t)(v >> 8);
+}
+
+void fr_put_u32(uint8_t *p, uint32_t v)
+{
+    for (int i = 0; i < 4; ++i)
+        p[i] = (uint8_t)((v >> (8 * i)) & 0xFFu);
+}
+
+uint16_t fr_get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+
+uint32_t fr_get_u32(const uint8_t *p)
+{
+    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
+}
+
+int32_t fr_i32_from_u32(uint32_t u)
+{
+    return u <= (uint32_t)INT32_MAX ? (int32_t)u : -(int32_t)(~u) - 1;
+}
+
+int16_t fr_i16_from_u16(uint16_t u)
+{
+    return u <= (uint16_t)INT16_MAX ? (int16_t)u : (int16_t)(-(int16_t)(uint16_t)~u - 1);
+}
+
+int16_t fr_get_i16(const uint8_t *p) { return fr_i16_from_u16(fr_get_u16(p)); }
+
+size_t fr_frame_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t seq, const uint8_t *payload, uint8_t len)
+{
+    size_t size = FR_HEADER_SIZE + (size_t)len + FR_CRC_SIZE;
+    if (len > FR_MAX_PAYLOAD || cap < size)
+        return 0;
+    out[0] = FR_SYNC0;
+    out[1] = FR_SYNC1;
+    out[2] = len;
+    out[3] = type;
+    fr_put_u16(out + 4, seq);
+    if (len)
+        memcpy(out + FR_HEADER_SIZE, payload, len);
+    fr_put_u16(out + FR_HEADER_SIZE + len, fr_crc16(out + 2, FR_HEADER_SIZE - 2u + len));
+    return size;
+}
+
+void fr_parser_init(fr_parser *p, unsigned accept)
+{
+    memset(p, 0, sizeof *p);
+    p->accept = (uint8_t)accept;
+}
+
+enum { SCAN_NEED_MORE, SCAN_GARBAGE, SCAN_CRC_ERROR, SCAN_BAD_FRAME, SCAN_FRAME };
+
+/* Classify the bytes at the start of the buffer. */
+static int scan(const fr_parser *p)
+{
+    const uint8_t *b = p->buf;
+    if (b[0] != FR_SYNC0)
+        return SCAN_GARBAGE;
+    if (p->n < 2)
+        return SCAN_NEED_MORE;
+    if (b[1] != FR_SYNC1)
+        return SCAN_GARBAGE;
+    if (p->n < 3)
+        return SCAN_NEED_MORE;
+    if (b[2] > FR_MAX_PAYLOAD)
+        return SCAN_BAD_FRAME;
+    size_t size = FR_HEADER_SIZE + (size_t)b[2] + FR_CRC_SIZE;
+    if (p->n < size)
+        return SCAN_NEED_MORE;
+    if (fr_crc16(b + 2, size - 4u) != fr_get_u16(b + size - 2u))
+        return SCAN_CRC_ERROR;
+    if (fr_payload_size(b[3], p->accept) != (int)b[2])
+        return SCAN_BAD_FRAME;
+    return SCAN_FRAME;
+}
+
+static void drop(fr_parser *p, size_t k)
+{
+    memmove(p->buf, p->buf + k, p->n - k);
+    p->n = (uint8_t)(p->n - k);
+}
+
+void fr_parser_feed(fr_parser *p, const uint8_t *bytes, size_t n, fr_frame_handler handler, void *ctx)
+{
+    for (size_t i = 0; i < n; ++i) {
+        p->buf[p->n++] = bytes[i];
+        while (p->n > 0) {
+            int r = scan(p);
+            if (r == SCAN_NEED_MORE)
+                break;
+            if (r == SCAN_FRAME) {
+                fr_frame f;
+                f.type = p->buf[3];
+                f.len = p->buf[2];
+                f.seq = fr_get_u16(p->buf + 4);
+                f.payload = p->buf + FR_HEADER_SIZE;
+                ++p->frames;
+                handler(ctx, &f);
+                drop(p, FR_HEADER_SIZE + (size_t)f.len + FR_CRC_SIZE);
+                continue;
+            }
+            if (r == SCAN_GARBAGE)
+                ++p->garbage_bytes;
+            else if (r == SCAN_CRC_ERROR)
+                ++p->crc_errors;
+            else
+                ++p->bad_frames;
+            drop(p, 1); /* rescan from the byte after this frame's first SYNC byte */
+        }
+    }
+}
+
+void fr_pack_hello_reply(uint8_t out[FR_HELLO_REPLY_SIZE], const fr_hello_reply *m)
+{
+    fr_put_u16(out + 0, m->protocol_version);
+    fr_put_u16(out + 2, m->firmware_version);
+    fr_put_u32(out + 4, m->theta_cpr);
+    fr_put_u32(out + 8, m->alpha_cpr);
+    fr_put_u16(out + 12, (uint16_t)m->cmd_limit_mV);
+    fr_put_u32(out + 14, (uint32_t)m->arm_limit_counts);
+    fr_put_u16(out + 18, m->watchdog_ms);
+    fr_put_u16(out + 20, m->tick_us);
+    fr_put_u16(out + 22, m->next_seq);
+}
+
+void fr_pack_state(uint8_t out[FR_STATE_SIZE], const fr_state_msg *m)
+{
+    fr_put_u16(out + 0, m->echo_seq);
+    fr_put_u32(out + 2, m->t_us);
+    fr_put_u32(out + 6, (uint32_t)m->theta_count);
+    fr_put_u32(out + 10, (uint32_t)m->alpha_count);
+    fr_put_u16(out + 14, (uint16_t)m->applied_mV);
+    out[16] = m->mode;
+    out[17] = m->faults;
+    fr_put_u16(out + 18, m->crc_errors);
+    fr_put_u16(out + 20, m->bad_frames);
+    fr_put_u16(out + 22, m->stale_frames);
+}
+
+void fr_pack_fault(uint8_t out[FR_FAULT_SIZE], uint8_t faults, uint32_t t_us)
+{
+    out[0] = faults;
+    fr_put_u32(out + 1, t_us);
+}
+
+void fr_pack_nack(uint8_t out[FR_NACK_SIZE], uint8_t refused_type, uint8_t reason)
+{
+    out[0] = refused_type;
+    out[1] = reason;
+}

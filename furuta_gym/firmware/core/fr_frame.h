@@ -1,0 +1,133 @@
+/* furuta-gym rig wire protocol v1: framing, CRC-16 and payload layouts (see firmware/PROTOCOL.md).
+ *
+ * Frame: A5 5A | LEN u8 | TYPE u8 | SEQ u16 | PAYLOAD[LEN] | CRC u16, all little-endian.
+ * CRC-16/CCITT-FALSE over LEN..PAYLOAD. Portable C11, no dynamic allocation.
+ */
+#ifndef FR_FRAME_H
+#define FR_FRAME_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define FR_PROTOCOL_VERSION 1u
+#define FR_SYNC0 0xA5u
+#define FR_SYNC1 0x5Au
+#define FR_HEADER_SIZE 6u
+#define FR_CRC_SIZE 2u
+#define FR_MAX_PAYLOAD 48u
+#define FR_MAX_FRAME (FR_HEADER_SIZE + FR_MAX_PAYLOAD + FR_CRC_SIZE)
+
+/* Frame types: host -> rig 0x01..0x08, rig -> host 0x81..0x84. */
+enum {
+    FR_HELLO = 0x01,
+    FR_ENABLE = 0x02,
+    FR_DISABLE = 0x03,
+    FR_COMMAND = 0x04,
+    FR_ZERO = 0x05,
+    FR_SET_WATCHDOG = 0x06,
+    FR_CLEAR_FAULT = 0x07,
+    FR_POLL = 0x08,
+    FR_HELLO_REPLY = 0x81,
+    FR_STATE = 0x82,
+    FR_FAULT = 0x83,
+    FR_NACK = 0x84
+};
+
+/* Payload sizes [bytes]. */
+#define FR_HELLO_SIZE 2u
+#define FR_COMMAND_SIZE 2u
+#define FR_SET_WATCHDOG_SIZE 2u
+#define FR_HELLO_REPLY_SIZE 24u
+#define FR_STATE_SIZE 24u
+#define FR_FAULT_SIZE 5u
+#define FR_NACK_SIZE 2u
+
+/* Which directions a parser accepts (a known type of the other direction counts as a bad frame). */
+#define FR_ACCEPT_HOST 1u /* host -> rig types (the firmware) */
+#define FR_ACCEPT_RIG 2u  /* rig -> host types (a host-side decoder) */
+
+/* Payload size of `type`, or -1 if `type` is not a type of the accepted directions. */
+int fr_payload_size(uint8_t type, unsigned accept);
+
+/* CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0) of n bytes. */
+uint16_t fr_crc16(const uint8_t *data, size_t n);
+
+/* Write one frame into out; returns its size, or 0 if cap is too small or len > FR_MAX_PAYLOAD. */
+size_t fr_frame_encode(uint8_t *out, size_t cap, uint8_t type, uint16_t seq, const uint8_t *payload, uint8_t len);
+
+/* A decoded frame; payload points into the parser's buffer, valid during the callback only. */
+typedef struct {
+    uint8_t type;
+    uint8_t len;
+    uint16_t seq;
+    const uint8_t *payload;
+} fr_frame;
+
+typedef void (*fr_frame_handler)(void *ctx, const fr_frame *frame);
+
+/* Streaming frame parser. It hunts for SYNC; a frame with LEN > 48, a bad CRC, an unknown type or a
+ * LEN that does not match its type is counted and dropped, and the bytes after its first SYNC byte
+ * are scanned again, so a good frame that follows a truncated one is not lost. */
+typedef struct {
+    uint8_t buf[FR_MAX_FRAME];
+    uint8_t n;
+    uint8_t accept;
+    uint32_t frames;        /* good frames handed to the handler */
+    uint32_t crc_errors;    /* complete frames whose CRC did not match */
+    uint32_t bad_frames;    /* LEN > 48, unknown type, or LEN != the type's payload size (CRC good) */
+    uint32_t garbage_bytes; /* bytes skipped while hunting for SYNC */
+} fr_parser;
+
+void fr_parser_init(fr_parser *p, unsigned accept);
+void fr_parser_feed(fr_parser *p, const uint8_t *bytes, size_t n, fr_frame_handler handler, void *ctx);
+
+/* Little-endian field access. */
+void fr_put_u16(uint8_t *p, uint16_t v);
+void fr_put_u32(uint8_t *p, uint32_t v);
+uint16_t fr_get_u16(const uint8_t *p);
+uint32_t fr_get_u32(const uint8_t *p);
+int16_t fr_get_i16(const uint8_t *p);
+/* Two's-complement conversions without implementation-defined behaviour. */
+int32_t fr_i32_from_u32(uint32_t u);
+int16_t fr_i16_from_u16(uint16_t u);
+
+/* Rig -> host payloads. */
+typedef struct {
+    uint16_t protocol_version;
+    uint16_t firmware_version; /* major << 8 | minor */
+    uint32_t theta_cpr;
+    uint32_t alpha_cpr;
+    int16_t cmd_limit_mV;
+    int32_t arm_limit_counts;
+    uint16_t watchdog_ms;
+    uint16_t tick_us;
+    uint16_t next_seq; /* the smallest host SEQ the rig accepts next (0 after power-up: any) */
+} fr_hello_reply;
+
+typedef struct {
+    uint16_t echo_seq;
+    uint32_t t_us;
+    int32_t theta_count;
+    int32_t alpha_count;
+    int16_t applied_mV;
+    uint8_t mode;
+    uint8_t faults;
+    uint16_t crc_errors;
+    uint16_t bad_frames;
+    uint16_t stale_frames;
+} fr_state_msg;
+
+void fr_pack_hello_reply(uint8_t out[FR_HELLO_REPLY_SIZE], const fr_hello_reply *m);
+void fr_pack_state(uint8_t out[FR_STATE_SIZE], const fr_state_msg *m);
+void fr_pack_fault(uint8_t out[FR_FAULT_SIZE], uint8_t faults, uint32_t t_us);
+void fr_pack_nack(uint8_t out[FR_NACK_SIZE], uint8_t refused_type, uint8_t reason);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FR_FRAME_H */

@@ -1,0 +1,274 @@
+"""The reference firmware's portable C core, built with the host C compiler and driven through ctypes.
+
+`build_core()` compiles firmware/core/*.c (shipped inside the package) into a shared library cached
+under a directory keyed by a hash of the sources, the compiler and the flags, so it is built once per
+change. `FirmwareCore` wraps one `fr_core` instance: the same code the board runs, with the board's
+microsecond clock replaced by the `now_us` arguments, which makes it testable on a simulated clock and
+usable as the brain of a virtual rig.
+
+    core = FirmwareCore(FirmwareConfig.from_params(FurutaParams()))
+    core.receive(protocol.encode(FrameType.HELLO, 0, protocol_version=1), now_us=0)
+    applied_mV = core.tick(theta_count, alpha_count, now_us=1000)
+    replies = core.transmit()
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from ..params import FurutaParams
+
+FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
+CORE_DIR = FIRMWARE_DIR / "core"
+CORE_SOURCES = ("fr_frame.c", "fr_core.c")
+CORE_HEADERS = ("fr_frame.h", "fr_core.h")
+CFLAGS = ("-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC")
+ARM_LIMIT_RAD = 1.25 * math.pi  # default soft limit: beyond the tasks' theta_limit (pi), inside a cable's reach
+
+
+class FirmwareBuildError(RuntimeError):
+    """The C core could not be compiled (no compiler, or the compiler failed)."""
+
+
+def find_cc(cc: str | None = None) -> str:
+    """The C compiler: `cc`, else $CC, else `cc` on PATH; FirmwareBuildError if there is none."""
+    name = cc or os.environ.get("CC") or "cc"
+    path = shutil.which(name)
+    if path is None:
+        raise FirmwareBuildError(
+            f"no C compiler {name!r} found on PATH: the rig's firmware core is C and is compiled at run time; "
+            "install one (e.g. `apt install gcc`, Xcode command line tools) or set CC")
+    return path
+
+
+def cache_dir() -> Path:
+    """Where built libraries go: $FURUTA_GYM_CACHE, else $XDG_CACHE_HOME/furuta-gym, else ~/.cache/furuta-gym."""
+    if os.environ.get("FURUTA_GYM_CACHE"):
+        return Path(os.environ["FURUTA_GYM_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "furuta-gym"
+
+
+def _compiler_id(cc: str) -> str:
+    try:
+        return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def _run_cc(cmd: list[str]) -> None:
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise FirmwareBuildError(f"could not run the C compiler ({' '.join(cmd)}): {exc}") from exc
+    if done.returncode != 0:
+        raise FirmwareBuildError(f"C compiler failed ({' '.join(cmd)}):\n{done.stdout}{done.stderr}")
+
+
+def build_core(cc: str | None = None, directory: str | Path | None = None) -> Path:
+    """Compile the core into a shared library (cached by content hash); returns its path."""
+    cc_path = find_cc(cc)
+    digest = hashlib.sha256()
+    for name in CORE_HEADERS + CORE_SOURCES:
+        digest.update(name.encode() + b"\0" + (CORE_DIR / name).read_bytes() + b"\0")
+    digest.update(" ".join(CFLAGS).encode() + cc_path.encode() + _compiler_id(cc_path).encode() + sys.platform.encode())
+    suffix = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
+    out_dir = Path(directory) if directory is not None else cache_dir()
+    target = out_dir / f"fr_core-{digest.hexdigest()[:16]}{suffix}"
+    if target.exists():
+        return target
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=out_dir)  # build aside, then rename: safe against races
+    os.close(fd)
+    try:
+        _run_cc([cc_path, *CFLAGS, "-shared", "-o", tmp, *(str(CORE_DIR / s) for s in CORE_SOURCES)])
+        os.replace(tmp, target)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return target
+
+
+class _Config(ctypes.Structure):
+    _fields_ = [("theta_cpr", ctypes.c_uint32), ("alpha_cpr", ctypes.c_uint32), ("cmd_limit_mV", ctypes.c_int16),
+                ("arm_limit_counts", ctypes.c_int32), ("watchdog_ms", ctypes.c_uint16), ("tick_us", ctypes.c_uint16)]
+
+
+COUNTER_NAMES = ("rx_frames", "crc_errors", "bad_frames", "stale_frames", "garbage_bytes", "commands", "clamped",
+                 "nacks", "tx_dropped", "ticks")
+
+
+class _Counters(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_uint32) for name in COUNTER_NAMES]
+
+
+_LIBS: dict[Path, ctypes.CDLL] = {}
+
+
+def load_core(cc: str | None = None) -> ctypes.CDLL:
+    """The built core library with its function signatures declared (loaded once per process)."""
+    path = build_core(cc)
+    if path in _LIBS:
+        return _LIBS[path]
+    lib = ctypes.CDLL(str(path))
+    p, u8p, sz = ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint8), ctypes.c_size_t
+    signatures = {
+        "fr_core_size": ([], sz), "fr_config_size": ([], sz), "fr_counters_size": ([], sz),
+        "fr_init": ([p, ctypes.POINTER(_Config)], ctypes.c_int),
+        "fr_receive": ([p, u8p, sz, ctypes.c_uint32], None),
+        "fr_tick": ([p, ctypes.c_int32, ctypes.c_int32, ctypes.c_uint32], ctypes.c_int16),
+        "fr_transmit": ([p, u8p, sz], sz),
+        "fr_mode": ([p], ctypes.c_uint8), "fr_faults": ([p], ctypes.c_uint8),
+        "fr_applied_mV": ([p], ctypes.c_int16), "fr_commanded_mV": ([p], ctypes.c_int16),
+        "fr_watchdog_ms": ([p], ctypes.c_uint16), "fr_output_enabled": ([p], ctypes.c_bool),
+        "fr_theta_count": ([p], ctypes.c_int32), "fr_alpha_count": ([p], ctypes.c_int32),
+        "fr_get_counters": ([p, ctypes.POINTER(_Counters)], None),
+    }
+    for name, (args, res) in signatures.items():
+        fn = getattr(lib, name)
+        fn.argtypes, fn.restype = args, res
+    if lib.fr_config_size() != ctypes.sizeof(_Config) or lib.fr_counters_size() != ctypes.sizeof(_Counters):
+        raise FirmwareBuildError("fr_config/fr_counters layout differs between the C core and the ctypes wrapper")
+    _LIBS[path] = lib
+    return lib
+
+
+_INIT_ERRORS = {1: "theta_cpr and alpha_cpr must be > 0", 2: "cmd_limit_mV must be in 1..32767",
+                3: "arm_limit_counts must be > 0", 4: "watchdog_ms must be in 5..1000 and at least two ticks",
+                5: "tick_us must be in 50..10000"}
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """The firmware's fixed configuration (fr_config). Counts are quadrature counts per revolution.
+
+    theta_cpr, alpha_cpr [counts/rev]; cmd_limit_mV [mV] command clamp; arm_limit_counts [counts] soft limit
+    on |theta count|; watchdog_ms [ms] default command timeout (SET_WATCHDOG changes it); tick_us [us].
+    """
+
+    theta_cpr: int = 4096
+    alpha_cpr: int = 4096
+    cmd_limit_mV: int = 10000
+    arm_limit_counts: int = 2560  # 1.25 pi at 4096 counts/rev
+    watchdog_ms: int = 50
+    tick_us: int = 1000
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, int) or isinstance(v, bool):
+                raise ValueError(f"FirmwareConfig.{f.name} must be an int, got {v!r}")
+        checks = [(0 < self.theta_cpr < 2**32 and 0 < self.alpha_cpr < 2**32, 1),
+                  (0 < self.cmd_limit_mV <= 32767, 2), (0 < self.arm_limit_counts < 2**31, 3),
+                  (50 <= self.tick_us <= 10000, 5),
+                  (5 <= self.watchdog_ms <= 1000 and 1000 * self.watchdog_ms >= 2 * self.tick_us, 4)]
+        for ok, code in checks:
+            if not ok:
+                raise ValueError(f"bad FirmwareConfig ({self}): {_INIT_ERRORS[code]}")
+
+    @classmethod
+    def from_params(cls, params: FurutaParams, arm_limit_rad: float = ARM_LIMIT_RAD, **overrides: Any) -> "FirmwareConfig":
+        """Counts per revolution from `encoder_cpr`, the clamp from `V_cmd_max`, the soft limit from radians."""
+        if not (math.isfinite(arm_limit_rad) and arm_limit_rad > 0):
+            raise ValueError(f"arm_limit_rad must be a finite angle > 0 rad, got {arm_limit_rad!r}")
+        cpr = int(params.encoder_cpr)
+        kw: dict[str, Any] = dict(theta_cpr=cpr, alpha_cpr=cpr, cmd_limit_mV=min(32767, round(1000 * params.V_cmd_max)),
+                                  arm_limit_counts=round(arm_limit_rad * cpr / (2 * math.pi)))
+        kw.update(overrides)
+        return cls(**kw)
+
+
+class FirmwareCore:
+    """One instance of the C firmware core (fr_core) on a caller-driven microsecond clock."""
+
+    def __init__(self, config: FirmwareConfig | None = None, cc: str | None = None) -> None:
+        self._lib = load_core(cc)
+        self._mem = ctypes.create_string_buffer(self._lib.fr_core_size())
+        self._ptr = ctypes.cast(self._mem, ctypes.c_void_p)
+        self._rx = (ctypes.c_uint8 * 4096)()
+        self.init(config if config is not None else FirmwareConfig())
+
+    def init(self, config: FirmwareConfig) -> None:
+        """(Re)start the core, as at power-up: disabled, output 0, counters and encoder offsets cleared."""
+        if not isinstance(config, FirmwareConfig):
+            raise ValueError(f"config must be a FirmwareConfig, got {type(config).__name__}")
+        self.config = config
+        c = _Config(**{f.name: getattr(config, f.name) for f in fields(config)})
+        err = self._lib.fr_init(self._ptr, ctypes.byref(c))
+        if err:
+            raise ValueError(f"fr_init refused {config}: {_INIT_ERRORS.get(err, err)}")
+
+    def receive(self, data: bytes, now_us: int) -> None:
+        """Bytes from the host, arriving at rig time now_us (uint32, wraps)."""
+        data = bytes(data)
+        buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
+        self._lib.fr_receive(self._ptr, buf, len(data), now_us & 0xFFFFFFFF)
+
+    def tick(self, theta_count: int, alpha_count: int, now_us: int) -> int:
+        """One control tick with the raw encoder counts; returns the applied output [mV]."""
+        return self._lib.fr_tick(self._ptr, _wrap_i32(theta_count), _wrap_i32(alpha_count), now_us & 0xFFFFFFFF)
+
+    def transmit(self) -> bytes:
+        """All queued reply bytes (drained)."""
+        out = bytearray()
+        while True:
+            n = self._lib.fr_transmit(self._ptr, self._rx, len(self._rx))
+            out += bytes(self._rx[:n])
+            if n < len(self._rx):
+                return bytes(out)
+
+    @property
+    def mode(self) -> int:
+        return self._lib.fr_mode(self._ptr)
+
+    @property
+    def faults(self) -> int:
+        return self._lib.fr_faults(self._ptr)
+
+    @property
+    def applied_mV(self) -> int:
+        return self._lib.fr_applied_mV(self._ptr)
+
+    @property
+    def commanded_mV(self) -> int:
+        return self._lib.fr_commanded_mV(self._ptr)
+
+    @property
+    def watchdog_ms(self) -> int:
+        return self._lib.fr_watchdog_ms(self._ptr)
+
+    @property
+    def output_enabled(self) -> bool:
+        """Whether the amplifier enable line would be high."""
+        return bool(self._lib.fr_output_enabled(self._ptr))
+
+    @property
+    def theta_count(self) -> int:
+        return self._lib.fr_theta_count(self._ptr)
+
+    @property
+    def alpha_count(self) -> int:
+        return self._lib.fr_alpha_count(self._ptr)
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """The core's 32-bit counters by name (`COUNTER_NAMES`)."""
+        c = _Counters()
+        self._lib.fr_get_counters(self._ptr, ctypes.byref(c))
+        return {name: getattr(c, name) for name in COUNTER_NAMES}
+
+
+def _wrap_i32(v: int) -> int:
+    """A count as the board's int32 counter holds it (two's-complement wrap)."""
+    v = int(v) & 0xFFFFFFFF
+    return v - (1 << 32) if v >= 1 << 31 else v
