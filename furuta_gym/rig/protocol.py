@@ -262,6 +262,19 @@ class Decoder:
             del self._buf[0]  # rescan from the byte after this frame's first SYNC byte
         return out
 
+    def flush(self) -> list[Frame]:
+        """The link went idle with a partial frame held: count it (`bad_frames` once SYNC was seen,
+        else `garbage_bytes`), drop its first byte and scan the rest again; returns the good frames
+        that the partial one had swallowed. Same as the firmware's fr_parser_flush."""
+        if not self._buf:
+            return []
+        if len(self._buf) >= 2:
+            self.counters.bad_frames += 1
+        else:
+            self.counters.garbage_bytes += 1
+        del self._buf[0]
+        return self.feed(b"")
+
     def _scan(self) -> Frame | str | None:
         """Classify the held bytes: None (need more), a counter name (drop one byte) or a Frame."""
         b, n = self._buf, len(self._buf)

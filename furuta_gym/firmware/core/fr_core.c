@@ -181,13 +181,21 @@ static void on_frame(void *ctx, const fr_frame *f)
     }
 }
 
-void fr_receive(fr_core *c, const uint8_t *bytes, size_t n, uint32_t now_us)
+static void copy_parser_counters(fr_core *c)
 {
-    c->now_us = now_us;
-    fr_parser_feed(&c->parser, bytes, n, on_frame, c);
     c->counters.crc_errors = c->parser.crc_errors;
     c->counters.bad_frames = c->parser.bad_frames;
     c->counters.garbage_bytes = c->parser.garbage_bytes;
+}
+
+void fr_receive(fr_core *c, const uint8_t *bytes, size_t n, uint32_t now_us)
+{
+    if (n == 0)
+        return;
+    c->now_us = now_us;
+    c->last_rx_us = now_us;
+    fr_parser_feed(&c->parser, bytes, n, on_frame, c);
+    copy_parser_counters(c);
 }
 
 static void emit(fr_core *c, uint8_t type, const uint8_t *payload, uint8_t len)
@@ -242,6 +250,11 @@ static void emit_reply(fr_core *c, const fr_reply *r, uint32_t now_us)
 int16_t fr_tick(fr_core *c, int32_t theta_count, int32_t alpha_count, uint32_t now_us)
 {
     ++c->counters.ticks;
+    if (c->parser.n > 0 && fr_i32_from_u32(now_us - c->last_rx_us) > (int32_t)FR_RX_IDLE_US) {
+        c->now_us = now_us;
+        fr_parser_flush(&c->parser, on_frame, c);
+        copy_parser_counters(c);
+    }
     if (c->zero_pending) {
         c->theta_offset = (uint32_t)theta_count;
         c->alpha_offset = (uint32_t)alpha_count;

@@ -54,6 +54,7 @@ enum {
 #define FR_WATCHDOG_MAX_MS 1000u
 #define FR_TICK_MIN_US 50u
 #define FR_TICK_MAX_US 10000u
+#define FR_RX_IDLE_US 2000u /* a partial frame held this long with no new byte is flushed (at a tick) */
 #define FR_REPLY_QUEUE 8u
 #define FR_TX_CAP 256u
 
@@ -90,6 +91,7 @@ typedef struct {
     bool config_ok;
     fr_parser parser;
     uint32_t now_us;        /* timestamp of the bytes being handled (fr_receive) */
+    uint32_t last_rx_us;    /* when the last bytes arrived */
     uint8_t mode;
     uint8_t faults;
     uint8_t fault_to_report; /* fault bits latched since the last tick, for a FAULT frame */

@@ -126,34 +126,52 @@ static void drop(fr_parser *p, size_t k)
     p->n = (uint8_t)(p->n - k);
 }
 
+/* Scan the held bytes until they are used up or a frame needs more bytes. */
+static void scan_held(fr_parser *p, fr_frame_handler handler, void *ctx)
+{
+    while (p->n > 0) {
+        int r = scan(p);
+        if (r == SCAN_NEED_MORE)
+            break;
+        if (r == SCAN_FRAME) {
+            fr_frame f;
+            f.type = p->buf[3];
+            f.len = p->buf[2];
+            f.seq = fr_get_u16(p->buf + 4);
+            f.payload = p->buf + FR_HEADER_SIZE;
+            ++p->frames;
+            handler(ctx, &f);
+            drop(p, FR_HEADER_SIZE + (size_t)f.len + FR_CRC_SIZE);
+            continue;
+        }
+        if (r == SCAN_GARBAGE)
+            ++p->garbage_bytes;
+        else if (r == SCAN_CRC_ERROR)
+            ++p->crc_errors;
+        else
+            ++p->bad_frames;
+        drop(p, 1); /* rescan from the byte after this frame's first SYNC byte */
+    }
+}
+
 void fr_parser_feed(fr_parser *p, const uint8_t *bytes, size_t n, fr_frame_handler handler, void *ctx)
 {
     for (size_t i = 0; i < n; ++i) {
         p->buf[p->n++] = bytes[i];
-        while (p->n > 0) {
-            int r = scan(p);
-            if (r == SCAN_NEED_MORE)
-                break;
-            if (r == SCAN_FRAME) {
-                fr_frame f;
-                f.type = p->buf[3];
-                f.len = p->buf[2];
-                f.seq = fr_get_u16(p->buf + 4);
-                f.payload = p->buf + FR_HEADER_SIZE;
-                ++p->frames;
-                handler(ctx, &f);
-                drop(p, FR_HEADER_SIZE + (size_t)f.len + FR_CRC_SIZE);
-                continue;
-            }
-            if (r == SCAN_GARBAGE)
-                ++p->garbage_bytes;
-            else if (r == SCAN_CRC_ERROR)
-                ++p->crc_errors;
-            else
-                ++p->bad_frames;
-            drop(p, 1); /* rescan from the byte after this frame's first SYNC byte */
-        }
+        scan_held(p, handler, ctx);
     }
+}
+
+void fr_parser_flush(fr_parser *p, fr_frame_handler handler, void *ctx)
+{
+    if (p->n == 0)
+        return;
+    if (p->n >= 2)
+        ++p->bad_frames;
+    else
+        ++p->garbage_bytes;
+    drop(p, 1);
+    scan_held(p, handler, ctx);
 }
 
 void fr_pack_hello_reply(uint8_t out[FR_HELLO_REPLY_SIZE], const fr_hello_reply *m)

@@ -84,6 +84,10 @@ typedef struct {
 
 void fr_parser_init(fr_parser *p, unsigned accept);
 void fr_parser_feed(fr_parser *p, const uint8_t *bytes, size_t n, fr_frame_handler handler, void *ctx);
+/* The link went idle with a partial frame held: count it (bad_frames once SYNC was seen, else
+ * garbage_bytes), drop its first byte and scan the rest again, which may complete good frames that
+ * the partial one had swallowed. */
+void fr_parser_flush(fr_parser *p, fr_frame_handler handler, void *ctx);
 
 /* Little-endian field access. */
 void fr_put_u16(uint8_t *p, uint16_t v);

@@ -61,14 +61,19 @@ def _streams(P) -> list[dict]:
         ("rig_type_to_host_parser", "host", state + poll),
         ("host_parser_rig_stream", "rig", cmd + state),
         ("two_frames_split_anywhere", "all", cmd + state),
+        ("bogus_header_swallows_frame+flush", "host", bytes([0xA5, 0x5A, 0x30, 0x04, 0, 0]) + poll),
+        ("truncated_at_end+flush", "host", cmd[:7]),
+        ("lone_sync_byte+flush", "host", poll + b"\xa5"),
     ]
     streams = []
     for name, accept, data in out:
         types = {"host": P.HOST_TYPES, "rig": P.RIG_TYPES, "all": None}[accept]
         d = P.Decoder(accept=types)
         frames = d.feed(data)
+        if name.endswith("+flush"):
+            frames += d.flush()
         c = d.counters
-        streams.append({"name": name, "accept": accept, "hex": data.hex(),
+        streams.append({"name": name, "accept": accept, "hex": data.hex(), "flush": name.endswith("+flush"),
                         "frames": [[int(f.type), f.seq] for f in frames], "crc_errors": c.crc_errors,
                         "bad_frames": c.bad_frames, "garbage_bytes": c.garbage_bytes})
     return streams
@@ -100,7 +105,7 @@ def make_header(vectors: dict) -> str:
              "                 int64_t fields[10]; size_t n_fields; } fr_frame_vector;",
              "typedef struct { const char *name; unsigned accept; const uint8_t *data; size_t n;",
              "                 size_t n_frames; uint8_t types[8]; uint16_t seqs[8];",
-             "                 uint32_t crc_errors, bad_frames, garbage_bytes; } fr_stream_vector;", ""]
+             "                 uint32_t crc_errors, bad_frames, garbage_bytes; int flush; } fr_stream_vector;", ""]
     crcs = [f'    {{"{c["data_hex"] or "empty"}", {_bytes_c(c["data_hex"])}, {len(c["data_hex"]) // 2}, 0x{c["crc"]:04x}}},'
             for c in vectors["crc16"]]
     lines += ["static const fr_crc_vector FR_CRC_VECTORS[] = {", *crcs, "};", ""]
@@ -117,7 +122,7 @@ def make_header(vectors: dict) -> str:
         types = "{" + ", ".join(f"0x{t:02x}" for t, _ in s["frames"]) + "}" if s["frames"] else "{0}"
         seqs = "{" + ", ".join(str(q) for _, q in s["frames"]) + "}" if s["frames"] else "{0}"
         streams.append(f'    {{"{s["name"]}", {accept[s["accept"]]}, FR_STREAM_{i}, sizeof FR_STREAM_{i}, '
-                       f'{len(s["frames"])}, {types}, {seqs}, {s["crc_errors"]}, {s["bad_frames"]}, {s["garbage_bytes"]}}},')
+                       f'{len(s["frames"])}, {types}, {seqs}, {s["crc_errors"]}, {s["bad_frames"]}, {s["garbage_bytes"]}, {int(s["flush"])}}},')
     lines += ["", "static const fr_stream_vector FR_STREAM_VECTORS[] = {", *streams, "};", "",
               "#endif /* FR_VECTORS_H */", ""]
     return "\n".join(lines)

@@ -10,7 +10,7 @@ typedef struct { const char *name; uint8_t type; uint16_t seq; uint8_t frame[FR_
                  int64_t fields[10]; size_t n_fields; } fr_frame_vector;
 typedef struct { const char *name; unsigned accept; const uint8_t *data; size_t n;
                  size_t n_frames; uint8_t types[8]; uint16_t seqs[8];
-                 uint32_t crc_errors, bad_frames, garbage_bytes; } fr_stream_vector;
+                 uint32_t crc_errors, bad_frames, garbage_bytes; int flush; } fr_stream_vector;
 
 static const fr_crc_vector FR_CRC_VECTORS[] = {
     {"313233343536373839", {0x31, 0x32, 0x33, 0x34, 0x35, 0x36, 0x37, 0x38, 0x39}, 9, 0x29b1},
@@ -45,17 +45,23 @@ static const uint8_t FR_STREAM_5[] = {0xa5, 0x5a, 0x31, 0x04, 0x00, 0x00, 0xa5, 
 static const uint8_t FR_STREAM_6[] = {0xa5, 0x5a, 0x18, 0x82, 0x05, 0x00, 0x2a, 0x00, 0xef, 0xbe, 0xad, 0xde, 0xc0, 0x1d, 0xfe, 0xff, 0x00, 0x08, 0x00, 0x00, 0x3c, 0xf6, 0x01, 0x00, 0x03, 0x00, 0xff, 0xff, 0x01, 0x00, 0xda, 0x8e, 0xa5, 0x5a, 0x00, 0x08, 0x15, 0x00, 0xe7, 0xd1};
 static const uint8_t FR_STREAM_7[] = {0xa5, 0x5a, 0x02, 0x04, 0x14, 0x00, 0xf4, 0x01, 0x24, 0x12, 0xa5, 0x5a, 0x18, 0x82, 0x05, 0x00, 0x2a, 0x00, 0xef, 0xbe, 0xad, 0xde, 0xc0, 0x1d, 0xfe, 0xff, 0x00, 0x08, 0x00, 0x00, 0x3c, 0xf6, 0x01, 0x00, 0x03, 0x00, 0xff, 0xff, 0x01, 0x00, 0xda, 0x8e};
 static const uint8_t FR_STREAM_8[] = {0xa5, 0x5a, 0x02, 0x04, 0x14, 0x00, 0xf4, 0x01, 0x24, 0x12, 0xa5, 0x5a, 0x18, 0x82, 0x05, 0x00, 0x2a, 0x00, 0xef, 0xbe, 0xad, 0xde, 0xc0, 0x1d, 0xfe, 0xff, 0x00, 0x08, 0x00, 0x00, 0x3c, 0xf6, 0x01, 0x00, 0x03, 0x00, 0xff, 0xff, 0x01, 0x00, 0xda, 0x8e};
+static const uint8_t FR_STREAM_9[] = {0xa5, 0x5a, 0x30, 0x04, 0x00, 0x00, 0xa5, 0x5a, 0x00, 0x08, 0x15, 0x00, 0xe7, 0xd1};
+static const uint8_t FR_STREAM_10[] = {0xa5, 0x5a, 0x02, 0x04, 0x14, 0x00, 0xf4};
+static const uint8_t FR_STREAM_11[] = {0xa5, 0x5a, 0x00, 0x08, 0x15, 0x00, 0xe7, 0xd1, 0xa5};
 
 static const fr_stream_vector FR_STREAM_VECTORS[] = {
-    {"garbage_then_frame", FR_ACCEPT_HOST, FR_STREAM_0, sizeof FR_STREAM_0, 1, {0x04}, {20}, 0, 0, 5},
-    {"flipped_crc_then_frame", FR_ACCEPT_HOST, FR_STREAM_1, sizeof FR_STREAM_1, 1, {0x08}, {21}, 1, 0, 9},
-    {"truncated_then_frame", FR_ACCEPT_HOST, FR_STREAM_2, sizeof FR_STREAM_2, 1, {0x08}, {21}, 1, 0, 4},
-    {"len_mismatch", FR_ACCEPT_HOST, FR_STREAM_3, sizeof FR_STREAM_3, 1, {0x08}, {21}, 0, 1, 10},
-    {"unknown_type", FR_ACCEPT_HOST, FR_STREAM_4, sizeof FR_STREAM_4, 1, {0x08}, {21}, 0, 1, 7},
-    {"len_too_long", FR_ACCEPT_HOST, FR_STREAM_5, sizeof FR_STREAM_5, 1, {0x08}, {21}, 0, 1, 5},
-    {"rig_type_to_host_parser", FR_ACCEPT_HOST, FR_STREAM_6, sizeof FR_STREAM_6, 1, {0x08}, {21}, 0, 1, 31},
-    {"host_parser_rig_stream", FR_ACCEPT_RIG, FR_STREAM_7, sizeof FR_STREAM_7, 1, {0x82}, {5}, 0, 1, 9},
-    {"two_frames_split_anywhere", FR_ACCEPT_HOST | FR_ACCEPT_RIG, FR_STREAM_8, sizeof FR_STREAM_8, 2, {0x04, 0x82}, {20, 5}, 0, 0, 0},
+    {"garbage_then_frame", FR_ACCEPT_HOST, FR_STREAM_0, sizeof FR_STREAM_0, 1, {0x04}, {20}, 0, 0, 5, 0},
+    {"flipped_crc_then_frame", FR_ACCEPT_HOST, FR_STREAM_1, sizeof FR_STREAM_1, 1, {0x08}, {21}, 1, 0, 9, 0},
+    {"truncated_then_frame", FR_ACCEPT_HOST, FR_STREAM_2, sizeof FR_STREAM_2, 1, {0x08}, {21}, 1, 0, 4, 0},
+    {"len_mismatch", FR_ACCEPT_HOST, FR_STREAM_3, sizeof FR_STREAM_3, 1, {0x08}, {21}, 0, 1, 10, 0},
+    {"unknown_type", FR_ACCEPT_HOST, FR_STREAM_4, sizeof FR_STREAM_4, 1, {0x08}, {21}, 0, 1, 7, 0},
+    {"len_too_long", FR_ACCEPT_HOST, FR_STREAM_5, sizeof FR_STREAM_5, 1, {0x08}, {21}, 0, 1, 5, 0},
+    {"rig_type_to_host_parser", FR_ACCEPT_HOST, FR_STREAM_6, sizeof FR_STREAM_6, 1, {0x08}, {21}, 0, 1, 31, 0},
+    {"host_parser_rig_stream", FR_ACCEPT_RIG, FR_STREAM_7, sizeof FR_STREAM_7, 1, {0x82}, {5}, 0, 1, 9, 0},
+    {"two_frames_split_anywhere", FR_ACCEPT_HOST | FR_ACCEPT_RIG, FR_STREAM_8, sizeof FR_STREAM_8, 2, {0x04, 0x82}, {20, 5}, 0, 0, 0, 0},
+    {"bogus_header_swallows_frame+flush", FR_ACCEPT_HOST, FR_STREAM_9, sizeof FR_STREAM_9, 1, {0x08}, {21}, 0, 1, 5, 1},
+    {"truncated_at_end+flush", FR_ACCEPT_HOST, FR_STREAM_10, sizeof FR_STREAM_10, 0, {0}, {0}, 0, 1, 6, 1},
+    {"lone_sync_byte+flush", FR_ACCEPT_HOST, FR_STREAM_11, sizeof FR_STREAM_11, 1, {0x08}, {21}, 0, 0, 1, 1},
 };
 
 #endif /* FR_VECTORS_H */

@@ -1,0 +1,258 @@
+"""The reference firmware: its C unit tests under cc, and the C core driven through ctypes on a simulated clock."""
+
+from __future__ import annotations
+
+import math
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from furuta_gym.params import FurutaParams
+from furuta_gym.rig import firmware as F
+from furuta_gym.rig import protocol as P
+from furuta_gym.rig.firmware import FirmwareBuildError, FirmwareConfig, FirmwareCore
+
+FW = F.FIRMWARE_DIR
+STRICT = ["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+C_TEST_SOURCES = ["core/fr_frame.c", "core/fr_core.c", "core/fr_app.c", "boards/host_stub/board_stub.c",
+                  "tests/test_core.c"]
+TICK = 1000
+
+
+def _cc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([F.find_cc(), *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_c_unit_tests_build_warning_free_and_pass(tmp_path):
+    exe = tmp_path / "test_core"
+    build = _cc([*STRICT, "-O1", "-Icore", "-Iboards/host_stub", "-Itests", *C_TEST_SOURCES, "-o", str(exe)], FW)
+    assert build.returncode == 0 and not build.stderr, build.stderr
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert " 0 failures" in run.stdout and "fuzz: 5000 injections" in run.stdout
+
+
+def test_core_compiles_under_stricter_warnings(tmp_path):
+    extra = ["-Wconversion", "-Wshadow", "-Wcast-qual", "-Wstrict-prototypes", "-Wmissing-prototypes"]
+    for src in ("core/fr_frame.c", "core/fr_core.c", "core/fr_app.c"):
+        r = _cc([*STRICT, *extra, "-Icore", "-c", src, "-o", str(tmp_path / "x.o")], FW)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+
+
+def test_vectors_header_is_generated_from_vectors_json():
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("gen_vectors", FW / "tests" / "gen_vectors.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (FW / "tests" / "vectors.h").read_text() == gen.make_header(json.loads((FW / "tests" / "vectors.json").read_text()))
+
+
+def test_build_is_cached_by_source_hash_and_missing_cc_is_a_clear_error(tmp_path, monkeypatch):
+    a = F.build_core(directory=tmp_path)
+    assert F.build_core(directory=tmp_path) == a and a.stat().st_size > 0
+    copy = tmp_path / "core"
+    shutil.copytree(F.CORE_DIR, copy)
+    (copy / "fr_core.c").write_text((copy / "fr_core.c").read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(F, "CORE_DIR", copy)
+    b = F.build_core(directory=tmp_path)
+    assert b != a and b.exists()
+    with pytest.raises(FirmwareBuildError, match="no C compiler 'no-such-cc-xyz'"):
+        F.build_core(cc="no-such-cc-xyz", directory=tmp_path)
+    (copy / "fr_core.c").write_text("this is not C;\n")
+    with pytest.raises(FirmwareBuildError, match="C compiler failed"):
+        F.build_core(directory=tmp_path)
+
+
+def test_config_from_params_and_validation():
+    cfg = FirmwareConfig.from_params(FurutaParams().replace(encoder_cpr=2048, V_cmd_max=5.0), arm_limit_rad=math.pi)
+    assert (cfg.theta_cpr, cfg.alpha_cpr, cfg.cmd_limit_mV, cfg.arm_limit_counts) == (2048, 2048, 5000, 1024)
+    for bad in [dict(theta_cpr=0), dict(cmd_limit_mV=40000), dict(arm_limit_counts=0), dict(watchdog_ms=2),
+                dict(tick_us=20), dict(tick_us=5000, watchdog_ms=5), dict(watchdog_ms=50.0)]:
+        with pytest.raises(ValueError, match="FirmwareConfig"):
+            FirmwareConfig(**bad)
+    with pytest.raises(ValueError, match="arm_limit_rad"):
+        FirmwareConfig.from_params(FurutaParams(), arm_limit_rad=float("nan"))
+    with pytest.raises(ValueError, match="FirmwareConfig"):
+        FirmwareCore().init({"theta_cpr": 1})
+
+
+class Host:
+    """A minimal host: encodes with one SEQ counter, decodes replies."""
+
+    def __init__(self, core: FirmwareCore, seq: int = 0) -> None:
+        self.core, self.seq, self.decoder = core, seq, P.Decoder(accept=P.RIG_TYPES, check_seq=True)
+
+    def send(self, type_: P.FrameType, now_us: int, **fields: int) -> None:
+        self.core.receive(P.encode(type_, self.seq, **fields), now_us)
+        self.seq = (self.seq + 1) & 0xFFFF
+
+    def replies(self) -> list[P.Frame]:
+        return self.decoder.feed(self.core.transmit())
+
+
+def _enabled(cfg: FirmwareConfig | None = None, mV: int = 2000) -> tuple[FirmwareCore, Host, int]:
+    core = FirmwareCore(cfg)
+    host = Host(core)
+    host.send(P.FrameType.HELLO, 0, protocol_version=P.PROTOCOL_VERSION)
+    core.tick(0, 0, TICK)
+    (hello,) = host.replies()
+    assert hello.type == P.FrameType.HELLO_REPLY and hello["next_seq"] == 0
+    host.send(P.FrameType.ENABLE, TICK + 100)
+    host.send(P.FrameType.COMMAND, TICK + 200, command_mV=mV)
+    assert core.tick(0, 0, 2 * TICK) == mV and core.mode == P.Mode.ENABLED and core.output_enabled
+    host.replies()
+    return core, host, 2 * TICK
+
+
+@pytest.mark.parametrize("watchdog_ms", [50, 20])
+def test_watchdog_zeroes_the_output_within_watchdog_plus_one_tick_and_latches(watchdog_ms):
+    core, host, t = _enabled()
+    if watchdog_ms != 50:
+        host.send(P.FrameType.SET_WATCHDOG, t + 10, timeout_ms=watchdog_ms)
+    rng = random.Random(3)
+    for i in range(40):  # the host commands with jitter, then stops
+        t_last = t + rng.randrange(100, 900)
+        host.send(P.FrameType.COMMAND, t_last, command_mV=1000 + i)
+        t += TICK
+        assert core.tick(5, 6, t) == 1000 + i
+    host.replies()
+    outputs = []
+    while t - t_last <= 1000 * watchdog_ms + 3 * TICK:
+        t += TICK
+        outputs.append((t - t_last, core.tick(5, 6, t)))
+    zero_at = min(dt for dt, mV in outputs if mV == 0)
+    assert 1000 * watchdog_ms < zero_at <= 1000 * watchdog_ms + TICK
+    assert all(mV == 1039 for dt, mV in outputs if dt < zero_at) and all(mV == 0 for dt, mV in outputs if dt >= zero_at)
+    assert core.mode == P.Mode.FAULT and core.faults == P.Fault.WATCHDOG and not core.output_enabled
+    (fault,) = host.replies()
+    assert fault.type == P.FrameType.FAULT and fault["faults"] == P.Fault.WATCHDOG and fault["t_us"] == t_last + zero_at
+    host.send(P.FrameType.ENABLE, t + 10)  # refused until cleared
+    host.send(P.FrameType.COMMAND, t + 20, command_mV=3000)
+    t += TICK
+    assert core.tick(5, 6, t) == 0
+    nack, state = host.replies()
+    assert (nack.type, nack["refused_type"], nack["reason"]) == (P.FrameType.NACK, P.FrameType.ENABLE, P.NackReason.FAULTED)
+    assert (state["mode"], state["faults"], state["applied_mV"]) == (P.Mode.FAULT, P.Fault.WATCHDOG, 0)
+    host.send(P.FrameType.CLEAR_FAULT, t + 10)
+    host.send(P.FrameType.ENABLE, t + 20)
+    host.send(P.FrameType.COMMAND, t + 30, command_mV=3000)
+    assert core.tick(5, 6, t + TICK) == 3000 and core.faults == 0
+
+
+def test_arm_beyond_the_soft_limit_zeroes_the_output_within_one_tick():
+    cfg = FirmwareConfig.from_params(FurutaParams())
+    core, host, t = _enabled(cfg, mV=-4000)
+    theta = 0
+    while True:  # the arm runs away at 3 counts per tick
+        theta += 3
+        host.send(P.FrameType.COMMAND, t + 100, command_mV=-4000)
+        t += TICK
+        out = core.tick(theta, 0, t)
+        frames = host.replies()
+        if theta > cfg.arm_limit_counts:
+            break
+        assert out == -4000 and [f["applied_mV"] for f in frames] == [-4000]
+    assert out == 0 and core.mode == P.Mode.FAULT and core.faults == P.Fault.ARM_LIMIT
+    assert frames[-2].type == P.FrameType.FAULT and frames[-2]["faults"] == P.Fault.ARM_LIMIT
+    assert frames[-1]["applied_mV"] == 0 and frames[-1]["theta_count"] == theta
+
+
+def _flush_like_the_core(d: P.Decoder, idle_us: int) -> None:
+    if d.pending and idle_us > 2000:  # FR_RX_IDLE_US
+        d.flush()
+
+
+def test_core_fuzz_counts_drops_and_recovers_and_matches_the_python_decoder():
+    """Thousands of seeded injections into an enabled core: random bytes, truncated frames, flipped bits
+    (CRC, header or payload) and replayed SEQs carrying commands the host never meant (odd mV). None is
+    applied, each is counted, the next good command is applied, and the core's counters equal the Python
+    Decoder's on the same bytes."""
+    rng = random.Random(1215)
+    core, host, t = _enabled(mV=0)
+    mirror = P.Decoder(accept=P.HOST_TYPES, check_seq=True)
+    mirror.feed(P.encode(P.FrameType.COMMAND, host.seq - 1, command_mV=0))  # same last SEQ as the core
+    mirror.counters = P.DecoderCounters()
+    last_rx = t
+    for i in range(3000):
+        kind = i % 4
+        bad_mV = 2 * rng.randrange(-2000, 2000) + 1
+        if kind == 0:
+            junk = rng.randbytes(rng.randrange(1, 120))
+        elif kind == 3:
+            junk = P.encode(P.FrameType.COMMAND, (host.seq - 1 - rng.randrange(0, 32768)) & 0xFFFF, command_mV=bad_mV)
+        else:
+            frame = bytearray(P.encode(P.FrameType.COMMAND, host.seq, command_mV=bad_mV))
+            host.seq = (host.seq + 1) & 0xFFFF
+            if kind == 1:
+                n = rng.randrange(1, len(frame))
+                while len(frame) - n <= 2 and P.SYNC.startswith(bytes(frame[n:])):
+                    n -= 1  # cut bytes equal to the next SYNC would leave the frame whole
+                junk = bytes(frame[:n])
+            else:
+                frame[rng.randrange(2, len(frame))] ^= 1 << rng.randrange(8)
+                junk = bytes(frame)
+        before = core.counters
+        core.receive(junk, t)
+        mirror.feed(junk)
+        good_mV = 2 * rng.randrange(-2000, 2000)
+        good = P.encode(P.FrameType.COMMAND, host.seq, command_mV=good_mV)
+        host.seq = (host.seq + 1) & 0xFFFF
+        core.receive(good, t + 100)
+        mirror.feed(good)
+        last_rx = t + 100
+        for _ in range(10):
+            t += TICK
+            _flush_like_the_core(mirror, t - last_rx)
+            out = core.tick(0, 0, t)
+            assert out % 2 == 0, (i, kind, junk.hex())
+            if out == good_mV:
+                break
+        assert core.applied_mV == good_mV, (i, kind, junk.hex())
+        after = core.counters
+        assert after["commands"] == before["commands"] + 1
+        if kind == 3:
+            assert after["stale_frames"] == before["stale_frames"] + 1
+        else:
+            assert sum(after[k] - before[k] for k in ("crc_errors", "bad_frames", "garbage_bytes")) > 0
+        m = mirror.counters
+        assert (after["crc_errors"], after["bad_frames"], after["garbage_bytes"], after["stale_frames"]) == (
+            m.crc_errors, m.bad_frames, m.garbage_bytes, m.stale_frames), i
+        host.replies()
+    assert core.mode == P.Mode.ENABLED and core.counters["stale_frames"] == 750
+
+
+def test_replayed_enable_after_disable_is_dropped_and_hello_reports_next_seq():
+    core, host, t = _enabled()
+    host.send(P.FrameType.DISABLE, t + 10)
+    replay = P.encode(P.FrameType.ENABLE, host.seq - 1)  # same SEQ as the DISABLE
+    core.receive(replay, t + 20)
+    core.receive(P.encode(P.FrameType.ENABLE, 1), t + 30)  # the session's own old ENABLE
+    t += TICK
+    assert core.tick(0, 0, t) == 0 and core.mode == P.Mode.DISABLED
+    assert len(host.replies()) == 1 and core.counters["stale_frames"] == 2
+    core.receive(P.encode(P.FrameType.HELLO, 0, protocol_version=1), t + 10)  # a reconnecting host
+    t += TICK
+    core.tick(0, 0, t)
+    (hello,) = host.decoder.feed(core.transmit())
+    assert hello["next_seq"] == host.seq
+
+
+def test_zero_and_count_conventions_through_ctypes():
+    core, host = FirmwareCore(), None
+    host = Host(core)
+    core.tick(100, -4096, TICK)
+    host.send(P.FrameType.ZERO, TICK + 10)
+    core.tick(103, -4097, 2 * TICK)
+    (state,) = host.replies()
+    assert (state["theta_count"], state["alpha_count"]) == (0, 0)
+    core.tick(2**31 + 5, -4097, 3 * TICK)  # the board's int32 counter wraps; so do the differences
+    assert core.theta_count == F._wrap_i32(2**31 + 5 - 103)
+    core.receive(b"", 0)  # empty reads are fine
+    core.receive(bytearray(P.encode(P.FrameType.POLL, host.seq)), 4 * TICK)
+    core.tick(0, 0, 5 * TICK)
+    assert len(host.replies()) == 1
