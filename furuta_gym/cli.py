@@ -7,11 +7,13 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .rig import firmware_cli
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
     sub = parser.add_subparsers(dest="command", required=True)
     sysid_cli.add_parser(sub)
+    firmware_cli.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

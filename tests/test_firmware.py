@@ -17,8 +17,6 @@ from furuta_gym.rig.firmware import FirmwareBuildError, FirmwareConfig, Firmware
 
 FW = F.FIRMWARE_DIR
 STRICT = ["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-C_TEST_SOURCES = ["core/fr_frame.c", "core/fr_core.c", "core/fr_app.c", "boards/host_stub/board_stub.c",
-                  "tests/test_core.c"]
 TICK = 1000
 
 
@@ -27,12 +25,53 @@ def _cc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_c_unit_tests_build_warning_free_and_pass(tmp_path):
-    exe = tmp_path / "test_core"
-    build = _cc([*STRICT, "-O1", "-Icore", "-Iboards/host_stub", "-Itests", *C_TEST_SOURCES, "-o", str(exe)], FW)
-    assert build.returncode == 0 and not build.stderr, build.stderr
-    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    assert tuple(STRICT) == F.CFLAGS[:5]
+    run = F.run_c_tests(directory=tmp_path)  # FirmwareBuildError on any warning (-Werror)
     assert run.returncode == 0, run.stdout + run.stderr
     assert " 0 failures" in run.stdout and "fuzz: 5000 injections" in run.stdout
+
+
+def test_c_unit_tests_fail_when_the_core_is_broken(tmp_path, monkeypatch):
+    """The C tests can fail: a core whose watchdog never trips is caught."""
+    copy = tmp_path / "firmware"
+    shutil.copytree(FW, copy)
+    src = copy / "core" / "fr_core.c"
+    text = src.read_text()
+    assert text.count("latch_fault(c, FR_FAULT_WATCHDOG);") == 1
+    src.write_text(text.replace("latch_fault(c, FR_FAULT_WATCHDOG);", "(void)0;"))
+    monkeypatch.setattr(F, "FIRMWARE_DIR", copy)
+    run = F.run_c_tests(directory=tmp_path)
+    assert run.returncode == 1 and "check_watchdog" in run.stderr
+
+
+def test_teensy_sketch_exports_and_passes_a_host_syntax_check(tmp_path):
+    """No Teensy toolchain here: the exported sketch is type-checked by c++ against declarations of the
+    Teensyduino, QuadEncoder and Watchdog_t4 calls it makes (boards/teensy41/host_check), and its C core
+    files are the package's."""
+    out = F.export_sketch(tmp_path)
+    assert (out / "furuta_rig.ino").exists() and (out / "fr_core.c").read_bytes() == (F.CORE_DIR / "fr_core.c").read_bytes()
+    with pytest.raises(ValueError, match="already exists"):
+        F.export_sketch(tmp_path)
+    cxx = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
+    if cxx is None:
+        pytest.skip("no C++ compiler for the sketch's syntax check")
+    mocks = FW / "boards" / "teensy41" / "host_check"
+    for src, extra in (("board_teensy41.cpp", []), ("furuta_rig.ino", ["-include", "Arduino.h", "-x", "c++"])):
+        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", f"-I{mocks}", f"-I{out}",
+                            *extra, str(out / src)], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+    for src in ("fr_frame.c", "fr_core.c", "fr_app.c"):  # the core also compiles as C++ (Arduino builds mix both)
+        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", "-x", "c++", str(out / src)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+
+
+def test_firmware_cli(tmp_path, capsys):
+    from furuta_gym.cli import main
+
+    assert main(["firmware", "build"]) == 0 and Path(capsys.readouterr().out.strip()).exists()
+    assert main(["firmware", "sketch", str(tmp_path)]) == 0
+    assert main(["firmware", "sketch", str(tmp_path)]) == 2 and "already exists" in capsys.readouterr().err
 
 
 def test_core_compiles_under_stricter_warnings(tmp_path):

@@ -33,6 +33,10 @@ CORE_DIR = FIRMWARE_DIR / "core"
 CORE_SOURCES = ("fr_frame.c", "fr_core.c")
 CORE_HEADERS = ("fr_frame.h", "fr_core.h")
 CFLAGS = ("-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC")
+C_TEST_SOURCES = ("core/fr_frame.c", "core/fr_core.c", "core/fr_app.c", "boards/host_stub/board_stub.c",
+                  "tests/test_core.c")
+SKETCH_DIR = FIRMWARE_DIR / "boards" / "teensy41" / "furuta_rig"
+SKETCH_CORE = ("fr_frame.h", "fr_frame.c", "fr_core.h", "fr_core.c", "fr_board.h", "fr_app.h", "fr_app.c")
 ARM_LIMIT_RAD = 1.25 * math.pi  # default soft limit: beyond the tasks' theta_limit (pi), inside a cable's reach
 
 
@@ -66,9 +70,9 @@ def _compiler_id(cc: str) -> str:
         return ""
 
 
-def _run_cc(cmd: list[str]) -> None:
+def _run_cc(cmd: list[str], cwd: Path | None = None) -> None:
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=cwd)
     except (OSError, subprocess.SubprocessError) as exc:
         raise FirmwareBuildError(f"could not run the C compiler ({' '.join(cmd)}): {exc}") from exc
     if done.returncode != 0:
@@ -97,6 +101,32 @@ def build_core(cc: str | None = None, directory: str | Path | None = None) -> Pa
         if os.path.exists(tmp):
             os.unlink(tmp)
     return target
+
+
+def run_c_tests(cc: str | None = None, directory: str | Path | None = None) -> subprocess.CompletedProcess:
+    """Compile the core's C unit tests (core + host stub board, -std=c11 -Wall -Wextra -Werror -pedantic)
+    and run them; returns the finished test process (returncode 0: all passed). FirmwareBuildError if
+    they do not compile."""
+    cc_path = find_cc(cc)
+    with tempfile.TemporaryDirectory(dir=directory) as tmp:
+        exe = str(Path(tmp) / "test_core")
+        _run_cc([cc_path, *CFLAGS[:5], "-O1", "-Icore", "-Iboards/host_stub", "-Itests",
+                 *(str(FIRMWARE_DIR / s) for s in C_TEST_SOURCES), "-o", exe], cwd=FIRMWARE_DIR)
+        return subprocess.run([exe], capture_output=True, text=True, timeout=120)
+
+
+def export_sketch(dest: str | Path) -> Path:
+    """Write a ready-to-build Arduino/Teensyduino sketch folder `dest/furuta_rig` (the Teensy 4.1 sketch,
+    its board layer and the portable core side by side); returns it. ValueError if it already exists."""
+    out = Path(dest) / SKETCH_DIR.name
+    if out.exists():
+        raise ValueError(f"{out} already exists; remove it or pick another destination")
+    out.mkdir(parents=True)
+    for f in sorted(SKETCH_DIR.iterdir()):
+        shutil.copy2(f, out / f.name)
+    for name in SKETCH_CORE:
+        shutil.copy2(CORE_DIR / name, out / name)
+    return out
 
 
 class _Config(ctypes.Structure):

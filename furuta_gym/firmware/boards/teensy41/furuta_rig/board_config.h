@@ -1,0 +1,34 @@
+/* Teensy 4.1 reference board: pins and rig constants (see firmware/README.md for the wiring). */
+#ifndef FR_BOARD_CONFIG_H
+#define FR_BOARD_CONFIG_H
+
+/* Encoders: hardware quadrature decoders (ENC1, ENC2) through the XBAR, QuadEncoder library. */
+#define PIN_THETA_A 0
+#define PIN_THETA_B 1
+#define PIN_ALPHA_A 2
+#define PIN_ALPHA_B 3
+#define THETA_REVERSE 0 /* 1 if theta counts down with the arm turning counter-clockwise seen from above */
+#define ALPHA_REVERSE 0 /* 1 if alpha counts down in the package's positive-alpha direction */
+
+/* Amplifier command: 12-bit PWM -> 2nd-order RC filter -> differential stage -> +-10 V reference input. */
+#define PIN_CMD_PWM 9
+#define PWM_BITS 12
+#define PWM_HZ 36621.09f     /* the ideal 12-bit frequency at 600 MHz (PJRC) */
+#define CMD_FULL_SCALE_MV 10000 /* the stage's output at duty 0 / 100 %: -FULL / +FULL */
+
+/* Amplifier enable (inhibit) line: high = enabled; 10 k pull-down so reset/boot leaves it disabled. */
+#define PIN_AMP_ENABLE 10
+#define PIN_LED 13
+
+/* Firmware configuration sent in HELLO_REPLY (must match the rig; FirmwareConfig.from_params on the host). */
+#define CFG_THETA_CPR 4096u    /* 1024-line encoder, x4 */
+#define CFG_ALPHA_CPR 4096u
+#define CFG_CMD_LIMIT_MV 10000
+#define CFG_ARM_LIMIT_COUNTS 2560 /* 1.25 pi rad */
+#define CFG_WATCHDOG_MS 50u
+#define CFG_TICK_US 1000u
+
+/* MCU watchdog (RTWDOG, WDT3): resets the board, and so drops the enable line, if loop() hangs. */
+#define MCU_WATCHDOG_MS 100
+
+#endif
