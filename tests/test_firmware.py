@@ -48,8 +48,11 @@ def test_teensy_sketch_exports_and_passes_a_host_syntax_check(tmp_path):
     """No Teensy toolchain here: the exported sketch is type-checked by c++ against declarations of the
     Teensyduino, QuadEncoder and Watchdog_t4 calls it makes (boards/teensy41/host_check), and its C core
     files are the package's."""
-    out = F.export_sketch(tmp_path)
+    assert F.sketch_config((F.SKETCH_DIR / "board_config.h").read_text()) == vars(FirmwareConfig())
+    cfg = FirmwareConfig.from_params(FurutaParams.preset("qube-servo-2"), arm_limit_rad=2.0, watchdog_ms=20)
+    out = F.export_sketch(tmp_path, cfg)
     assert (out / "furuta_rig.ino").exists() and (out / "fr_core.c").read_bytes() == (F.CORE_DIR / "fr_core.c").read_bytes()
+    assert F.sketch_config((out / "board_config.h").read_text()) == vars(cfg)
     with pytest.raises(ValueError, match="already exists"):
         F.export_sketch(tmp_path)
     cxx = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
@@ -70,8 +73,12 @@ def test_firmware_cli(tmp_path, capsys):
     from furuta_gym.cli import main
 
     assert main(["firmware", "build"]) == 0 and Path(capsys.readouterr().out.strip()).exists()
-    assert main(["firmware", "sketch", str(tmp_path)]) == 0
+    assert main(["firmware", "sketch", str(tmp_path), "--params", "qube-servo-2", "--watchdog-ms", "30"]) == 0
+    cfg = F.sketch_config((tmp_path / "furuta_rig" / "board_config.h").read_text())
+    assert cfg == vars(FirmwareConfig.from_params(FurutaParams.preset("qube-servo-2"), watchdog_ms=30))
     assert main(["firmware", "sketch", str(tmp_path)]) == 2 and "already exists" in capsys.readouterr().err
+    assert main(["firmware", "sketch", str(tmp_path / "x"), "--watchdog-ms", "2"]) == 2
+    assert "watchdog_ms must be in 5..1000" in capsys.readouterr().err
 
 
 def test_core_compiles_under_stricter_warnings(tmp_path):

@@ -15,9 +15,11 @@ usable as the brain of a virtual rig.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -63,6 +65,7 @@ def cache_dir() -> Path:
     return Path(base) / "furuta-gym"
 
 
+@functools.lru_cache(maxsize=None)
 def _compiler_id(cc: str) -> str:
     try:
         return subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
@@ -115,9 +118,19 @@ def run_c_tests(cc: str | None = None, directory: str | Path | None = None) -> s
         return subprocess.run([exe], capture_output=True, text=True, timeout=120)
 
 
-def export_sketch(dest: str | Path) -> Path:
+def sketch_config(text: str) -> dict[str, int]:
+    """The FirmwareConfig fields a board_config.h sets with its `#define CFG_<FIELD> <value>` lines."""
+    found = {m.group(1).lower(): int(m.group(2)) for m in re.finditer(r"^#define CFG_(\w+) (-?\d+)u?\b", text, re.M)}
+    return {f.name: found[f.name.lower()] for f in fields(FirmwareConfig) if f.name.lower() in found}
+
+
+def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> Path:
     """Write a ready-to-build Arduino/Teensyduino sketch folder `dest/furuta_rig` (the Teensy 4.1 sketch,
-    its board layer and the portable core side by side); returns it. ValueError if it already exists."""
+    its board layer and the portable core side by side), with board_config.h's CFG_* constants set from
+    `config` (default: `FirmwareConfig.from_params(FurutaParams())`); returns it. ValueError if it exists."""
+    config = config if config is not None else FirmwareConfig.from_params(FurutaParams())
+    if not isinstance(config, FirmwareConfig):
+        raise ValueError(f"config must be a FirmwareConfig, got {type(config).__name__}")
     out = Path(dest) / SKETCH_DIR.name
     if out.exists():
         raise ValueError(f"{out} already exists; remove it or pick another destination")
@@ -126,6 +139,14 @@ def export_sketch(dest: str | Path) -> Path:
         shutil.copy2(f, out / f.name)
     for name in SKETCH_CORE:
         shutil.copy2(CORE_DIR / name, out / name)
+    header = out / "board_config.h"
+    text = header.read_text()
+    for f in fields(config):
+        text, n = re.subn(rf"^(#define CFG_{f.name.upper()} )-?\d+(u?)\b", rf"\g<1>{getattr(config, f.name)}\g<2>",
+                          text, flags=re.M)
+        if n != 1:
+            raise FirmwareBuildError(f"board_config.h has no single CFG_{f.name.upper()} line")
+    header.write_text(text)
     return out
 
 
@@ -186,10 +207,10 @@ class FirmwareConfig:
     on |theta count|; watchdog_ms [ms] default command timeout (SET_WATCHDOG changes it); tick_us [us].
     """
 
-    theta_cpr: int = 4096
-    alpha_cpr: int = 4096
-    cmd_limit_mV: int = 10000
-    arm_limit_counts: int = 2560  # 1.25 pi at 4096 counts/rev
+    theta_cpr: int = FurutaParams.encoder_cpr
+    alpha_cpr: int = FurutaParams.encoder_cpr
+    cmd_limit_mV: int = round(1000 * FurutaParams.V_cmd_max)
+    arm_limit_counts: int = round(ARM_LIMIT_RAD * FurutaParams.encoder_cpr / (2 * math.pi))
     watchdog_ms: int = 50
     tick_us: int = 1000
 

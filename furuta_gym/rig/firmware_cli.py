@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ..params import as_params
 from . import firmware
 
 
@@ -19,6 +20,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     t.set_defaults(func=_selftest)
     s = sub.add_parser("sketch", help="write a ready-to-build Teensyduino sketch folder DEST/furuta_rig")
     s.add_argument("dest")
+    s.add_argument("--params", help="rig: a preset name or a FurutaParams YAML (default: the seed rig)")
+    s.add_argument("--arm-limit-rad", type=float, default=firmware.ARM_LIMIT_RAD,
+                   help="arm soft limit [rad] (default 1.25 pi)")
+    s.add_argument("--watchdog-ms", type=int, default=50, help="command watchdog [ms] (default 50)")
     s.set_defaults(func=_sketch)
 
 
@@ -34,5 +39,7 @@ def _selftest(args: argparse.Namespace) -> int:
 
 
 def _sketch(args: argparse.Namespace) -> int:
-    print(firmware.export_sketch(args.dest))
+    config = firmware.FirmwareConfig.from_params(as_params(args.params), args.arm_limit_rad, watchdog_ms=args.watchdog_ms)
+    out = firmware.export_sketch(args.dest, config)
+    print(f"{out}  ({config})")
     return 0

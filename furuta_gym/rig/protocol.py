@@ -215,6 +215,8 @@ class Decoder:
     accept: the frame types it passes (default: every type; `RIG_TYPES` on the host side,
         `HOST_TYPES` to mirror the firmware). A good frame of another type counts as a bad frame.
     check_seq: drop (and count as stale) a frame whose SEQ is not newer than the last passed one.
+        The rig's counter restarts at 0 when it powers up: call `reset_seq()` before each HELLO.
+    flush(): call it when the link has been idle (> 2 ms) with `pending` bytes, as the firmware does.
     """
 
     def __init__(self, accept: Iterable[int] | None = None, check_seq: bool = False) -> None:

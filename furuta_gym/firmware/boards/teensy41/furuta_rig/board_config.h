@@ -20,11 +20,13 @@
 #define PIN_AMP_ENABLE 10
 #define PIN_LED 13
 
-/* Firmware configuration sent in HELLO_REPLY (must match the rig; FirmwareConfig.from_params on the host). */
-#define CFG_THETA_CPR 4096u    /* 1024-line encoder, x4 */
+/* The firmware configuration (fr_config, reported in HELLO_REPLY). `furuta-gym firmware sketch` rewrites
+ * these lines from FirmwareConfig.from_params(rig params); the values here are the seed rig's defaults
+ * (tests/test_firmware.py checks that they equal FirmwareConfig()). */
+#define CFG_THETA_CPR 4096u
 #define CFG_ALPHA_CPR 4096u
 #define CFG_CMD_LIMIT_MV 10000
-#define CFG_ARM_LIMIT_COUNTS 2560 /* 1.25 pi rad */
+#define CFG_ARM_LIMIT_COUNTS 2560
 #define CFG_WATCHDOG_MS 50u
 #define CFG_TICK_US 1000u
 
