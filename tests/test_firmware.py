@@ -31,6 +31,16 @@ def test_c_unit_tests_build_warning_free_and_pass(tmp_path):
     assert " 0 failures" in run.stdout and "fuzz: 5000 injections" in run.stdout
 
 
+def test_c_unit_tests_pass_under_address_and_undefined_behaviour_sanitizers(tmp_path):
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=undefined", "-fno-omit-frame-pointer")
+    if _cc([*flags, str(probe), "-o", str(tmp_path / "probe")], tmp_path).returncode != 0:
+        pytest.skip("this cc cannot build with -fsanitize=address,undefined")
+    run = F.run_c_tests(directory=tmp_path, extra_flags=flags)
+    assert run.returncode == 0 and " 0 failures" in run.stdout, run.stdout + run.stderr
+
+
 def test_c_unit_tests_fail_when_the_core_is_broken(tmp_path, monkeypatch):
     """The C tests can fail: a core whose watchdog never trips is caught."""
     copy = tmp_path / "firmware"
@@ -214,7 +224,7 @@ def _flush_like_the_core(d: P.Decoder, idle_us: int) -> None:
 
 
 def test_core_fuzz_counts_drops_and_recovers_and_matches_the_python_decoder():
-    """Thousands of seeded injections into an enabled core: random bytes, truncated frames, flipped bits
+    """Thousands of seeded injections into an enabled core: random bytes, bogus headers, truncated frames, flipped bits
     (CRC, header or payload) and replayed SEQs carrying commands the host never meant (odd mV). None is
     applied, each is counted, the next good command is applied, and the core's counters equal the Python
     Decoder's on the same bytes."""
@@ -229,6 +239,8 @@ def test_core_fuzz_counts_drops_and_recovers_and_matches_the_python_decoder():
         bad_mV = 2 * rng.randrange(-2000, 2000) + 1
         if kind == 0:
             junk = rng.randbytes(rng.randrange(1, 120))
+            if rng.random() < 0.5:  # a bogus header (LEN 0..63) from line noise
+                junk = P.SYNC + bytes([rng.randrange(64)]) + junk
         elif kind == 3:
             junk = P.encode(P.FrameType.COMMAND, (host.seq - 1 - rng.randrange(0, 32768)) & 0xFFFF, command_mV=bad_mV)
         else:

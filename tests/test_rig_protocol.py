@@ -102,7 +102,10 @@ def _good_frame(rng: random.Random, seq: int) -> bytes:
 def _injection(rng: random.Random, kind: int, seq: int, last_seq: int, next_frame: bytes) -> tuple[bytes, str]:
     """One bad thing on the link, and the counter it must raise."""
     if kind == 0:
-        return rng.randbytes(rng.randrange(1, 120)), "any"
+        junk = rng.randbytes(rng.randrange(1, 120))
+        if rng.random() < 0.5:  # a bogus header (LEN 0..63) from line noise
+            junk = P.SYNC + bytes([rng.randrange(64)]) + junk
+        return junk, "any"
     if kind == 3:  # a replay: a whole, CRC-good frame with an old SEQ
         return _good_frame(rng, (last_seq - rng.randrange(0, 32768)) & 0xFFFF), "stale_frames"
     frame = bytearray(_good_frame(rng, seq))

@@ -106,14 +106,15 @@ def build_core(cc: str | None = None, directory: str | Path | None = None) -> Pa
     return target
 
 
-def run_c_tests(cc: str | None = None, directory: str | Path | None = None) -> subprocess.CompletedProcess:
-    """Compile the core's C unit tests (core + host stub board, -std=c11 -Wall -Wextra -Werror -pedantic)
-    and run them; returns the finished test process (returncode 0: all passed). FirmwareBuildError if
-    they do not compile."""
+def run_c_tests(cc: str | None = None, directory: str | Path | None = None,
+                extra_flags: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    """Compile the core's C unit tests (core + host stub board, -std=c11 -Wall -Wextra -Werror -pedantic,
+    plus `extra_flags`) and run them; returns the finished test process (returncode 0: all passed).
+    FirmwareBuildError if they do not compile."""
     cc_path = find_cc(cc)
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         exe = str(Path(tmp) / "test_core")
-        _run_cc([cc_path, *CFLAGS[:5], "-O1", "-Icore", "-Iboards/host_stub", "-Itests",
+        _run_cc([cc_path, *CFLAGS[:5], *extra_flags, "-O1", "-Icore", "-Iboards/host_stub", "-Itests",
                  *(str(FIRMWARE_DIR / s) for s in C_TEST_SOURCES), "-o", exe], cwd=FIRMWARE_DIR)
         return subprocess.run([exe], capture_output=True, text=True, timeout=120)
 

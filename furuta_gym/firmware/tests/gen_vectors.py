@@ -58,6 +58,7 @@ def _streams(P) -> list[dict]:
         ("len_mismatch", "host", bad_len + poll),
         ("unknown_type", "host", unknown + poll),
         ("len_too_long", "host", too_long + poll),
+        ("longest_frame_bad_crc_then_frame", "host", bytes([0xA5, 0x5A, 48, 0x04, 1, 0]) + bytes(range(50)) + poll),
         ("rig_type_to_host_parser", "host", state + poll),
         ("host_parser_rig_stream", "rig", cmd + state),
         ("two_frames_split_anywhere", "all", cmd + state),

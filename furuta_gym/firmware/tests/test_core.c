@@ -591,7 +591,7 @@ static void test_replay(void)
     CHECK_EQ(fr_tick(&c, 0, 0, 1000), 50);
 }
 
-/* Random bytes, truncated frames and flipped bits between good commands: counted, never applied, and the
+/* Random bytes, bogus headers, truncated frames and flipped bits between good commands: counted, never applied, and the
  * next good command is applied within a few ticks (at once unless a bogus header held it until the idle
  * flush). */
 static void test_fuzz(void)
@@ -605,12 +605,18 @@ static void test_fuzz(void)
     for (int i = 0; i < 5000; ++i) {
         uint8_t junk[FR_MAX_FRAME * 2], p[2];
         size_t n = 0;
-        int kind = (int)(rnd() % 3u);
+        int kind = (int)(rnd() % 4u);
         fr_put_u16(p, (uint16_t)(int16_t)(1 + 2 * (int)(rnd() % 4000u))); /* odd: never a good value */
-        if (kind == 0) {
+        if (kind == 0 || kind == 3) {
             n = 1u + rnd() % sizeof junk;
             for (size_t j = 0; j < n; ++j)
                 junk[j] = (uint8_t)rnd();
+            if (kind == 3) { /* a bogus header (LEN 0..63) from line noise, then random bytes */
+                junk[0] = FR_SYNC0;
+                junk[1] = FR_SYNC1;
+                junk[2] = (uint8_t)(rnd() % 64u);
+                n = n < 3u ? 3u : n;
+            }
         } else {
             n = fr_frame_encode(junk, sizeof junk, FR_COMMAND, host_seq++, p, 2);
             if (kind == 1) { /* truncated */
