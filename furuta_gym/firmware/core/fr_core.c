@@ -263,7 +263,11 @@ int16_t fr_tick(fr_core *c, int32_t theta_count, int32_t alpha_count, uint32_t n
     c->theta_count = fr_i32_from_u32((uint32_t)theta_count - c->theta_offset);
     c->alpha_count = fr_i32_from_u32((uint32_t)alpha_count - c->alpha_offset);
     if (c->mode == FR_MODE_ENABLED) {
-        int32_t since_cmd = fr_i32_from_u32(now_us - c->last_cmd_us); /* < 0: bytes stamped after this tick */
+        int32_t since_cmd = fr_i32_from_u32(now_us - c->last_cmd_us);
+        if (since_cmd < 0) { /* bytes stamped after this tick, or a clock that stepped back: count from now */
+            c->last_cmd_us = now_us;
+            since_cmd = 0;
+        }
         if (since_cmd > 1000 * (int32_t)c->watchdog_ms)
             latch_fault(c, FR_FAULT_WATCHDOG);
         if (beyond_arm_limit(c))

@@ -450,6 +450,15 @@ static void test_watchdog(void)
     }
     CHECK_EQ(zero_at, 50); /* last command at t=0, tick i at 1000 + 1000 i: 51 ms > 50 ms at i = 50 */
     CHECK_EQ(fr_faults(&c), FR_FAULT_WATCHDOG);
+    /* a clock that steps back does not blind the watchdog: it counts from the first tick after the step */
+    start_enabled(&c, 500, 20000000u);
+    send_cmd(&c, 600, 20001500u);
+    t = 10000000u;
+    zero_at = -1;
+    for (int i = 0; i <= 60 && zero_at < 0; ++i, t += 1000u)
+        if (fr_tick(&c, 0, 0, t) == 0)
+            zero_at = i;
+    CHECK_EQ(zero_at, 51);
     /* SET_WATCHDOG range */
     start(&c);
     send_u16(&c, FR_SET_WATCHDOG, 4, 0);
