@@ -8,6 +8,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from furuta_gym.params import FurutaParams
@@ -311,6 +312,13 @@ def test_zero_and_count_conventions_through_ctypes():
     core.tick(2**31 + 5, -4097, 3 * TICK)  # the board's int32 counter wraps; so do the differences
     assert core.theta_count == F._wrap_i32(2**31 + 5 - 103)
     core.receive(b"", 0)  # empty reads are fine
+    core.tick(np.int64(0), np.int32(0), np.uint32(2 * TICK + 10))  # numpy integers are fine, floats are not
+    for bad in [dict(theta_count=1.5), dict(alpha_count=float("nan")), dict(now_us=3.0)]:
+        args = dict(theta_count=0, alpha_count=0, now_us=3 * TICK) | bad
+        with pytest.raises(ValueError, match=f"{next(iter(bad))} must be a whole number"):
+            core.tick(**args)
+    with pytest.raises(ValueError, match="now_us must be a whole number"):
+        core.receive(b"\x00", 1.0)
     core.receive(bytearray(P.encode(P.FrameType.POLL, host.seq)), 4 * TICK)
     core.tick(0, 0, 5 * TICK)
     assert len(host.replies()) == 1

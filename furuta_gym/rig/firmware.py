@@ -18,6 +18,7 @@ import ctypes
 import functools
 import hashlib
 import math
+import operator
 import os
 import re
 import shutil
@@ -264,11 +265,12 @@ class FirmwareCore:
         """Bytes from the host, arriving at rig time now_us (uint32, wraps)."""
         data = bytes(data)
         buf = (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
-        self._lib.fr_receive(self._ptr, buf, len(data), now_us & 0xFFFFFFFF)
+        self._lib.fr_receive(self._ptr, buf, len(data), _whole(now_us, "now_us") & 0xFFFFFFFF)
 
     def tick(self, theta_count: int, alpha_count: int, now_us: int) -> int:
         """One control tick with the raw encoder counts; returns the applied output [mV]."""
-        return self._lib.fr_tick(self._ptr, _wrap_i32(theta_count), _wrap_i32(alpha_count), now_us & 0xFFFFFFFF)
+        return self._lib.fr_tick(self._ptr, _wrap_i32(_whole(theta_count, "theta_count")),
+                                 _wrap_i32(_whole(alpha_count, "alpha_count")), _whole(now_us, "now_us") & 0xFFFFFFFF)
 
     def transmit(self) -> bytes:
         """All queued reply bytes (drained)."""
@@ -320,7 +322,15 @@ class FirmwareCore:
         return {name: getattr(c, name) for name in COUNTER_NAMES}
 
 
+def _whole(v: Any, name: str) -> int:
+    """An integer argument (Python or numpy int); ValueError naming it otherwise."""
+    try:
+        return operator.index(v)
+    except TypeError:
+        raise ValueError(f"{name} must be a whole number (int), got {v!r}") from None
+
+
 def _wrap_i32(v: int) -> int:
     """A count as the board's int32 counter holds it (two's-complement wrap)."""
-    v = int(v) & 0xFFFFFFFF
+    v = v & 0xFFFFFFFF
     return v - (1 << 32) if v >= 1 << 31 else v
