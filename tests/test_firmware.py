@@ -322,3 +322,61 @@ def test_zero_and_count_conventions_through_ctypes():
     core.receive(bytearray(P.encode(P.FrameType.POLL, host.seq)), 4 * TICK)
     core.tick(0, 0, 5 * TICK)
     assert len(host.replies()) == 1
+
+
+def test_safety_invariants_under_random_host_sessions():
+    """20000 ticks of a random host (every frame type, random values, gaps, replays, a SEQ falling behind) and
+    a random arm: after every tick the output is 0 unless ENABLED and within the clamp; ENABLED only with
+    the arm inside its limit and the last accepted COMMAND (or the ENABLE) at most watchdog_ms old; faults
+    latched exactly in FAULT; the enable line high exactly in ENABLED; every good non-stale frame answered."""
+    rng = random.Random(99)
+    cfg = FirmwareConfig(arm_limit_counts=500, watchdog_ms=20)
+    core = FirmwareCore(cfg)
+    host = Host(core)
+    t, theta, fed_at, replies = 0, 0, None, 0
+    mode_counts = {m: 0 for m in P.Mode}
+    for _ in range(20000):
+        t += rng.choice([TICK, TICK, TICK, 3 * TICK, 17 * TICK])
+        theta = max(-800, min(800, theta + rng.randrange(-40, 41)))
+        for _ in range(rng.choice([0, 1, 1, 1, 2, 3])):
+            r, t_rx = rng.random(), t - rng.randrange(TICK)
+            was, commands = core.mode, core.counters["commands"]
+            if r < 0.55:
+                host.send(P.FrameType.COMMAND, t_rx, command_mV=rng.randrange(-32768, 32768))
+            elif r < 0.65:
+                host.send(P.FrameType.ENABLE, t_rx)
+            elif r < 0.70:
+                host.send(P.FrameType.CLEAR_FAULT, t_rx)
+            elif r < 0.74:
+                host.send(P.FrameType.DISABLE, t_rx)
+            elif r < 0.78:
+                host.send(P.FrameType.SET_WATCHDOG, t_rx, timeout_ms=rng.randrange(0, 1200))
+            elif r < 0.82:
+                host.send(P.FrameType.ZERO, t_rx)
+            elif r < 0.86:
+                host.send(P.FrameType.POLL, t_rx)
+            elif r < 0.88:
+                host.send(P.FrameType.HELLO, t_rx, protocol_version=rng.choice([1, 1, 2]))
+            elif r < 0.99:  # a replay of an old SEQ
+                core.receive(P.encode(P.FrameType.ENABLE, (host.seq - 1 - rng.randrange(100)) & 0xFFFF), t_rx)
+            else:  # the host's counter falls behind (stale until it passes the rig's again)
+                host.seq = (host.seq - rng.randrange(1, 60)) & 0xFFFF
+            if core.mode == P.Mode.ENABLED and (was != P.Mode.ENABLED or core.counters["commands"] > commands):
+                fed_at = t_rx  # an ENABLE, or a COMMAND accepted while enabled, feeds the watchdog
+        out = core.tick(theta, 0, t)
+        got = host.decoder.feed(core.transmit())
+        replies += sum(f.type != P.FrameType.FAULT for f in got)
+        mode = P.Mode(core.mode)
+        mode_counts[mode] += 1
+        assert out == core.applied_mV and abs(out) <= cfg.cmd_limit_mV
+        assert (mode == P.Mode.ENABLED) == core.output_enabled
+        assert out == 0 or mode == P.Mode.ENABLED
+        assert (core.faults != 0) == (mode == P.Mode.FAULT)
+        if mode == P.Mode.ENABLED:
+            assert abs(core.theta_count) <= cfg.arm_limit_counts
+            assert t - fed_at <= 1000 * core.watchdog_ms
+        assert all(f["faults"] & (P.Fault.WATCHDOG | P.Fault.ARM_LIMIT) for f in got if f.type == P.FrameType.FAULT)
+    c = core.counters
+    assert replies == c["rx_frames"] - c["stale_frames"] - c["tx_dropped"]
+    assert c["stale_frames"] > 1000 and min(mode_counts.values()) > 500, (c, mode_counts)  # all paths visited
+    assert c["crc_errors"] == c["bad_frames"] == c["garbage_bytes"] == 0
