@@ -8,6 +8,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     from . import evaluate, export, train
+    from .rig import firmware_cli
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
@@ -16,6 +17,7 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.add_parser(sub)
     export.add_parser(sub)
     sysid_cli.add_parser(sub)
+    firmware_cli.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
