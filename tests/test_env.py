@@ -1,6 +1,8 @@
 """The Gymnasium environments: API checks, reproducibility, actuator and sensor behaviour, rendering."""
 
 import pickle
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -24,8 +26,12 @@ def test_gymnasium_and_sb3_checks(env_id, kwargs):
 
 
 def test_make_without_import_of_package_name():
-    env = gym.make("furuta_gym:Furuta-v0")
-    assert isinstance(env.unwrapped, furuta_gym.envs.FurutaSwingUpEnv)
+    # a fresh interpreter: this test module has imported furuta_gym already, which would register the ids
+    code = ("import sys, gymnasium as gym; assert 'furuta_gym' not in sys.modules; "
+            "env = gym.make('furuta_gym:Furuta-v0'); print(type(env.unwrapped).__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["FurutaSwingUpEnv"]
 
 
 def rollout(env, seed, actions):

@@ -153,7 +153,9 @@ def test_stiction_holds_below_coulomb_torque_and_slips_above():
     set_state(d, [0, 0, np.pi, 0])
     d.ctrl[0] = 0.8 * p.Tf_theta
     mujoco.mj_step(m, d, round(2.0 / m.opt.timestep))
-    assert abs(d.qpos[0]) < 1e-3
+    # the soft constraint creeps in proportion to 1 - solimpfriction[0]: measured 1.4e-7 rad in 2 s at
+    # 0.9999 (1.4e-6 at 0.999, 1.4e-5 at 0.99), a thousandth of an encoder count
+    assert abs(d.qpos[0]) < 5e-7
     d.ctrl[0] = 1.5 * p.Tf_theta
     mujoco.mj_step(m, d, round(0.5 / m.opt.timestep))
     assert d.qpos[0] > 1e-2  # and sliding friction is exactly Tf: acceleration (T - Tf)/C1 early on

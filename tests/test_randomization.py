@@ -163,3 +163,92 @@ def test_impossible_distribution_reports_instead_of_looping():
     r = DomainRandomization(params={"K_T": Dist("uniform", 1.0, 1.0)}, name="bad")
     with pytest.raises(ValueError, match="drew no valid rig"):
         r.sample_params(FurutaParams().replace(), np.random.default_rng(0), tries=0)
+
+
+_C = 2 * np.pi / 4096  # one encoder count [rad]
+#: Every draw of every preset: kind, bounds (relative factors for params, absolute values for variations).
+PRESET_TABLE = {
+    "none": {},
+    "default": {
+        "m1": ("uniform", 0.9, 1.1), "l1": ("uniform", 0.9, 1.1), "m2": ("uniform", 0.9, 1.1),
+        "l2": ("uniform", 0.9, 1.1), "l21": ("uniform", 0.9, 1.1), "inertia": ("uniform", 0.8, 1.2),
+        "I1zz": ("uniform", 0.8, 1.2), "J": ("uniform", 0.8, 1.2), "K_T": ("uniform", 0.88, 1.12),
+        "K_A": ("uniform", 0.9, 1.1), "B_theta": ("loguniform", 0.5, 1.5), "Tf_theta": ("loguniform", 0.5, 1.5),
+        "B_alpha": ("loguniform", 0.5, 1.5), "Tf_alpha": ("loguniform", 0.5, 1.5), "g": ("uniform", 0.99, 1.01),
+        "latency": ("choice", 0, 1), "deadband": ("uniform", 0.0, 0.2), "encoder_offset": ("uniform", -3 * _C, 3 * _C),
+        "angle_noise_std": ("uniform", 0.0, 0.5 * _C), "velocity_noise_std": ("uniform", 0.0, 0.05),
+    },
+    "wide": {
+        "m1": ("uniform", 0.8, 1.2), "l1": ("uniform", 0.8, 1.2), "m2": ("uniform", 0.8, 1.2),
+        "l2": ("uniform", 0.8, 1.2), "l21": ("uniform", 0.8, 1.2), "inertia": ("uniform", 0.7, 1.3),
+        "I1zz": ("uniform", 0.7, 1.3), "J": ("uniform", 0.7, 1.3), "K_T": ("uniform", 0.8, 1.2),
+        "K_A": ("uniform", 0.8, 1.2), "R": ("uniform", 0.8, 1.2), "B_theta": ("loguniform", 0.2, 5.0),
+        "Tf_theta": ("loguniform", 0.2, 3.0), "B_alpha": ("loguniform", 0.2, 5.0), "Tf_alpha": ("loguniform", 0.2, 5.0),
+        "g": ("uniform", 0.98, 1.02),
+        "latency": ("choice", 0, 2), "deadband": ("uniform", 0.0, 0.5), "encoder_offset": ("uniform", -8 * _C, 8 * _C),
+        "angle_noise_std": ("uniform", 0.0, 1.0 * _C), "velocity_noise_std": ("uniform", 0.0, 0.1),
+    },
+}
+PER_STEP_TABLE = {"none": (0.0, 0.0, 0.0), "default": (0.0, 0.0, 0.0), "wide": (0.05, 0.2, 0.5)}
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_every_draw_of_every_preset_has_its_documented_bounds(preset):
+    r = PRESETS[preset]
+    assert set(PRESET_TABLE) == set(PRESETS)
+    draws = {**r.params, **r.variation}
+    assert set(draws) == set(PRESET_TABLE[preset])
+    for key, (kind, low, high) in PRESET_TABLE[preset].items():
+        d = draws[key]
+        assert d.dist == kind and d.relative == (key in r.params), key
+        assert d.bounds == pytest.approx((low, high), rel=1e-12, abs=1e-15), key
+    assert (r.control_jitter, r.push_rate_hz, r.push_std) == PER_STEP_TABLE[preset]
+    # and the draws stay inside them (relative: as factors of the nominal rig)
+    nominal, rng = FurutaParams(), np.random.default_rng(0)
+    for _ in range(200):
+        rig, v = r.sample(nominal, rng)
+        for key in set(r.params) & {"m1", "l1", "m2", "l2", "J", "K_T", "K_A", "R", "g"}:
+            _, low, high = PRESET_TABLE[preset][key]
+            assert low <= getattr(rig, key) / getattr(nominal, key) <= high, key
+        if r.variation:
+            assert PRESET_TABLE[preset]["latency"][1] <= v.latency <= PRESET_TABLE[preset]["latency"][2]
+            assert PRESET_TABLE[preset]["deadband"][1] <= v.deadband <= PRESET_TABLE[preset]["deadband"][2]
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_drawn_latency_deadband_and_index_offset_reach_info_and_observation(batched):
+    """A randomization that draws exactly latency 1, deadband 0.3 V and an offset of 2.5 counts."""
+    offset = 2.5 * _C
+    fixed = lambda value: Dist("uniform", value, value, relative=False)
+    r = DomainRandomization(variation={"latency": Dist("choice", values=(1,), relative=False),
+                                       "deadband": fixed(0.3), "encoder_offset": fixed(offset)})
+    kwargs = dict(randomization=r, observation="angles", filter_order=0)
+    actions = [0.5, -0.2, 0.01, 0.8]
+    if batched:
+        venv = furuta_gym.make_vec("Furuta-v0", 1, infos="full", **kwargs)
+        venv.seed(3)
+        obs = venv.reset()[0]
+        true = venv.qpos[0].copy()
+    else:
+        env = gym.make("Furuta-v0", **kwargs)
+        obs, info = env.reset(seed=3)
+        true = np.array([info["theta"], info["alpha"]])
+    reading = lambda q: np.floor((q + offset) / _C) * _C
+    np.testing.assert_allclose(obs[:2], [reading(true[0]), wrap(reading(true[1]))], rtol=0, atol=1e-6)  # float32
+    voltages = []
+    for a in actions:
+        if batched:
+            obs, _, _, infos = venv.step(np.array([[a]]))
+            obs, info = obs[0], infos[0]
+        else:
+            obs, _, _, _, info = env.step(np.array([a], np.float32))
+        voltages.append(info["voltage"])
+        true = np.array([info["theta"], info["alpha"]])
+        np.testing.assert_allclose(obs[:2], [reading(true[0]), wrap(reading(true[1]))], rtol=0, atol=1e-6)
+    # one period late, then sign(V) max(|V| - 0.3, 0) of V = 10 a
+    want = [0.0] + [np.sign(10 * a) * max(abs(10 * a) - 0.3, 0.0) for a in actions[:-1]]
+    np.testing.assert_allclose(voltages, want, rtol=0, atol=1e-6)
+
+
+def wrap(x):
+    return (x + np.pi) % (2 * np.pi) - np.pi

@@ -123,3 +123,60 @@ def test_one_cli_gathers_the_verbs(capsys):
     # the default hyper-parameters ship inside the package (a wheel install has them without a clone)
     assert HYPERPARAMS_DIR.parent == Path(furuta_gym.__file__).parent
     assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == ["ppo", "sac", "tqc"]
+
+
+def _ppo_with_saturating_actions(tmp_path):
+    """A PPO policy whose Gaussian mean leaves [-1, 1] on much of the observation space (weights scaled)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Furuta-v0")]))
+    venv.obs_rms.mean = np.full(6, 0.1)
+    venv.obs_rms.var = np.full(6, 2.0)
+    model = PPO("MlpPolicy", venv, seed=1, device="cpu")
+    with torch.no_grad():  # SB3 initializes the action head with gain 0.01: make it large
+        model.policy.action_net.weight.copy_(torch.linspace(-1.0, 1.0, model.policy.action_net.weight.numel())
+                                             .reshape(model.policy.action_net.weight.shape))
+    model.save(tmp_path / "model.zip")
+    venv.save(tmp_path / "vecnormalize.pkl")
+    return model, venv
+
+
+def test_onnx_matches_an_independent_predict_where_actions_saturate(tmp_path):
+    import onnxruntime as ort
+
+    model, venv = _ppo_with_saturating_actions(tmp_path)
+    export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl", units="volts")
+    rng = np.random.default_rng(0)
+    theta, alpha = rng.uniform(-np.pi, np.pi, (2, 500))
+    obs = np.column_stack([np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha),
+                           rng.normal(0, 30, (500, 2))]).astype(np.float32)
+    want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)  # SB3 clips to the action space
+    got = ort.InferenceSession(str(tmp_path / "p.onnx")).run(None, {"observation": obs})[0]
+    assert np.mean(np.abs(want) == 1.0) > 0.2  # the clamp is exercised
+    np.testing.assert_allclose(got, 10.0 * np.asarray(want), rtol=0, atol=1e-4)
+
+
+def test_export_parity_check_raises_on_a_wrong_graph(tmp_path, monkeypatch):
+    from furuta_gym import export
+
+    _ppo_with_saturating_actions(tmp_path)
+    right = export.policy_module
+
+    def off_by_a_little(model, normalizer, scale):
+        import torch
+
+        class Wrong(torch.nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.inner = right(model, normalizer, scale)
+
+            def forward(self, obs):
+                return self.inner(obs) * 1.001
+
+        return Wrong().eval()
+
+    monkeypatch.setattr(export, "policy_module", off_by_a_little)
+    with pytest.raises(RuntimeError, match="ONNX parity check failed"):
+        export.export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl")
