@@ -63,6 +63,14 @@ class MotorConstants:
     (a view of its column, shape (n,)).
     """
 
+    K_T: np.ndarray
+    K_A: np.ndarray
+    R: np.ndarray
+    i_max: np.ndarray
+    V_supply: np.ndarray
+    V_cmd_max: np.ndarray
+    voltage_mode: np.ndarray
+
     def __init__(self, table: np.ndarray) -> None:
         self.table = np.ascontiguousarray(table, dtype=float)
         if self.table.ndim != 2 or self.table.shape[1] != len(_MOTOR_FIELDS):
@@ -75,8 +83,12 @@ class MotorConstants:
                              for p in rigs]).reshape(len(rigs), len(_MOTOR_FIELDS)))
 
 
+def _column(j: int) -> property:
+    return property(lambda self: self.table[:, j], doc=f"column {_MOTOR_FIELDS[j]} of the table, (n,)")
+
+
 for _j, _name in enumerate(_MOTOR_FIELDS):
-    setattr(MotorConstants, _name, property(lambda self, j=_j: self.table[:, j]))
+    setattr(MotorConstants, _name, _column(_j))
 
 
 def _voltage_mode(p: Any) -> Any:

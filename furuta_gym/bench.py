@@ -17,11 +17,12 @@ import argparse
 import statistics
 import time
 import timeit
-from typing import Callable
+from typing import Any, Callable
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+from gymnasium.envs.mujoco import MujocoEnv
 from mujoco import rollout
 
 import furuta_gym  # registers the envs
@@ -36,7 +37,7 @@ def _median_seconds(fn: Callable[[], None], repeats: int) -> float:
     return statistics.median(times)
 
 
-def _timed_steps(env: gym.Env, actions: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
+def _timed_steps(env: MujocoEnv, actions: np.ndarray) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
     """Seconds spent in env.step() over `actions` (resets not timed), and the physics it ran as
     episode segments (physics state at the segment's start, control applied in each step)."""
     model, data = env.model, env.data
@@ -81,14 +82,14 @@ def bare_seconds(model: mujoco.MjModel, frame_skip: int, segments: list[tuple[np
     return time.perf_counter() - t0
 
 
-def paired_seconds(env: gym.Env, steps: int, chunk: int = 250) -> tuple[float, float, float]:
+def paired_seconds(env: MujocoEnv, steps: int, chunk: int = 250) -> tuple[float, float, float]:
     """(env.step() seconds, bare-engine seconds, overhead seconds) per step.
 
     The env takes `steps` random actions in chunks of `chunk`; right after each chunk the engine alone
     replays that chunk's physics, so a change of machine speed hits both halves of a pair alike. Each
     figure is the median over the pairs (the overhead: of the pairs' differences).
     """
-    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *env.action_space.shape)).astype(np.float32)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, *(env.action_space.shape or ()))).astype(np.float32)
     env.reset(seed=0)
     _timed_steps(env, actions[:chunk])  # warm-up, not counted
     pairs = []
@@ -109,7 +110,7 @@ def reset_seconds(env: gym.Env, n: int, repeats: int) -> float:
     return _median_seconds(run, repeats) / n
 
 
-def step_parts_seconds(env: gym.Env, calls: int = 20000) -> list[tuple[str, float]]:
+def step_parts_seconds(env: Any, calls: int = 20000) -> list[tuple[str, float]]:
     """Seconds per call of each piece of Furuta-v0's step outside the physics, each timed alone on a
     live env (the best of 5 runs of `calls` calls)."""
     env.reset(seed=0)
@@ -133,12 +134,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timing runs per reset figure")
     args = parser.parse_args(argv)
     rows = []
-    for label, env_id, kwargs in [("Furuta-v0", "Furuta-v0", {}),
+    configs: list[tuple[str, str, dict[str, Any]]] = [("Furuta-v0", "Furuta-v0", {}),
                                   ("Furuta-v0, default randomization", "Furuta-v0", {"randomization": "default"}),
                                   ("Furuta-v0, timestep=2 ms", "Furuta-v0", {"timestep": 0.002}),
                                   ("InvertedPendulum-v5", "InvertedPendulum-v5", {}),
-                                  ("InvertedDoublePendulum-v5", "InvertedDoublePendulum-v5", {})]:
-        env = gym.make(env_id, **kwargs).unwrapped
+                                  ("InvertedDoublePendulum-v5", "InvertedDoublePendulum-v5", {})]
+    for label, env_id, kwargs in configs:
+        env: Any = gym.make(env_id, **kwargs).unwrapped
         t_env, t_bare, t_over = paired_seconds(env, args.steps)
         rows.append((label, env.frame_skip, 1 / t_env, 1 / t_bare, t_bare / t_env, t_over * 1e6))
     print("| env | physics steps / env step | env.step() steps/s | bare-engine limit steps/s | env / bare | overhead per step (us) |")

@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, TypeVar, cast
 
 from numba import njit
 from numba.core import caching
@@ -24,7 +24,7 @@ _PACKAGE = Path(__file__).resolve().parent
 
 F = TypeVar("F", bound=Callable[..., Any])
 # numba's cache machinery (CacheImpl in recent numba releases, _CacheImpl in older ones)
-_CacheImpl: Any = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl")
+_CacheImpl: Any = next(getattr(caching, n) for n in ("CacheImpl", "_CacheImpl") if hasattr(caching, n))
 
 
 @lru_cache(maxsize=1)
@@ -73,4 +73,4 @@ def kernel(fn: F) -> F:
     if fn.__module__ not in KERNEL_MODULES:
         raise ValueError(f"kernel {fn.__qualname__} is in {fn.__module__}, not in KERNEL_MODULES: add the module "
                          "there so that an edit to it invalidates the cache of every kernel that calls it")
-    return njit(cache=True)(fn)
+    return cast(F, njit(cache=True)(fn))

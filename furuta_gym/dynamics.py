@@ -18,13 +18,13 @@ This module is the reference the MuJoCo model is tested against; it must not imp
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
 from .params import FurutaParams
 
-SignFn = Callable[[np.ndarray], np.ndarray]
+SignFn = Callable[[Any], Any]  # np.sign or a smooth stand-in, on floats or arrays
 
 
 def _b(p: FurutaParams) -> float:

@@ -77,7 +77,7 @@ class Episode:
 def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_trace: bool = False,
                 frames: list[np.ndarray] | None = None, frame_every: int = 5) -> Episode:
     """Run one episode from `env.reset(seed=seed)`; append rendered frames to `frames` if given."""
-    u = env.unwrapped
+    u: Any = env.unwrapped  # a FurutaEnv
     obs, info = env.reset(seed=seed)
     policy.reset()
     rig: FurutaParams = info["params"]
@@ -87,10 +87,12 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_tra
     k = 0
     while True:
         if frames is not None and k % frame_every == 0:
-            frames.append(env.render())
+            frames.append(np.asarray(env.render()))
         obs, _, terminated, truncated, info = env.step(policy(obs))
         k += 1
-        t.append(k * dt), alpha.append(float(wrap_angle(info["alpha"]))), theta.append(info["theta"])
+        t.append(k * dt)
+        alpha.append(float(wrap_angle(info["alpha"])))
+        theta.append(info["theta"])
         volt.append(info["voltage"])
         mech.append(abs(info["torque"] * info["theta_dot"]) * dt)
         elec.append(abs(info["current"] * (info["current"] * rig.R + rig.K_T * info["theta_dot"])) * dt)
@@ -228,7 +230,8 @@ def plot(episodes: Sequence[Episode], out: Path) -> list[Path]:
             for lo, hi in zip(edges[:-1], edges[1:]):
                 m = (f >= lo) & (f <= hi)
                 if m.any():
-                    centers.append((lo + hi) / 2), rates.append(ok[m].mean())
+                    centers.append((lo + hi) / 2)
+                    rates.append(ok[m].mean())
             ax.plot(centers, rates, "k.-", label="success rate (quintiles)")
             ax.set_xlabel(f"{name} / nominal")
             ax.set_ylim(-0.1, 1.1)
@@ -247,8 +250,9 @@ def video(policy: Policy, env_id: str, seed: int, out: Path, env_kwargs: dict[st
     import imageio
 
     env = gym.make(env_id, render_mode="rgb_array", width=320, height=240, **(env_kwargs or {}))
-    frames: list[np.ndarray] = []
-    every = max(1, round(1.0 / (env.unwrapped.dt * fps)))
+    frames: list[Any] = []
+    u: Any = env.unwrapped  # a FurutaEnv
+    every = max(1, round(1.0 / (u.dt * fps)))
     run_episode(env, policy, episode_seeds(seed, 1, 1)[0], "nominal", frames=frames, frame_every=every)
     env.close()
     path = out / "episode.gif"

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .policies import ALGOS, SB3Policy, vecnormalize_beside
 from .params import FurutaParams, as_params
+from .policies import ALGOS, SB3Policy, vecnormalize_beside
 
 
 def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -35,6 +35,9 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
     import torch
 
     class Exported(torch.nn.Module):
+        mean: torch.Tensor
+        std: torch.Tensor
+
         def __init__(self) -> None:
             super().__init__()
             self.policy = model.policy
@@ -71,7 +74,7 @@ def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | 
     module = policy_module(model, normalizer, scale)
     obs_dim = model.observation_space.shape[0]
     dummy = torch.zeros(1, obs_dim)
-    torch.onnx.export(module, dummy, str(out), input_names=["observation"], output_names=["action"],
+    torch.onnx.export(module, (dummy,), str(out), input_names=["observation"], output_names=["action"],
                       dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, dynamo=False)
     report = parity_check(out, sb3, scale, n_check, seed)
     report.update(units=units, V_cmd_max=rig.V_cmd_max, obs_dim=obs_dim, onnx=str(out))

@@ -52,7 +52,7 @@ class ControllerPolicy:
     """A built-in controller of `furuta_gym.controllers`, built for the env's nominal rig and period."""
 
     def __init__(self, name: str, env: gym.Env) -> None:
-        u = env.unwrapped
+        u: Any = env.unwrapped  # a FurutaEnv
         self.name = name
         self.controller = controllers.make_controller(name, u.nominal_params, u.dt, observation=u.task.observation)
 
@@ -158,7 +158,8 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
         if not path.is_file():
             raise ValueError(f"policy file {spec!r} does not exist")
         if path.suffix == ".onnx":
-            return ONNXPolicy(path, env.unwrapped.nominal_params.V_cmd_max, onnx_actions), \
+            u: Any = env.unwrapped  # a FurutaEnv
+            return ONNXPolicy(path, u.nominal_params.V_cmd_max, onnx_actions), \
                 {"kind": "onnx", "path": str(path), "actions": onnx_actions}
         if vecnormalize is None and (beside := vecnormalize_beside(path)) is not None:
             vecnormalize = str(beside)

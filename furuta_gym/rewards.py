@@ -25,7 +25,6 @@ import numpy as np
 
 from .compiled import kernel
 
-
 SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_scalar`
 _GAUSSIAN, _QUADRATIC, _LINEAR = range(len(SIGMOIDS))
 

@@ -27,7 +27,6 @@ from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
 from .sensors import Encoders, SensorConfig, read_and_estimate
 
-
 #: The true-state entries of every environment's info, in this order.
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
 #: Columns of `FurutaTask.actuate`'s result.

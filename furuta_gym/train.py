@@ -37,7 +37,7 @@ HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
 NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec")
 
 
-def algorithms() -> dict[str, type]:
+def algorithms() -> dict[str, Any]:
     """The SB3 classes of `ALGOS` by name (imports SB3 and torch)."""
     return {algo: algorithm_class(algo) for algo in ALGOS}
 
@@ -187,7 +187,7 @@ def train(args: argparse.Namespace) -> Path:
                      tensorboard_log=str(run / "tb"), **kwargs)
         remaining = n_timesteps
 
-    callbacks = []
+    callbacks: list[Any] = []
     if args.save_freq:
         callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run / "checkpoints"),
                                             save_replay_buffer=args.algo != "ppo", save_vecnormalize=normalize))

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import copy
 import os
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Sequence, cast
 
 import gymnasium
 import mujoco
@@ -124,7 +124,7 @@ class FurutaVecEnv(VecEnv):
         single = cls(**{**registered, **kwargs})  # the single env's spaces, by construction
         observation_space, action_space = single.observation_space, single.action_space
         single.close()
-        obs_dim = observation_space.shape[0]
+        obs_dim = int(np.prod(observation_space.shape or (0,)))
         self._obs = np.zeros((n, obs_dim), np.float32)
         self._actions: np.ndarray | None = None
         self.step_info: dict[str, np.ndarray] = {}
@@ -139,8 +139,9 @@ class FurutaVecEnv(VecEnv):
         """Reset sims `ids` as `FurutaEnv.reset(seed)` resets its one rig; writes their rows of `_obs`."""
         self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
         for k, i in enumerate(ids):
-            if seeds is not None and seeds[k] is not None:
-                self.rngs[i] = seeding.np_random(int(seeds[k]))[0]
+            seed = None if seeds is None else seeds[k]
+            if seed is not None:
+                self.rngs[i] = seeding.np_random(int(seed))[0]
             rng = self.rngs[i]
             params, variation, qpos, qvel = self.task.draw_episode(self.randomization, self.nominal_params, rng)
             self.params[i] = params
@@ -305,7 +306,7 @@ class FurutaVectorEnv(VectorEnv):
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             seeds = [int(seed) + i for i in range(n)]
         else:
-            seeds = list(seed)
+            seeds = list(cast(Sequence[int | None], seed))
             if len(seeds) != n:
                 raise ValueError(f"seed must be an int, None or a list of {n} seeds, got {len(seeds)} seeds")
         if options:
@@ -319,7 +320,7 @@ class FurutaVectorEnv(VectorEnv):
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         v, n = self.venv, self.num_envs
-        obs, reward, _, _ = v.step(np.asarray(actions))
+        obs, reward, _, _ = cast(tuple[np.ndarray, np.ndarray, Any, Any], v.step(np.asarray(actions)))
         done = np.zeros(n, dtype=bool)
         done[v.last_done_ids] = True
         infos: dict[str, Any] = {}

@@ -8,8 +8,17 @@ import numpy as np
 import pytest
 
 from furuta_gym import FurutaParams
-from furuta_gym.actuator import (AmplifierConfig, CommandDelay, MotorConstants, amplifier_input, command_voltage,
-                                 drive, motor_current, motor_torque, pwm_levels)
+from furuta_gym.actuator import (
+    AmplifierConfig,
+    CommandDelay,
+    MotorConstants,
+    amplifier_input,
+    command_voltage,
+    drive,
+    motor_current,
+    motor_torque,
+    pwm_levels,
+)
 
 SEED = FurutaParams()
 

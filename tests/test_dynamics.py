@@ -2,18 +2,18 @@
 
 import numpy as np
 import pytest
+from physics_helpers import perturbed_rig
 
 from furuta_gym import FurutaParams
 from furuta_gym import dynamics as dyn
-
-from physics_helpers import perturbed_rig
 
 
 def numeric_jacobian(p, x0):
     eps = 1e-6
     A = np.zeros((4, 4))
     for j in range(4):
-        dx = np.zeros(4); dx[j] = eps
+        dx = np.zeros(4)
+        dx[j] = eps
         A[:, j] = (dyn.eom(p, x0 + dx, 0.0, np.zeros_like) - dyn.eom(p, x0 - dx, 0.0, np.zeros_like)) / (2 * eps)
     B = ((dyn.eom(p, x0, eps, np.zeros_like) - dyn.eom(p, x0, -eps, np.zeros_like)) / (2 * eps))[:, None]
     return A, B

@@ -3,12 +3,11 @@
 import mujoco
 import numpy as np
 import pytest
+from physics_helpers import perturbed_rig, set_state, state
 
 from furuta_gym import FurutaParams, build_model
 from furuta_gym import dynamics as dyn
 from furuta_gym.model import ASSET_PATH, DEFAULT_TIMESTEP, furuta_xml
-
-from physics_helpers import perturbed_rig, set_state, state
 
 ONE_COUNT = 2 * np.pi / 4096
 RIGS = [("seed-rig", FurutaParams())] + [(f"perturbed-{s}", perturbed_rig(np.random.default_rng(s))) for s in range(3)]
@@ -109,7 +108,7 @@ def test_finite_difference_linearization_matches_linearize(name, p):
 def measured_frequency(m, d, seconds=12.0):
     """Mean angular frequency of alpha's oscillation about hanging, from upward zero crossings."""
     n = round(seconds / m.opt.timestep)
-    t = np.empty(n); y = np.empty(n)
+    t, y = np.empty(n), np.empty(n)
     for k in range(n):
         mujoco.mj_step(m, d)
         t[k], y[k] = d.time, d.qpos[1] - np.pi

@@ -1,12 +1,13 @@
 """FurutaParams: presets, YAML round trip, derived constants and validation errors."""
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from furuta_gym import FurutaParams
-from furuta_gym.params import PRESETS, PRESET_SOURCES, as_params
+from furuta_gym.params import PRESET_SOURCES, PRESETS, as_params
 
 
 def test_defaults_are_seed_rig_and_match_issue_numbers():
@@ -57,7 +58,7 @@ def test_replace_and_immutability():
     p = FurutaParams()
     q = p.replace(m2=0.07)
     assert q.m2 == 0.07 and p.m2 == 0.0587
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         p.m2 = 1.0  # frozen
     with pytest.raises(ValueError, match="unknown FurutaParams field"):
         p.replace(mass=1.0)

@@ -5,8 +5,8 @@ import json
 import pytest
 
 from furuta_gym import evaluate
-from furuta_gym.policies import shipped_policy
 from furuta_gym.export import export_onnx
+from furuta_gym.policies import shipped_policy
 
 
 def test_shipped_policy_has_its_report():

@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 import furuta_gym  # noqa: F401
-from furuta_gym.policies import sb3_algorithm
 from furuta_gym.export import export_onnx
+from furuta_gym.policies import sb3_algorithm
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = {

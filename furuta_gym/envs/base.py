@@ -17,9 +17,16 @@ from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
-from ..task import (INFO_FLAG_COLUMNS, INFO_FLAG_START, INFO_VALUE_COLUMNS, INFO_VALUE_START, TORQUE, FurutaTask,
-                    TaskConfig, state_info)
-
+from ..task import (
+    INFO_FLAG_COLUMNS,
+    INFO_FLAG_START,
+    INFO_VALUE_COLUMNS,
+    INFO_VALUE_START,
+    TORQUE,
+    FurutaTask,
+    TaskConfig,
+    state_info,
+)
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
 
@@ -131,7 +138,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
     def _get_reset_info(self) -> dict[str, Any]:
         return {**self._state_info(), "params": self.params}
 
-    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
         act = self.task.actuate(action, self._theta_dot)  # raises on NaN before anything changes
         self._ctrl[0] = act[0, TORQUE]
         if self.randomization.per_step:
