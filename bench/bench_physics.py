@@ -21,7 +21,7 @@ import numpy as np
 from furuta_gym import FurutaParams, build_model
 from furuta_gym import dynamics as dyn
 
-COUNT = 2 * np.pi / 4096
+COUNT = 2 * np.pi / FurutaParams.encoder_cpr  # one encoder count [rad]
 CANDIDATES = [("RK4", 0.0005), ("RK4", 0.001), ("RK4", 0.002), ("implicitfast", 0.0005),
               ("implicitfast", 0.001), ("Euler", 0.001), ("Euler", 0.002)]
 

@@ -27,6 +27,7 @@ import scipy.linalg
 from . import dynamics
 from .params import FurutaParams, as_params
 from .rewards import wrap_angle
+from .task import OBS_COLUMNS
 
 Observation = Sequence[float] | np.ndarray
 
@@ -45,23 +46,14 @@ def torque_to_action(params: FurutaParams, torque: float, theta_dot: float = 0.0
     return np.array([np.clip(a, -1.0, 1.0)], dtype=np.float32)
 
 
-def max_torque(params: FurutaParams) -> float:
-    """Largest torque the full command gives at rest [N m] (current drive: K_T min(K_A V_cmd_max, i_max))."""
-    p = params
-    if p.drive == "current":
-        i = min(p.K_A * p.V_cmd_max, p.i_max, p.V_supply / p.R)
-    else:
-        i = min(min(p.K_A * p.V_cmd_max, p.V_supply) / p.R, p.i_max)
-    return p.K_T * i
-
-
 class AngleTracker:
     """Measured state [theta (unwrapped), theta_dot_est, alpha (wrapped to [-pi, pi)), alpha_dot_est]."""
 
     def __init__(self, observation: str = "trig") -> None:
-        if observation not in ("trig", "angles"):
+        if observation not in OBS_COLUMNS:
             raise ValueError(f"observation must be 'trig' or 'angles', got {observation!r}")
         self.observation = observation
+        self.columns = OBS_COLUMNS[observation]
         self.theta: float | None = None
 
     def reset(self) -> None:
@@ -69,13 +61,15 @@ class AngleTracker:
 
     def __call__(self, obs: Observation) -> np.ndarray:
         o = np.asarray(obs, dtype=float).reshape(-1)
-        size = 6 if self.observation == "trig" else 4
-        if o.shape != (size,):
-            raise ValueError(f"expected a {self.observation!r} observation of {size} values, got shape {o.shape}")
+        if o.shape != (len(self.columns),):
+            raise ValueError(f"expected a {self.observation!r} observation of {len(self.columns)} values, "
+                             f"got shape {o.shape}")
+        c = dict(zip(self.columns, o))
         if self.observation == "trig":
-            theta_raw, alpha, theta_dot, alpha_dot = np.arctan2(o[1], o[0]), np.arctan2(o[3], o[2]), o[4], o[5]
+            theta_raw, alpha = np.arctan2(c["sin_theta"], c["cos_theta"]), np.arctan2(c["sin_alpha"], c["cos_alpha"])
         else:
-            theta_raw, alpha, theta_dot, alpha_dot = o[0], o[1], o[2], o[3]
+            theta_raw, alpha = c["theta"], c["alpha"]
+        theta_dot, alpha_dot = c["theta_dot"], c["alpha_dot"]
         if self.observation == "angles":
             self.theta = float(theta_raw)
         elif self.theta is None:
@@ -187,7 +181,7 @@ class EnergySwingUp:
             raise ValueError(f"need 0 < catch_alpha < release_alpha, got {gains.catch_alpha}, {gains.release_alpha}")
         self.lqr = LQRBalance(self.params, dt, weights, observation)
         self.state = self.lqr.state
-        self.u_max = max_torque(self.params)
+        self.u_max = self.params.torque_max
         self.mode = "pump"
 
     def reset(self) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 
 from .params import FurutaParams, as_params
 from .policies import ALGOS, SB3Policy, vecnormalize_beside
+from .task import OBS_COLUMNS
 
 
 def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -87,7 +88,10 @@ def sample_observations(n: int, obs_dim: int, seed: int) -> np.ndarray:
     """Observations spread over what the env produces: unit-circle angles, velocities up to +-20 rad/s."""
     rng = np.random.default_rng(seed)
     theta, alpha = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
-    obs = np.column_stack([np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha), rng.normal(0, 5, (n, 2))])
+    velocity = rng.normal(0, 5, (n, 2))
+    columns = {"cos_theta": np.cos(theta), "sin_theta": np.sin(theta), "cos_alpha": np.cos(alpha),
+               "sin_alpha": np.sin(alpha), "theta_dot": velocity[:, 0], "alpha_dot": velocity[:, 1]}
+    obs = np.column_stack([columns[c] for c in OBS_COLUMNS["trig"]])
     return obs[:, :obs_dim].astype(np.float32)
 
 

@@ -99,8 +99,14 @@ class FurutaParams:
 
     @property
     def torque_max(self) -> float:
-        """Largest motor torque the current limit allows, K_T i_max [N m]."""
-        return self.K_T * self.i_max
+        """Largest motor torque [N m]: the full command at rest through the amplifier's limits
+        (current drive: K_T min(K_A V_cmd_max, V_supply / R, i_max); voltage drive:
+        K_T min(min(K_A V_cmd_max, V_supply) / R, i_max)), as `actuator.motor_torque` gives it."""
+        if self.drive == "current":
+            i = min(self.K_A * self.V_cmd_max, self.i_max, self.V_supply / self.R)
+        else:
+            i = min(min(self.K_A * self.V_cmd_max, self.V_supply) / self.R, self.i_max)
+        return self.K_T * i
 
     # ----------------------------------------------------------------- construction
     @classmethod

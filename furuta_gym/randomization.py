@@ -26,10 +26,20 @@ from typing import Any, Mapping
 import numpy as np
 
 from .params import FurutaParams
-from .task import RigVariation
 from .yamlio import dump_yaml, load_yaml
 
 _DIST_KINDS = ("uniform", "normal", "loguniform", "choice")
+
+
+@dataclass
+class RigVariation:
+    """What a domain-randomized reset draws besides the physical params (per rig)."""
+
+    latency: int = 0  # control periods
+    deadband: float = 0.0  # [V]
+    encoder_offset: tuple[float, float] = (0.0, 0.0)  # [rad]
+    angle_noise_std: float = 0.0  # [rad]
+    velocity_noise_std: float = 0.0  # [rad/s]
 
 
 @dataclass(frozen=True)
@@ -237,7 +247,7 @@ def _support(d: Dist) -> tuple[float, ...]:
     return d.values if d.dist == "choice" else d.bounds
 
 
-_COUNT = 2 * np.pi / 4096
+_COUNT = 2 * np.pi / FurutaParams.encoder_cpr  # one count of the seed rig's encoders [rad]
 PRESETS: dict[str, DomainRandomization] = {
     "none": DomainRandomization(name="none"),
     "default": DomainRandomization(

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .compiled import kernel
+from .params import FurutaParams
 
 
 @dataclass(frozen=True)
@@ -137,7 +138,7 @@ class Encoders:
         order = len(self.Bd)
         # filter state that holds a unit input: x = (I - Ad)^-1 Bd (reset scales it by the velocity)
         self._x_unit = np.linalg.solve(np.eye(order) - self.Ad, self.Bd) if config.filter_order else np.ones(1)
-        self.cpr = np.full(num_envs, 4096.0)
+        self.cpr = np.full(num_envs, float(FurutaParams.encoder_cpr))  # each rig's own at its reset
         self.offset = np.zeros((num_envs, 2))
         self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
         self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]

@@ -20,18 +20,26 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
+from gymnasium import spaces
 
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .compiled import kernel
 from .params import FurutaParams
+from .randomization import RigVariation
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
 from .sensors import Encoders, SensorConfig, read_and_estimate
 
 #: The true-state entries of every environment's info, in this order.
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
+#: The observation's columns for each `observation` mode: built from the encoder readings
+#: (theta, alpha [rad]) and the velocity estimates (theta_dot, alpha_dot [rad/s]) only.
+OBS_COLUMNS = {"trig": ("cos_theta", "sin_theta", "cos_alpha", "sin_alpha", "theta_dot", "alpha_dot"),
+               "angles": ("theta", "alpha", "theta_dot", "alpha_dot")}  # alpha wrapped to [-pi, pi)
+_OBS_HIGH = {"cos_theta": 1.0, "sin_theta": 1.0, "cos_alpha": 1.0, "sin_alpha": 1.0, "theta": np.inf, "alpha": np.pi,
+             "theta_dot": np.inf, "alpha_dot": np.inf}
 #: Columns of `FurutaTask.actuate`'s result.
 ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
-TORQUE = ACTUATOR_COLUMNS.index("torque")
+_ACTION, _VOLTAGE, _CURRENT, TORQUE = (ACTUATOR_COLUMNS.index(k) for k in ("action", "voltage", "current", "torque"))
 #: Columns of `FurutaTask.finish_period`'s values: the step reward (penalty included), then info entries:
 #: the true state (STATE_KEYS but time), the actuator's output (ACTUATOR_COLUMNS but the action), the
 #: reward terms and the time upright [s].
@@ -39,6 +47,22 @@ VALUE_COLUMNS = ("step_reward", *STATE_KEYS[:4], *ACTUATOR_COLUMNS[1:], "upright
                  "small_velocity", "reward", "upright_time")
 #: Columns of `FurutaTask.finish_period`'s flags: terminated, truncated, then the info entries.
 FLAG_COLUMNS = ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
+#: The episode rules and reward constants `_evaluate` reads (`FurutaTask._rules`, floats).
+RULE_COLUMNS = ("max_steps", "success_steps", "period", "theta_limit", "fall_alpha", "balance", "success_alpha",
+                "theta_margin", "velocity_margin", "limit_penalty")
+# their positions, by name (module globals are compile-time constants in the kernels)
+_R_MAX_STEPS, _R_SUCCESS_STEPS, _R_PERIOD, _R_THETA_LIMIT, _R_FALL_ALPHA = (
+    RULE_COLUMNS.index(k) for k in ("max_steps", "success_steps", "period", "theta_limit", "fall_alpha"))
+_R_BALANCE, _R_SUCCESS_ALPHA, _R_THETA_MARGIN, _R_VELOCITY_MARGIN, _R_LIMIT_PENALTY = (
+    RULE_COLUMNS.index(k) for k in ("balance", "success_alpha", "theta_margin", "velocity_margin", "limit_penalty"))
+_V_STEP_REWARD, _V_THETA, _V_ALPHA, _V_THETA_DOT, _V_ALPHA_DOT, _V_VOLTAGE, _V_CURRENT, _V_TORQUE = (
+    VALUE_COLUMNS.index(k) for k in ("step_reward", "theta", "alpha", "theta_dot", "alpha_dot", "voltage", "current",
+                                     "torque"))
+_V_UPRIGHT, _V_CENTERED, _V_SMALL_CONTROL, _V_SMALL_VELOCITY, _V_REWARD, _V_UPRIGHT_TIME = (
+    VALUE_COLUMNS.index(k) for k in ("upright", "centered", "small_control", "small_velocity", "reward",
+                                     "upright_time"))
+_F_TERMINATED, _F_TRUNCATED, _F_OUT_OF_LIMIT, _F_FALLEN, _F_IS_SUCCESS = (
+    FLAG_COLUMNS.index(k) for k in ("terminated", "truncated", "out_of_limit", "fallen", "is_success"))
 #: Where the info entries start among those columns (after the step reward; after terminated, truncated).
 INFO_VALUE_START, INFO_FLAG_START = 1, 2
 INFO_VALUE_COLUMNS, INFO_FLAG_COLUMNS = VALUE_COLUMNS[INFO_VALUE_START:], FLAG_COLUMNS[INFO_FLAG_START:]
@@ -50,6 +74,19 @@ def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
     """The true-state info entries (STATE_KEYS) from qpos and qvel [..., 2] and time [s] (views, not copies)."""
     return {"theta": qpos[..., 0], "alpha": qpos[..., 1], "theta_dot": qvel[..., 0], "alpha_dot": qvel[..., 1],
             "time": time}
+
+
+def observation_space(observation: str = "trig") -> spaces.Box:
+    """The observation space of an `observation` mode (columns OBS_COLUMNS[observation]), float32."""
+    if observation not in OBS_COLUMNS:
+        raise ValueError(f"observation must be 'trig' or 'angles', got {observation!r}")
+    high = np.array([_OBS_HIGH[c] for c in OBS_COLUMNS[observation]], dtype=np.float32)
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def action_space() -> spaces.Box:
+    """The action space: the normalized amplifier command a in [-1, 1] (V_in = a V_cmd_max)."""
+    return spaces.Box(-1.0, 1.0, (1,), np.float32)
 
 
 @dataclass(frozen=True)
@@ -90,24 +127,13 @@ class TaskConfig:
             raise ValueError(f"fall_alpha must be > 0 or None, got {self.fall_alpha!r}")
 
 
-@dataclass
-class RigVariation:
-    """What a domain-randomized reset draws besides the physical params (per rig)."""
-
-    latency: int = 0  # control periods
-    deadband: float = 0.0  # [V]
-    encoder_offset: tuple[float, float] = (0.0, 0.0)  # [rad]
-    angle_noise_std: float = 0.0  # [rad]
-    velocity_noise_std: float = 0.0  # [rad/s]
-
-
 class FurutaTask:
     """Actuator, sensors, reward and episode bookkeeping for `num_envs` rigs at one control period."""
 
     def __init__(self, num_envs: int, control_period: float, task: TaskConfig, amplifier: AmplifierConfig,
                  sensors: SensorConfig, reward: RewardConfig, observation: str = "trig",
                  max_latency: int | None = None) -> None:
-        if observation not in ("trig", "angles"):
+        if observation not in OBS_COLUMNS:
             raise ValueError(f"observation must be 'trig' or 'angles', got {observation!r}")
         self.n = num_envs
         self.period = control_period
@@ -123,13 +149,16 @@ class FurutaTask:
         self.upright_steps = np.zeros(num_envs, dtype=np.int64)
         self._pwm_levels = pwm_levels(amplifier.pwm_bits)
         self._trig = observation == "trig"
-        self._obs_dim = 6 if self._trig else 4
+        self.obs_columns = OBS_COLUMNS[observation]
+        self._obs_dim = len(self.obs_columns)
         self._action_shape = (num_envs,)
-        # the episode rules and reward constants, in `_evaluate`'s order
-        self._rules = np.array([self.max_steps, self.success_steps, control_period, task.theta_limit,
-                                np.inf if task.fall_alpha is None else task.fall_alpha, task.fall_alpha is not None,
-                                task.success_alpha, reward.theta_margin, reward.velocity_margin, reward.limit_penalty],
-                               dtype=float)
+        # the episode rules and reward constants (RULE_COLUMNS)
+        rules = dict(max_steps=self.max_steps, success_steps=self.success_steps, period=control_period,
+                     theta_limit=task.theta_limit, fall_alpha=np.inf if task.fall_alpha is None else task.fall_alpha,
+                     balance=task.fall_alpha is not None, success_alpha=task.success_alpha,
+                     theta_margin=reward.theta_margin, velocity_margin=reward.velocity_margin,
+                     limit_penalty=reward.limit_penalty)
+        self._rules = np.array([rules[k] for k in RULE_COLUMNS], dtype=float)
         #: the kernels' state arguments (arrays only ever updated in place)
         self._drive_args = (self.motor.table, self.deadband, self._pwm_levels, self.delay.queue, self.delay.head,
                             self.delay.latency)
@@ -225,7 +254,7 @@ def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
 
 @kernel
 def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray) -> None:
-    """Observations from the encoder readings and estimates (n, 2), into obs (n, 6 | 4) float32."""
+    """Observations from the encoder readings and estimates (n, 2), into obs (n, 6 | 4) float32 (OBS_COLUMNS)."""
     for k in range(angle.shape[0]):
         if trig:
             obs[k, 0], obs[k, 1] = np.cos(angle[k, 0]), np.sin(angle[k, 0])
@@ -251,14 +280,15 @@ def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: n
 def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
               rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
     """The episode rules and reward of n rigs after a control period (see `FurutaTask.finish_period`), in place."""
-    max_steps, success_steps, period, theta_limit, fall_alpha = rules[0], rules[1], rules[2], rules[3], rules[4]
-    balance, success_alpha, theta_margin, velocity_margin, limit_penalty = (rules[5] != 0.0, rules[6], rules[7],
-                                                                            rules[8], rules[9])
+    max_steps, success_steps, period = rules[_R_MAX_STEPS], rules[_R_SUCCESS_STEPS], rules[_R_PERIOD]
+    theta_limit, fall_alpha, balance = rules[_R_THETA_LIMIT], rules[_R_FALL_ALPHA], rules[_R_BALANCE] != 0.0
+    success_alpha, theta_margin = rules[_R_SUCCESS_ALPHA], rules[_R_THETA_MARGIN]
+    velocity_margin, limit_penalty = rules[_R_VELOCITY_MARGIN], rules[_R_LIMIT_PENALTY]
     for k in range(qpos.shape[0]):
         steps[k] += 1
         alpha = wrap_angle_scalar(qpos[k, 1])
         upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
-            qpos[k, 0], alpha, qvel[k, 1], act[k, 0], theta_margin, velocity_margin)
+            qpos[k, 0], alpha, qvel[k, 1], act[k, _ACTION], theta_margin, velocity_margin)
         abs_alpha = abs(alpha)
         upright_steps[k] = upright_steps[k] + 1 if abs_alpha < success_alpha else 0
         out_of_limit = abs(qpos[k, 0]) > theta_limit
@@ -267,10 +297,13 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.nda
         truncated = steps[k] >= max_steps and not terminated
         # balance: success is lasting the episode; swing-up: upright over the last success_seconds
         success = truncated if balance else truncated and upright_steps[k] >= success_steps
-        values[k, 0] = -limit_penalty if out_of_limit else reward
-        values[k, 1], values[k, 2], values[k, 3], values[k, 4] = qpos[k, 0], qpos[k, 1], qvel[k, 0], qvel[k, 1]
-        values[k, 5], values[k, 6], values[k, 7] = act[k, 1], act[k, 2], act[k, 3]
-        values[k, 8], values[k, 9], values[k, 10], values[k, 11] = upright, centered, small_control, small_velocity
-        values[k, 12], values[k, 13] = reward, upright_steps[k] * period
-        flags[k, 0], flags[k, 1], flags[k, 2], flags[k, 3], flags[k, 4] = (terminated, truncated, out_of_limit,
-                                                                            fallen, success)
+        values[k, _V_STEP_REWARD] = -limit_penalty if out_of_limit else reward
+        values[k, _V_THETA], values[k, _V_ALPHA] = qpos[k, 0], qpos[k, 1]
+        values[k, _V_THETA_DOT], values[k, _V_ALPHA_DOT] = qvel[k, 0], qvel[k, 1]
+        values[k, _V_VOLTAGE], values[k, _V_CURRENT], values[k, _V_TORQUE] = act[k, _VOLTAGE], act[k, _CURRENT], \
+            act[k, TORQUE]
+        values[k, _V_UPRIGHT], values[k, _V_CENTERED] = upright, centered
+        values[k, _V_SMALL_CONTROL], values[k, _V_SMALL_VELOCITY] = small_control, small_velocity
+        values[k, _V_REWARD], values[k, _V_UPRIGHT_TIME] = reward, upright_steps[k] * period
+        flags[k, _F_TERMINATED], flags[k, _F_TRUNCATED] = terminated, truncated
+        flags[k, _F_OUT_OF_LIMIT], flags[k, _F_FALLEN], flags[k, _F_IS_SUCCESS] = out_of_limit, fallen, success

@@ -37,12 +37,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from .envs.base import FurutaEnv, split_config
-from .model import apply_params, build_model
+from .envs.base import FurutaEnv, build_task
+from .model import BADQACC, apply_params, build_model
 from .params import FurutaParams
-from .task import STATE_KEYS, TORQUE, FurutaTask, state_info, terms
-
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+from .task import STATE_KEYS, TORQUE, action_space, observation_space, state_info, terms
 
 
 def available_cores() -> int:
@@ -95,7 +93,7 @@ class FurutaVecEnv(VecEnv):
         if infos not in ("minimal", "full"):
             raise ValueError(f"infos must be 'minimal' or 'full', got {infos!r}")
         cls, registered = env_class(env_id)
-        cfg = split_config({**cls._TASK_DEFAULTS, **registered, **kwargs})
+        cfg = cls.config(**{**registered, **kwargs})  # as the single env configures itself
         if cfg["render"]["render_mode"] is not None:
             raise ValueError("render_mode is not supported by the batched simulator; render one rig with "
                              "mujoco.Renderer on get_model(i) and get_data(i)")
@@ -104,8 +102,7 @@ class FurutaVecEnv(VecEnv):
         self.randomization = cfg["randomization"]
         self.timestep, self.frame_skip = cfg["timestep"], cfg["frame_skip"]
         self.control_period = self.timestep * self.frame_skip
-        self.task = FurutaTask(n, self.control_period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
-                               cfg["observation"], max_latency=self.randomization.max_latency(cfg["amplifier"].latency))
+        self.task = build_task(cfg, n)
         self.model = build_model(self.nominal_params, self.timestep, cfg["integrator"])
         self.batch = mujoco.batch.Batch(self.model, n, nthread=threads)
         self._models: list[mujoco.MjModel] | None = None
@@ -121,10 +118,8 @@ class FurutaVecEnv(VecEnv):
         self.ctrl, self.time = self.batch.bind("ctrl"), self.batch.bind("time")
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self.params: list[FurutaParams] = [self.nominal_params] * n
-        single = cls(**{**registered, **kwargs})  # the single env's spaces, by construction
-        observation_space, action_space = single.observation_space, single.action_space
-        single.close()
-        obs_dim = int(np.prod(observation_space.shape or (0,)))
+        single_observation_space = observation_space(cfg["observation"])
+        obs_dim = len(self.task.obs_columns)
         self._obs = np.zeros((n, obs_dim), np.float32)
         self._actions: np.ndarray | None = None
         self.step_info: dict[str, np.ndarray] = {}
@@ -132,7 +127,7 @@ class FurutaVecEnv(VecEnv):
         self.last_truncated = np.zeros(n, dtype=bool)
         self.last_done_ids = np.zeros(0, dtype=int)
         self.last_terminal_obs = np.zeros((0, obs_dim), np.float32)
-        super().__init__(n, observation_space, action_space)
+        super().__init__(n, single_observation_space, action_space())
 
     # ------------------------------------------------------------------ resets
     def _reset_envs(self, ids: np.ndarray, seeds: Sequence[int | None] | None = None) -> None:
@@ -179,9 +174,9 @@ class FurutaVecEnv(VecEnv):
         self.ctrl[:, 0] = act[:, TORQUE]
         if self.randomization.per_step:
             self._perturb()
-        bad_before = self.batch.warning[:, _BADQACC, 1].copy()
+        bad_before = self.batch.warning[:, BADQACC, 1].copy()
         self.batch.step(nstep=self.frame_skip)
-        diverged = np.flatnonzero(self.batch.warning[:, _BADQACC, 1] > bad_before)  # MuJoCo reset them
+        diverged = np.flatnonzero(self.batch.warning[:, BADQACC, 1] > bad_before)  # MuJoCo reset them
         if len(diverged):
             raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
         obs, values, flags = self.task.finish_period(self.qpos, self.qvel, act, self.rngs)
@@ -347,8 +342,7 @@ class FurutaVectorEnv(VectorEnv):
     def _state_infos(self, ids: np.ndarray, infos: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
         """Add the post-reset true state of envs `ids` to `infos` (values and masks)."""
         v = self.venv
-        values = {"theta": v.qpos[ids, 0], "alpha": v.qpos[ids, 1], "theta_dot": v.qvel[ids, 0],
-                  "alpha_dot": v.qvel[ids, 1], "time": v.time[ids]}
+        values = state_info(v.qpos[ids], v.qvel[ids], v.time[ids])
         for key in STATE_KEYS:
             array = infos.get(key, np.zeros(self.num_envs))
             array[ids] = values[key]

@@ -162,3 +162,10 @@ def test_a_latency_beyond_the_queue_is_a_value_error():
 def test_amplifier_config_rejects_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         AmplifierConfig(**kwargs)
+
+
+@pytest.mark.parametrize("preset", ["seed-rig", "qube-servo-2"])
+def test_torque_max_is_what_the_full_command_gives_at_rest(preset):
+    p = FurutaParams.preset(preset)
+    for rig in (p, p.replace(i_max=0.1), p.replace(V_supply=0.5), p.replace(K_A=0.01)):
+        assert rig.torque_max == pytest.approx(motor_torque(rig.V_cmd_max, 0.0, rig)[1], rel=1e-15)

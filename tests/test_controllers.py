@@ -86,7 +86,7 @@ def test_torque_to_action_inverts_the_actuator():
     p = FurutaParams()  # current drive: full command is K_T K_A V_cmd_max = 0.105 N m
     assert C.torque_to_action(p, 0.0525)[0] == pytest.approx(0.5)
     assert C.torque_to_action(p, 1.0)[0] == 1.0 and C.torque_to_action(p, -1.0)[0] == -1.0
-    assert C.max_torque(p) == pytest.approx(0.105)
+    assert p.torque_max == pytest.approx(0.105)
     q = FurutaParams.preset("qube-servo-2")  # voltage drive: the command also cancels the back-EMF
     for torque, theta_dot in [(0.01, 0.0), (-0.01, 5.0), (0.005, -8.0)]:
         a = C.torque_to_action(q, torque, theta_dot)

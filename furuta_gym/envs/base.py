@@ -12,7 +12,7 @@ from gymnasium.envs.mujoco import MujocoEnv
 from gymnasium.utils import EzPickle
 
 from ..actuator import AmplifierConfig
-from ..model import ASSET_PATH, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
+from ..model import ASSET_PATH, BADQACC, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
 from ..params import FurutaParams, as_params
 from ..randomization import DomainRandomization, as_randomization
 from ..rewards import RewardConfig
@@ -25,6 +25,8 @@ from ..task import (
     TORQUE,
     FurutaTask,
     TaskConfig,
+    action_space,
+    observation_space,
     state_info,
 )
 
@@ -66,7 +68,13 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
     )
 
 
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+def build_task(cfg: dict[str, Any], num_envs: int) -> FurutaTask:
+    """The task layer of `num_envs` rigs for a `split_config` result (the single env and the batched one)."""
+    period = cfg["timestep"] * cfg["frame_skip"]
+    return FurutaTask(num_envs, period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
+                      cfg["observation"], max_latency=cfg["randomization"].max_latency(cfg["amplifier"].latency))
+
+
 #: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
 _INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
 
@@ -77,22 +85,24 @@ class FurutaEnv(MujocoEnv, EzPickle):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
     _TASK_DEFAULTS: dict[str, Any] = {}
 
+    @classmethod
+    def config(cls, **kwargs: Any) -> dict[str, Any]:
+        """This env's `split_config` of keyword arguments: its own defaults (episode rules), then `kwargs`."""
+        return split_config({**cls._TASK_DEFAULTS, **kwargs})
+
     def __init__(self, **kwargs: Any) -> None:
         EzPickle.__init__(self, **kwargs)
-        cfg = split_config({**self._TASK_DEFAULTS, **kwargs})
+        cfg = self.config(**kwargs)
         self.nominal_params: FurutaParams = cfg["params"]
         self.params: FurutaParams = self.nominal_params
         self.randomization: DomainRandomization = cfg["randomization"]
         self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
-        period = cfg["timestep"] * cfg["frame_skip"]
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / period))}
-        self.task = FurutaTask(1, period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
-                               cfg["observation"], max_latency=self.randomization.max_latency(cfg["amplifier"].latency))
-        high = np.array([1, 1, 1, 1, np.inf, np.inf] if cfg["observation"] == "trig" else [np.inf, np.pi, np.inf, np.inf])
-        observation_space = spaces.Box(-high.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-        MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space, **cfg["render"])
+        self.task = build_task(cfg, 1)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.period))}
+        MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"], observation_space(cfg["observation"]),
+                           **cfg["render"])
         # live views of the MjData arrays that every step reads (made once: each attribute access builds one)
-        self._bad_qacc = self.data.warning[_BADQACC]
+        self._bad_qacc = self.data.warning[BADQACC]
         self._qpos, self._qvel, self._ctrl = self.data.qpos[None], self.data.qvel[None], self.data.ctrl
         self._theta_dot = self.data.qvel[:1]
 
@@ -104,7 +114,7 @@ class FurutaEnv(MujocoEnv, EzPickle):
         return model, mujoco.MjData(model)
 
     def _set_action_space(self) -> spaces.Box:
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = action_space()
         return self.action_space
 
     # ----------------------------------------------------------------- named physics accessors
