@@ -1,9 +1,9 @@
 """The actuator chain: normalized action -> PWM servo-amplifier -> motor current -> torque.
 
-Each formula is written once, as a compiled scalar function (numba): the single and the batched
-environments run them through one per-period kernel (`drive`), and the array functions
-(`motor_current`, ...) that the controllers' plant models and system identification call map the
-same functions over arrays (any shape, broadcast).
+Each formula is written once, as a compiled NumPy ufunc (numba): the single and the batched
+environments run them through one per-period kernel (`drive`) that calls them per rig, and the array
+functions (`motor_current`, ...) that the controllers' plant models and system identification call
+apply the same ufuncs to arrays (any shape, broadcast).
 
     a in [-1, 1]  --clip, PWM duty quantization-->  V_in = a V_cmd_max          [V]
     V_in          --deadband-->                     sign(V_in) max(|V_in| - V_db, 0)
@@ -24,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .compiled import kernel
+from .compiled import kernel, ufunc
 from .params import FurutaParams
 
 
@@ -95,12 +95,12 @@ def _voltage_mode(p: Any) -> Any:
     return p.drive == "voltage" if isinstance(p, FurutaParams) else p.voltage_mode.astype(bool)
 
 
-# ---------------------------------------------------------------------------- scalar cores
-# Each formula is written once, here, as a compiled scalar function: the environments' per-period
-# kernels (`drive`, below) call them directly, the array functions further down map them over arrays.
+# ---------------------------------------------------------------------------- the formulas
+# Each formula is written once, here, as a compiled ufunc: the environments' per-period kernel
+# (`drive`, below) calls them on scalars, the array functions further down on arrays.
 
-@kernel
-def amplifier_input_scalar(a: float, V_cmd_max: float, levels: int, deadband: float) -> float:
+@ufunc("float64(float64, float64, int64, float64)")
+def amplifier_input_ufunc(a: float, V_cmd_max: float, levels: int, deadband: float) -> float:
     """V_in [V] for a clipped action a; `levels` PWM levels per polarity (0: continuous), deadband [V]."""
     if levels > 0:
         a = np.round(a * levels) / levels
@@ -109,9 +109,9 @@ def amplifier_input_scalar(a: float, V_cmd_max: float, levels: int, deadband: fl
     return v - min(max(v, -deadband), deadband)
 
 
-@kernel
-def motor_current_scalar(V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float,
-                         V_supply: float, voltage_mode: bool) -> float:
+@ufunc("float64(float64, float64, float64, float64, float64, float64, float64, boolean)")
+def motor_current_ufunc(V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float,
+                        V_supply: float, voltage_mode: bool) -> float:
     """Motor current [A]; see `motor_current`."""
     emf = K_T * theta_dot
     i = (K_A * V_in - emf) / R if voltage_mode else K_A * V_in
@@ -144,17 +144,15 @@ def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband
     for k in range(n):
         a = min(max(action[k], -1.0), 1.0)
         m = motor[k]
-        queue[k, h] = amplifier_input_scalar(a, m[_V_CMD_MAX], levels, deadband[k])
+        queue[k, h] = amplifier_input_ufunc(a, m[_V_CMD_MAX], levels, deadband[k])
         V_in = queue[k, (h - latency[k]) % size]
-        i = motor_current_scalar(V_in, theta_dot[k], m[_K_T], m[_K_A], m[_R], m[_I_MAX], m[_V_SUPPLY],
+        i = motor_current_ufunc(V_in, theta_dot[k], m[_K_T], m[_K_A], m[_R], m[_I_MAX], m[_V_SUPPLY],
                                  m[_VOLTAGE_MODE] != 0.0)
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = a, V_in, i, m[_K_T] * i
     return True
 
 
 # ---------------------------------------------------------------------------- array functions
-_amplifier_input = np.vectorize(amplifier_input_scalar, otypes=[float])
-_motor_current = np.vectorize(motor_current_scalar, otypes=[float])
 
 
 def check_action(action: Any) -> np.ndarray:
@@ -177,7 +175,7 @@ def command_voltage(action: Any, V_cmd_max: Any, pwm_bits: int | None = None, de
 
 def amplifier_input(a: np.ndarray, V_cmd_max: Any, pwm_bits: int | None = None, deadband: Any = 0.0) -> np.ndarray:
     """Amplifier input V_in [V] for an already checked and clipped action `a` (see `clip_action`)."""
-    return _amplifier_input(np.asarray(a, dtype=float), V_cmd_max, pwm_levels(pwm_bits), deadband)
+    return amplifier_input_ufunc(np.asarray(a, dtype=float), V_cmd_max, pwm_levels(pwm_bits), deadband)
 
 
 def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> np.ndarray:
@@ -187,8 +185,8 @@ def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -
     is limited first by what the supply can drive through the winding against the back-EMF,
     |i R + K_T theta_dot| <= V_supply, then by the amplifier's current limit |i| <= i_max.
     """
-    return _motor_current(np.asarray(V_in, dtype=float), np.asarray(theta_dot, dtype=float), p.K_T, p.K_A, p.R,
-                          p.i_max, p.V_supply, _voltage_mode(p))
+    return motor_current_ufunc(np.asarray(V_in, dtype=float), np.asarray(theta_dot, dtype=float), p.K_T, p.K_A, p.R,
+                               p.i_max, p.V_supply, _voltage_mode(p))
 
 
 def motor_torque(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> tuple[np.ndarray, np.ndarray]:

@@ -3,8 +3,11 @@
 numba keys a cached function on its own source file only, so a kernel that calls a function of
 another module (`task._finish_period` calls `sensors.read_and_estimate` and `rewards.reward_terms_scalar`)
 would keep running the old callee after an edit to that module until the cache is cleared. Every
-`kernel` here is keyed instead on the contents of all of `KERNEL_MODULES`: an edit to any of them
-recompiles every kernel on its next use (once; the new code is then cached again).
+`kernel` (and `ufunc`) here is keyed instead on the contents of all of `KERNEL_MODULES`: an edit
+to any of them recompiles every kernel on its next use (once; the new code is then cached again).
+
+`ufunc` writes a scalar formula once as a `numba.vectorize` NumPy ufunc: kernels call it on scalars
+(compiled in, as fast as a plain njit function), Python calls it on arrays (any shape, broadcast).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, Callable, TypeVar, cast
 
-from numba import njit
+from numba import njit, vectorize
 from numba.core import caching
 
 #: The modules that define compiled kernels (each kernel may call any of the others).
@@ -68,9 +71,23 @@ if _KernelModulesLocator not in _CacheImpl._locator_classes:
     _CacheImpl._locator_classes.insert(0, _KernelModulesLocator)
 
 
-def kernel(fn: F) -> F:
-    """Compile `fn` with numba (nopython, cached on disk, keyed on all of `KERNEL_MODULES`)."""
+def _check_module(fn: Callable[..., Any]) -> None:
     if fn.__module__ not in KERNEL_MODULES:
         raise ValueError(f"kernel {fn.__qualname__} is in {fn.__module__}, not in KERNEL_MODULES: add the module "
                          "there so that an edit to it invalidates the cache of every kernel that calls it")
+
+
+def kernel(fn: F) -> F:
+    """Compile `fn` with numba (nopython, cached on disk, keyed on all of `KERNEL_MODULES`)."""
+    _check_module(fn)
     return cast(F, njit(cache=True)(fn))
+
+
+def ufunc(*signatures: str) -> Callable[[Callable[..., Any]], Any]:
+    """Compile a scalar formula as a NumPy ufunc of the given numba signatures (cached as `kernel` is)."""
+
+    def compile_(fn: Callable[..., Any]) -> Any:
+        _check_module(fn)
+        return vectorize(list(signatures), cache=True)(fn)
+
+    return compile_

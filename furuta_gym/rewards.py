@@ -1,5 +1,6 @@
-"""Reward shaping shared by every environment: compiled scalar functions (numba) that the task
-layer's kernel calls per rig, and array functions (`tolerance`, `reward_terms`) that map them.
+"""Reward shaping shared by every environment: compiled functions (numba) that the task layer's
+kernel calls per rig (`tolerance_ufunc` and `wrap_angle` are NumPy ufuncs, for arrays as well), and
+the checked array functions `tolerance` and `reward_terms`.
 
 `tolerance` follows dm_control's `rewards.tolerance` semantics: 1 inside `bounds`, falling smoothly
 outside them to `value_at_margin` at a distance `margin`. The task reward is dm_control's
@@ -23,16 +24,16 @@ from typing import Any
 
 import numpy as np
 
-from .compiled import kernel
+from .compiled import kernel, ufunc
 
-SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_scalar`
+SIGMOIDS = ("gaussian", "quadratic", "linear")  # codes 0, 1, 2 of `tolerance_ufunc`
 _GAUSSIAN, _QUADRATIC, _LINEAR = range(len(SIGMOIDS))
 
 
-@kernel
-def tolerance_scalar(x: float, lower: float, upper: float, margin: float, sigmoid: int,
-                     value_at_margin: float) -> float:
-    """`tolerance` of one value, with the sigmoid as its index in SIGMOIDS (arguments not checked)."""
+@ufunc("float64(float64, float64, float64, float64, int64, float64)")
+def tolerance_ufunc(x: float, lower: float, upper: float, margin: float, sigmoid: int,
+                    value_at_margin: float) -> float:
+    """`tolerance` with the sigmoid as its index in SIGMOIDS (arguments not checked; a ufunc)."""
     if margin == 0:
         return 1.0 if lower <= x <= upper else 0.0
     d = max(max(lower - x, x - upper), 0.0) * (1.0 / margin)  # 0 inside the bounds, where every sigmoid is 1
@@ -41,9 +42,6 @@ def tolerance_scalar(x: float, lower: float, upper: float, margin: float, sigmoi
     if sigmoid == _QUADRATIC:
         return max(1.0 - (1.0 - value_at_margin) * (d * d), 0.0)
     return max(1.0 - (1.0 - value_at_margin) * d, 0.0)
-
-
-_tolerance = np.vectorize(tolerance_scalar, otypes=[float])
 
 
 def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 0.0,
@@ -60,8 +58,8 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
         raise ValueError(f"tolerance margin must be >= 0, got {margin}")
     if sigmoid not in SIGMOIDS:
         raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
-    return _tolerance(np.asarray(x, dtype=float), float(lower), float(upper), float(margin),
-                      SIGMOIDS.index(sigmoid), float(value_at_margin))
+    return tolerance_ufunc(np.asarray(x, dtype=float), float(lower), float(upper), float(margin),
+                           SIGMOIDS.index(sigmoid), float(value_at_margin))
 
 
 @dataclass(frozen=True)
@@ -78,18 +76,10 @@ class RewardConfig:
                 raise ValueError(f"reward {name} must be >= 0, got {value!r}")
 
 
-@kernel
-def wrap_angle_scalar(x: float) -> float:
-    """Angle wrapped to [-pi, pi) [rad]."""
+@ufunc("float64(float64)")
+def wrap_angle(x: float) -> float:
+    """Angle wrapped to [-pi, pi) [rad] (a ufunc: any shape)."""
     return (x + np.pi) % (2 * np.pi) - np.pi
-
-
-_wrap_angle = np.vectorize(wrap_angle_scalar, otypes=[float])
-
-
-def wrap_angle(x: Any) -> np.ndarray:
-    """Angles wrapped to [-pi, pi) [rad] (any shape)."""
-    return _wrap_angle(np.asarray(x, dtype=float))
 
 
 REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "reward")
@@ -99,10 +89,10 @@ REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "rewar
 def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float,
                         velocity_margin: float) -> tuple[float, float, float, float, float]:
     """The four shaped terms and their product (REWARD_TERMS) for one rig; alpha wrapped [rad]."""
-    upright = tolerance_scalar(alpha, 0.0, 0.0, np.pi, _LINEAR, 0.0)
-    centered = (1 + tolerance_scalar(theta, 0.0, 0.0, theta_margin, _GAUSSIAN, 0.1)) / 2
-    small_control = (4 + tolerance_scalar(action, 0.0, 0.0, 1.0, _QUADRATIC, 0.0)) / 5
-    small_velocity = (1 + tolerance_scalar(alpha_dot, 0.0, 0.0, velocity_margin, _GAUSSIAN, 0.1)) / 2
+    upright = tolerance_ufunc(alpha, 0.0, 0.0, np.pi, _LINEAR, 0.0)
+    centered = (1 + tolerance_ufunc(theta, 0.0, 0.0, theta_margin, _GAUSSIAN, 0.1)) / 2
+    small_control = (4 + tolerance_ufunc(action, 0.0, 0.0, 1.0, _QUADRATIC, 0.0)) / 5
+    small_velocity = (1 + tolerance_ufunc(alpha_dot, 0.0, 0.0, velocity_margin, _GAUSSIAN, 0.1)) / 2
     return upright, centered, small_control, small_velocity, upright * centered * small_control * small_velocity
 
 

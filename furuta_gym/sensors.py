@@ -1,8 +1,8 @@
 """Incremental optical encoders and the controller's velocity estimator.
 
-The reading is written once, as a compiled scalar function (`quantize_scalar`, numba); the
-environments run one per-period kernel (`read_and_estimate`) over (n, 2) arrays of [theta, alpha] for
-n rigs, and `quantize` maps the same function over arrays.
+The reading is written once, as a compiled NumPy ufunc (`quantize`, numba): the environments'
+per-period kernel (`read_and_estimate`, over (n, 2) arrays of [theta, alpha] for n rigs) calls it per
+value, and Python code calls it on arrays.
 
 Encoder: an up/down counter, angle_meas = floor((angle + offset + noise) / res) * res with
 res = 2 pi / encoder_cpr [rad]; `offset` models an index (zero) misalignment.
@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .compiled import kernel
+from .compiled import kernel, ufunc
 from .params import FurutaParams
 
 
@@ -55,18 +55,10 @@ class SensorConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-@kernel
-def quantize_scalar(angle: float, cpr: float) -> float:
-    """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
+@ufunc("float64(float64, float64)")
+def quantize(angle: float, cpr: float) -> float:
+    """Encoder reading [rad]: the angle [rad] floored to whole counts of 2 pi / cpr (a ufunc: any shape)."""
     return np.floor(angle * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
-
-
-_quantize = np.vectorize(quantize_scalar, otypes=[float])
-
-
-def quantize(angle: Any, cpr: Any) -> np.ndarray:
-    """Encoder reading [rad] of angles [rad] (any shape, broadcast with cpr): `quantize_scalar`."""
-    return _quantize(np.asarray(angle, dtype=float), np.asarray(cpr, dtype=float))
 
 
 @kernel
@@ -83,7 +75,7 @@ def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndar
     order = Bd.shape[0]
     for k in range(true_angle.shape[0]):
         for j in range(2):
-            reading = quantize_scalar(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
+            reading = quantize(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
             u = (reading - angle[k, j]) * (1.0 / period)
             angle[k, j] = reading
             xs = x[k, j].copy()

@@ -26,7 +26,7 @@ from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_
 from .compiled import kernel
 from .params import FurutaParams
 from .randomization import RigVariation
-from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
+from .rewards import RewardConfig, reward_terms_scalar, wrap_angle
 from .sensors import Encoders, SensorConfig, read_and_estimate
 
 #: The true-state entries of every environment's info, in this order.
@@ -261,7 +261,7 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
             obs[k, 2], obs[k, 3] = np.cos(angle[k, 1]), np.sin(angle[k, 1])
             obs[k, 4], obs[k, 5] = velocity[k, 0], velocity[k, 1]
         else:
-            obs[k, 0], obs[k, 1] = angle[k, 0], wrap_angle_scalar(angle[k, 1])
+            obs[k, 0], obs[k, 1] = angle[k, 0], wrap_angle(angle[k, 1])
             obs[k, 2], obs[k, 3] = velocity[k, 0], velocity[k, 1]
 
 
@@ -286,7 +286,7 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.nda
     velocity_margin, limit_penalty = rules[_R_VELOCITY_MARGIN], rules[_R_LIMIT_PENALTY]
     for k in range(qpos.shape[0]):
         steps[k] += 1
-        alpha = wrap_angle_scalar(qpos[k, 1])
+        alpha = wrap_angle(qpos[k, 1])
         upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
             qpos[k, 0], alpha, qvel[k, 1], act[k, _ACTION], theta_margin, velocity_margin)
         abs_alpha = abs(alpha)
