@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 
@@ -12,6 +13,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
     sub = parser.add_subparsers(dest="command", required=True)
     sysid_cli.add_parser(sub)
+    importlib.import_module("furuta_gym.rig.virtual").add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -78,22 +78,41 @@ def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndar
     (filter) and velocity (n, 2) (estimate) is updated. Filter order 0 (Ad = 0, Bd = C = 1) is the raw
     backward difference. `Encoders.kernel_args` holds every argument after true_angle.
     """
-    order = Bd.shape[0]
     for k in range(true_angle.shape[0]):
         for j in range(2):
             reading = quantize_scalar(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
-            u = (reading - angle[k, j]) * (1.0 / period)
-            angle[k, j] = reading
-            xs = x[k, j].copy()
-            y = 0.0
-            for r in range(order):
-                acc = 0.0
-                for c in range(order):
-                    acc += xs[c] * Ad[r, c]
-                acc += u * Bd[r]
-                x[k, j, r] = acc
-                y += C[r] * acc
-            velocity[k, j] = y + noise[k, 2 + j]
+            estimate_scalar(reading, k, j, period, Ad, Bd, C, angle, x, velocity, noise[k, 2 + j])
+
+
+@njit(cache=True)
+def estimate_scalar(reading: float, k: int, j: int, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray,
+                    angle: np.ndarray, x: np.ndarray, velocity: np.ndarray, velocity_noise: float) -> None:
+    """The estimator of axis j of rig k for one period, in place: a new `reading` [rad] replaces angle[k, j],
+    its backward difference goes through the filter (x[k, j]) into velocity[k, j] (plus `velocity_noise`)."""
+    u = (reading - angle[k, j]) * (1.0 / period)
+    angle[k, j] = reading
+    order = Bd.shape[0]
+    xs = x[k, j].copy()
+    y = 0.0
+    for r in range(order):
+        acc = 0.0
+        for c in range(order):
+            acc += xs[c] * Ad[r, c]
+        acc += u * Bd[r]
+        x[k, j, r] = acc
+        y += C[r] * acc
+    velocity[k, j] = y + velocity_noise
+
+
+@njit(cache=True)
+def estimate_from_counts(counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray, period: float,
+                         Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray, x: np.ndarray,
+                         velocity: np.ndarray) -> None:
+    """`read_and_estimate` for real encoders: counts (n, 2) of [theta, alpha] from a board whose count 0
+    is at angle `zero` (2,) [rad], `resolution` (2,) [rad/count]; no noise is added (the rig has its own)."""
+    for k in range(counts.shape[0]):
+        for j in range(2):
+            estimate_scalar(zero[j] + counts[k, j] * resolution[j], k, j, period, Ad, Bd, C, angle, x, velocity, 0.0)
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
@@ -162,8 +181,13 @@ class Encoders:
         self.offset[index] = offset
         self._set_noise_std(index, angle_noise_std, velocity_noise_std)
         self.noise[index] = 0.0
-        self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
-        v = np.asarray(true_velocity, dtype=float)
+        self.start(index, self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng),
+                   true_velocity)
+
+    def start(self, index: Any, reading: np.ndarray, velocity: Any) -> None:
+        """Start envs `index` from a reading [rad] with the filter in its steady state for `velocity` [rad/s]."""
+        self.angle[index] = reading
+        v = np.asarray(velocity, dtype=float)
         self._x[index] = v[..., None] * self._x_unit
         self.velocity[index] = self._x[index] @ self.C
 

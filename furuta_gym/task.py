@@ -25,7 +25,7 @@ from numba import njit
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .params import FurutaParams
 from .rewards import RewardConfig, reward_terms_scalar, wrap_angle_scalar
-from .sensors import Encoders, SensorConfig, read_and_estimate
+from .sensors import Encoders, SensorConfig, estimate_from_counts, read_and_estimate
 
 
 #: The true-state entries of every environment's info, in this order.
@@ -207,6 +207,32 @@ class FurutaTask:
         obs = np.empty((self.n, self._obs_dim), np.float32)
         values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
         _finish_period(qpos, qvel, act, *e.kernel_args, self._trig, obs, *self._rule_args, values, flags)
+        return obs, values, flags
+
+    # ------------------------------------------------------------------ a real rig's encoder counts
+    def reset_counts(self, index: int, counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray) -> np.ndarray:
+        """Start rig `index` at rest from a real rig's encoder counts [theta, alpha] (2,); return its first
+        observation. resolution (2,) [rad/count]; zero (2,) the angles of count 0 [rad]."""
+        self.encoders.start(index, zero + np.asarray(counts) * resolution, np.zeros(2))
+        self.steps[index] = 0
+        self.upright_steps[index] = 0
+        return self.observations(np.array([index]))[0]
+
+    def finish_period_counts(self, counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray,
+                             act: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`finish_period` for real encoders: counts (n, 2) int of [theta, alpha] instead of the true state.
+
+        The readings are zero + counts * resolution [rad] (see `finish_period` for the rest); the estimator
+        is the same, without simulated noise; the reward and the episode rules see the measured angles and
+        estimated velocities in place of the true state (values' state columns hold them).
+        """
+        e = self.encoders
+        estimate_from_counts(np.asarray(counts, dtype=np.int64).reshape(self.n, 2), np.asarray(resolution, float),
+                             np.asarray(zero, float), e.period, e.Ad, e.Bd, e.C, e.angle, e._x, e.velocity)
+        obs = np.empty((self.n, self._obs_dim), np.float32)
+        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
+        _observe(e.angle, e.velocity, self._trig, obs)
+        _evaluate(e.angle, e.velocity, act, *self._rule_args, values, flags)
         return obs, values, flags
 
     def observations(self, index: np.ndarray) -> np.ndarray:

@@ -1,0 +1,294 @@
+"""The host's client of a rig: handshake, version check, command/state exchange, link counters.
+
+    with Rig("serial:/dev/ttyACM0") as rig:        # or "udp:127.0.0.1:5005", or a Transport
+        rig.enable()
+        state = rig.command(1500)                   # 1.5 V of amplifier command; the STATE reply
+        rig.disable()
+
+Every good host frame gets exactly one reply (firmware/PROTOCOL.md). The client sends, then waits up
+to `reply_timeout` for it; a reply that does not come counts as a dropped frame (`counters`) and the
+request returns None, never blocks the control loop. Replies that arrive later are drained and
+counted as late before the next request. FAULT frames are recorded in `faults_seen` whenever they come.
+Errors name the rig spec: `RigError` for a device that is silent, speaks something else, or speaks
+another protocol version, and for refused requests.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from . import protocol as P
+from .transport import Transport, open_transport
+
+
+class RigError(RuntimeError):
+    """The rig is silent, is not a furuta-gym rig, speaks another protocol version, or refused a request."""
+
+
+@dataclass(frozen=True)
+class RigInfo:
+    """The HELLO_REPLY: what the firmware is and how it is configured (counts per revolution, limits)."""
+
+    spec: str
+    protocol_version: int
+    firmware_version: int
+    theta_cpr: int
+    alpha_cpr: int
+    cmd_limit_mV: int
+    arm_limit_counts: int
+    watchdog_ms: int
+    tick_us: int
+
+    @property
+    def firmware(self) -> str:
+        return f"{self.firmware_version >> 8}.{self.firmware_version & 0xFF}"
+
+
+@dataclass(frozen=True)
+class RigState:
+    """A STATE reply, with the host's perf_counter time of its arrival [s]."""
+
+    echo_seq: int
+    t_us: int
+    theta_count: int
+    alpha_count: int
+    applied_mV: int
+    mode: int
+    faults: int
+    crc_errors: int
+    bad_frames: int
+    stale_frames: int
+    host_time: float = 0.0
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode == P.Mode.ENABLED
+
+    @property
+    def faulted(self) -> bool:
+        return self.mode == P.Mode.FAULT
+
+
+@dataclass
+class LinkCounters:
+    """Host-side link counters: sent frames, replies that never came (dropped) or came too late (late),
+    NACKs, FAULT frames; the decoder's CRC errors, bad frames and garbage bytes (rig -> host)."""
+
+    sent: int = 0
+    replies: int = 0
+    dropped: int = 0
+    late: int = 0
+    nacks: int = 0
+    fault_frames: int = 0
+    crc_errors: int = 0
+    bad_frames: int = 0
+    garbage_bytes: int = 0
+
+
+def fault_names(bits: int) -> list[str]:
+    """Names of the set fault bits ("watchdog", "arm_limit", ...)."""
+    return [f.name.lower() for f in P.Fault if bits & f]
+
+
+@dataclass
+class Rig:
+    """A connected rig. `transport` is a rig spec ("serial:PATH", "udp:HOST:PORT") or a `Transport`.
+
+    reply_timeout [s]: how long a request waits for its reply; connect_timeout [s]: how long `connect`
+    (called by the constructor unless connect=False) keeps saying HELLO.
+    """
+
+    transport: Transport | str
+    reply_timeout: float = 0.02
+    connect_timeout: float = 2.0
+    connect: bool = True
+    info: RigInfo | None = field(default=None, init=False)
+    last_state: RigState | None = field(default=None, init=False)
+    faults_seen: list[tuple[int, int]] = field(default_factory=list, init=False)  # (faults, t_us)
+
+    def __post_init__(self) -> None:
+        self.link = open_transport(self.transport) if isinstance(self.transport, str) else self.transport
+        self.spec = self.link.spec
+        self.counters = LinkCounters()
+        self._decoder = P.Decoder(accept=P.RIG_TYPES)
+        self._seq = 0
+        self._pending: list[P.Frame] = []
+        if self.connect:
+            try:
+                self.hello()
+            except BaseException:
+                self.link.close()
+                raise
+
+    # ---------------------------------------------------------------------------- frames
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFFFF
+        return self._seq
+
+    def send(self, type_: P.FrameType, **fields: int) -> int:
+        """Send one frame now (no waiting); returns its SEQ."""
+        seq = self._next_seq()
+        self.link.write(P.encode(type_, seq, **fields))
+        self.counters.sent += 1
+        return seq
+
+    def _feed(self, data: bytes) -> None:
+        for frame in self._decoder.feed(data):
+            if frame.type == P.FrameType.FAULT:
+                self.counters.fault_frames += 1
+                self.faults_seen.append((frame["faults"], frame["t_us"]))
+            else:
+                self._pending.append(frame)
+        c = self._decoder.counters
+        self.counters.crc_errors, self.counters.bad_frames, self.counters.garbage_bytes = (
+            c.crc_errors, c.bad_frames, c.garbage_bytes)
+
+    def drain(self) -> list[P.Frame]:
+        """Read what has arrived without waiting; returns (and forgets) the replies not yet taken."""
+        self._feed(self.link.read(0.0))
+        out, self._pending = self._pending, []
+        return out
+
+    def wait_reply(self, timeout: float | None = None) -> P.Frame | None:
+        """The next reply (HELLO_REPLY, STATE or NACK) within `timeout` [s] (default reply_timeout), or None."""
+        deadline = time.perf_counter() + (self.reply_timeout if timeout is None else timeout)
+        while not self._pending:
+            left = deadline - time.perf_counter()
+            if left <= 0:
+                return None
+            self._feed(self.link.read(left))
+        return self._pending.pop(0)
+
+    def request(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> P.Frame | None:
+        """Send a frame and wait for its reply; None (counted as dropped) if none came in time.
+
+        Replies still unread from earlier requests are drained first (counted as late).
+        """
+        late = self.drain()
+        self.counters.late += len(late)
+        for frame in late:
+            self._note(frame)
+        self.send(type_, **fields)
+        reply = self.wait_reply(timeout)
+        if reply is None:
+            self.counters.dropped += 1
+            return None
+        self.counters.replies += 1
+        self._note(reply)
+        return reply
+
+    def _note(self, frame: P.Frame) -> None:
+        if frame.type == P.FrameType.STATE:
+            self.last_state = RigState(**frame.fields, host_time=time.perf_counter())
+        elif frame.type == P.FrameType.NACK:
+            self.counters.nacks += 1
+
+    def _state(self, frame: P.Frame | None) -> RigState | None:
+        return self.last_state if frame is not None and frame.type == P.FrameType.STATE else None
+
+    # ---------------------------------------------------------------------------- handshake
+    def hello(self) -> RigInfo:
+        """HELLO until HELLO_REPLY (resending every 0.2 s) within connect_timeout; checks the protocol version."""
+        start = time.perf_counter()
+        while True:
+            left = self.connect_timeout - (time.perf_counter() - start)
+            if left <= 0:
+                break
+            self.link.write(P.encode(P.FrameType.HELLO, 0, protocol_version=P.PROTOCOL_VERSION))
+            self.counters.sent += 1
+            deadline = time.perf_counter() + min(0.2, left)
+            while (left := deadline - time.perf_counter()) > 0:
+                reply = self.wait_reply(left)
+                if reply is None:
+                    break
+                if reply.type == P.FrameType.NACK and reply["refused_type"] == P.FrameType.HELLO:
+                    raise RigError(f"{self.spec}: the rig refused host protocol version {P.PROTOCOL_VERSION} "
+                                   f"(NACK {P.NackReason(reply['reason']).name}); update the firmware or furuta-gym")
+                if reply.type == P.FrameType.HELLO_REPLY:
+                    return self._accept_hello(reply)
+        c = self.counters
+        if c.crc_errors or c.bad_frames or c.garbage_bytes:
+            raise RigError(f"{self.spec}: no valid reply to HELLO within {self.connect_timeout:g} s, only "
+                           f"{c.garbage_bytes} unframed bytes, {c.crc_errors} CRC errors and {c.bad_frames} bad "
+                           f"frames: not a furuta-gym rig, or the wrong baud rate")
+        raise RigError(f"{self.spec}: no reply to HELLO within {self.connect_timeout:g} s: is the furuta-gym "
+                       f"firmware running on this device (right port, powered, flashed)?")
+
+    def _accept_hello(self, reply: P.Frame) -> RigInfo:
+        f = reply.fields
+        if f["protocol_version"] != P.PROTOCOL_VERSION:
+            raise RigError(f"{self.spec}: the rig speaks protocol version {f['protocol_version']}, this host "
+                           f"speaks {P.PROTOCOL_VERSION}; update the firmware or furuta-gym")
+        self._seq = (f["next_seq"] - 1) & 0xFFFF
+        self.info = RigInfo(self.spec, **{k: f[k] for k in RigInfo.__dataclass_fields__ if k != "spec"})
+        self.counters.replies += 1
+        return self.info
+
+    # ---------------------------------------------------------------------------- requests
+    def poll(self, timeout: float | None = None) -> RigState | None:
+        """A STATE without commanding (does not feed the watchdog); None if it did not come."""
+        return self._state(self.request(P.FrameType.POLL, timeout))
+
+    def command(self, mV: int, timeout: float | None = None) -> RigState | None:
+        """Command the amplifier input [mV] (clamped by the firmware); its STATE, or None."""
+        return self._state(self.request(P.FrameType.COMMAND, timeout, command_mV=int(mV)))
+
+    def _checked(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> RigState:
+        """A request whose refusal or silence is an error."""
+        for _ in range(3):
+            reply = self.request(type_, timeout, **fields)
+            if reply is not None:
+                break
+        else:
+            raise RigError(f"{self.spec}: no reply to {type_.name} (3 tries)")
+        if reply.type == P.FrameType.NACK:
+            reason = P.NackReason(reply["reason"]).name
+            faults = fault_names(self.last_state.faults) if self.last_state is not None else []
+            raise RigError(f"{self.spec}: the rig refused {type_.name} ({reason}"
+                           + (f"; latched faults {faults}, send CLEAR_FAULT first" if reason == "FAULTED" else "")
+                           + ")")
+        state = self._state(reply)
+        if state is None:
+            raise RigError(f"{self.spec}: unexpected {reply.type.name} in reply to {type_.name}")
+        return state
+
+    def enable(self) -> RigState:
+        """Enable the output (RigError if refused: a latched fault, or the arm beyond its limit)."""
+        return self._checked(P.FrameType.ENABLE)
+
+    def disable(self, tries: int = 3) -> bool:
+        """Disable the output (always accepted); True once a STATE confirms it. Never raises on a link error."""
+        for _ in range(tries):
+            try:
+                state = self.request(P.FrameType.DISABLE)
+            except (OSError, ValueError):
+                continue
+            if state is not None and state.type == P.FrameType.STATE and not self.last_state.enabled:
+                return True
+        return False
+
+    def clear_fault(self) -> RigState:
+        return self._checked(P.FrameType.CLEAR_FAULT)
+
+    def zero(self) -> RigState:
+        """Zero both encoder counts (only while disabled)."""
+        return self._checked(P.FrameType.ZERO)
+
+    def set_watchdog(self, ms: int) -> RigState:
+        """The command timeout [ms] (5..1000)."""
+        return self._checked(P.FrameType.SET_WATCHDOG, timeout_ms=int(ms))
+
+    def close(self) -> None:
+        """Disable (best effort) and close the link."""
+        try:
+            self.disable()
+        finally:
+            self.link.close()
+
+    def __enter__(self) -> "Rig":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

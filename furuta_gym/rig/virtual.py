@@ -1,0 +1,476 @@
+"""A virtual rig: the firmware's C core (`FirmwareCore`, ctypes) driving the MuJoCo plant in real time.
+
+    furuta-gym virtual-rig [--params PRESET|YAML] [--seed N] [--udp HOST:PORT] [--speed X] [--truth FILE]
+
+The first stdout line is the rig spec to connect to (``serial:/dev/pts/N`` on a pty by default, or
+``udp:HOST:PORT``); the host code talks to it exactly as to a board. Every firmware tick (tick_us,
+1 ms by default) the loop
+
+1. hands the bytes received since the last tick to the core (`fr_receive`),
+2. reads the encoders as a board's counters do: theta_count = floor(theta / q), alpha_count =
+   floor((alpha - pi) / q), q = 2 pi / encoder_cpr (count 0 = arm at its start, pendulum hanging),
+3. runs `fr_tick` and sends its replies,
+4. drives the amplifier with the output mV through the environments' actuator model
+   (`furuta_gym.actuator.drive`: clip, PWM levels, deadband, current and supply limits) and steps the
+   MuJoCo plant (`build_model(params)`) over the tick.
+
+Pacing: absolute perf_counter deadlines, a select() sleep, then a spin over the last `spin_us`; a late
+loop runs the missed ticks at once (the plant and the firmware see the rig clock, tick k at k tick_us,
+whatever the wall clock did). `speed` > 1 runs the rig clock that many times faster than the wall
+clock (the host must pace at the same factor, `--time-scale` of `furuta-gym record`).
+
+Not part of the protocol (test and operator aids): `truth`, a CSV side file with the plant's true
+state per tick (t_us, theta, alpha, theta_dot, alpha_dot, theta_count, alpha_count, applied_mV, mode,
+faults); `corrupt_tx`, the fraction of transmitted chunks with one bit flipped; and, for `VirtualRig`
+(the in-process handle that runs the loop in a child process), `place()` and `hold_arm()`, an
+operator's hands on the plant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import json
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+import tty
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from ..sysid.synth import ARM_HELD_ARMATURE
+
+#: Columns of the truth side file.
+TRUTH_COLUMNS = ("t_us", "theta", "alpha", "theta_dot", "alpha_dot", "theta_count", "alpha_count", "applied_mV",
+                 "mode", "faults")
+
+
+@dataclass
+class VirtualRigConfig:
+    """What the virtual rig simulates (all but `params` and `seed` are firmware or test options).
+
+    params: the plant (preset, YAML path or FurutaParams); seed: the initial pendulum offset draw and
+    the corruption stream; init_alpha: half-width of the uniform start offset from hanging [rad];
+    speed: rig clock / wall clock; tick_us, watchdog_ms, arm_limit_rad: firmware configuration;
+    pwm_bits, deadband [V], latency [ticks]: the amplifier (`AmplifierConfig`); spin_us: busy-wait
+    before each deadline [us]; corrupt_tx: fraction of transmitted chunks corrupted; truth: side file
+    path; udp: "HOST:PORT" to serve over UDP instead of a pty.
+    """
+
+    params: Any = "seed-rig"
+    seed: int = 0
+    init_alpha: float = 0.0
+    speed: float = 1.0
+    tick_us: int = 1000
+    watchdog_ms: int = 50
+    arm_limit_rad: float | None = None
+    pwm_bits: int | None = None
+    deadband: float = 0.0
+    latency: int = 0
+    spin_us: float = 150.0
+    corrupt_tx: float = 0.0
+    truth: str | None = None
+    udp: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed) and self.speed > 0):
+            raise ValueError(f"speed must be > 0, got {self.speed!r}")
+        if not 0 <= self.corrupt_tx <= 1:
+            raise ValueError(f"corrupt_tx must be in [0, 1], got {self.corrupt_tx!r}")
+        if not self.init_alpha >= 0:
+            raise ValueError(f"init_alpha must be >= 0 rad, got {self.init_alpha!r}")
+
+
+class Plant:
+    """The MuJoCo plant with the actuator model and the board's encoder counters, stepped one tick at a time."""
+
+    def __init__(self, params: Any, tick_s: float, pwm_bits: int | None = None, deadband: float = 0.0,
+                 latency: int = 0) -> None:
+        import mujoco
+
+        from ..actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
+        from ..model import DEFAULT_TIMESTEP, build_model
+        from ..params import as_params
+
+        self._mujoco, self._drive = mujoco, drive
+        self.params = as_params(params)
+        amp = AmplifierConfig(pwm_bits, deadband, latency)
+        self.nsub = int(round(tick_s / DEFAULT_TIMESTEP))
+        if self.nsub < 1 or abs(self.nsub * DEFAULT_TIMESTEP - tick_s) > 1e-12:
+            raise ValueError(f"the tick {tick_s} s must be a whole number of physics steps ({DEFAULT_TIMESTEP} s)")
+        self.model = build_model(self.params, DEFAULT_TIMESTEP)
+        self.data = mujoco.MjData(self.model)
+        self._armature = float(self.model.dof_armature[0])
+        delay = CommandDelay(1, amp.latency)
+        delay.reset(0, amp.latency)
+        motor = MotorConstants.from_params(self.params)
+        self._args = (motor.table, np.full(1, amp.deadband), pwm_levels(amp.pwm_bits), delay.queue, delay.head,
+                      delay.latency)
+        self._action, self._out = np.zeros(1), np.zeros((1, 4))
+        self._theta_dot = self.data.qvel[:1]
+        self._counts_per_rad = self.params.encoder_cpr / (2 * math.pi)
+        self.arm_held = False
+        self.place(0.0, math.pi)
+        # compile (or load) the actuator kernel now, on scratch copies, not in the first real-time tick
+        drive(np.zeros(1), np.zeros(1), self._args[0], self._args[1].copy(), self._args[2], self._args[3].copy(),
+              self._args[4].copy(), self._args[5], np.zeros((1, 4)))
+
+    def place(self, theta: float, alpha: float) -> None:
+        """Put the plant at rest at (theta, alpha) [rad] (an operator's hands)."""
+        self.data.qpos[:] = theta, alpha
+        self.data.qvel[:] = 0.0
+        self._mujoco.mj_forward(self.model, self.data)
+
+    def hold_arm(self, held: bool) -> None:
+        """Hold (or release) the arm still by hand: a huge rotor armature, motor torque not transmitted."""
+        self.arm_held = bool(held)
+        self.model.dof_armature[0] = ARM_HELD_ARMATURE if held else self._armature
+        if held:
+            self.data.qvel[0] = 0.0
+
+    def counts(self) -> tuple[int, int]:
+        """The encoder counters: floor(theta / q), floor((alpha - pi) / q)."""
+        q = self.data.qpos
+        return math.floor(q[0] * self._counts_per_rad), math.floor((q[1] - math.pi) * self._counts_per_rad)
+
+    def step(self, applied_mV: int) -> None:
+        """One tick of the plant with the amplifier input `applied_mV` [mV]."""
+        self._action[0] = applied_mV * 1e-3 / self.params.V_cmd_max
+        self._drive(self._action, self._theta_dot, *self._args, self._out)
+        self.data.ctrl[0] = 0.0 if self.arm_held else self._out[0, 3]
+        self._mujoco.mj_step(self.model, self.data, self.nsub)
+
+    def state(self) -> tuple[float, float, float, float]:
+        """True (theta, alpha, theta_dot, alpha_dot)."""
+        q, v = self.data.qpos, self.data.qvel
+        return float(q[0]), float(q[1]), float(v[0]), float(v[1])
+
+
+class _Link:
+    """The rig's end of the host link: a pty master or a UDP socket (replies go to the last sender)."""
+
+    def __init__(self, udp: str | None) -> None:
+        if udp is None:
+            self._fd, self._slave = os.openpty()
+            tty.setraw(self._slave)
+            os.set_blocking(self._fd, False)
+            self.spec = f"serial:{os.ttyname(self._slave)}"
+            self._sock = None
+        else:
+            host, _, port = udp.rpartition(":")
+            if not host or not port.isdigit():
+                raise ValueError(f"--udp must be HOST:PORT, got {udp!r}")
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._sock.bind((host, int(port)))
+            self._sock.setblocking(False)
+            self._fd = self._sock.fileno()
+            self._peer: Any = None
+            self.spec = f"udp:{host}:{self._sock.getsockname()[1]}"
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def read(self) -> bytes:
+        chunks = []
+        while True:
+            try:
+                if self._sock is None:
+                    chunk = os.read(self._fd, 4096)
+                else:
+                    chunk, self._peer = self._sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # pty: no host has it open (EIO)
+                break
+            if not chunk:
+                break
+            chunks.append(chunk)
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> None:
+        try:
+            if self._sock is None:
+                os.write(self._fd, data)
+            elif self._peer is not None:
+                self._sock.sendto(data, self._peer)
+        except (BlockingIOError, OSError):  # nobody reading: a board's UART drops it too
+            pass
+
+    def close(self) -> None:
+        if self._sock is None:
+            os.close(self._fd)
+            os.close(self._slave)
+        else:
+            self._sock.close()
+
+
+class RigLoop:
+    """The virtual rig's real-time loop (run in the foreground by the CLI, in a child by `VirtualRig`)."""
+
+    def __init__(self, config: VirtualRigConfig) -> None:
+        from ..params import as_params
+        from .firmware import FirmwareConfig, FirmwareCore
+
+        self.config = c = config
+        self.params = as_params(c.params)
+        fw = dict(watchdog_ms=c.watchdog_ms, tick_us=c.tick_us)
+        self.firmware_config = (FirmwareConfig.from_params(self.params, **fw) if c.arm_limit_rad is None else
+                                FirmwareConfig.from_params(self.params, c.arm_limit_rad, **fw))
+        self.core = FirmwareCore(self.firmware_config)
+        self.plant = Plant(self.params, c.tick_us * 1e-6, c.pwm_bits, c.deadband, c.latency)
+        self._rng = np.random.default_rng(c.seed)
+        self.plant.place(0.0, math.pi + self._rng.uniform(-c.init_alpha, c.init_alpha))
+        self.link = _Link(c.udp)
+        self.k = 0  # ticks run
+        self._truth = open(c.truth, "w", buffering=1 << 20) if c.truth else None
+        if self._truth:
+            self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
+        self.corrupted = 0
+
+    def tick(self, rx: bytes) -> None:
+        """Run one firmware tick on the rig clock: receive, read encoders, fr_tick, transmit, step the plant."""
+        t_us = self.k * self.config.tick_us
+        if rx:
+            self.core.receive(rx, t_us)
+        th, al = self.plant.counts()
+        mV = self.core.tick(th, al, t_us)
+        tx = self.core.transmit()
+        if tx:
+            if self.config.corrupt_tx and self._rng.random() < self.config.corrupt_tx:
+                bad = bytearray(tx)
+                bit = int(self._rng.integers(8 * len(bad)))
+                bad[bit // 8] ^= 1 << (bit % 8)
+                tx = bytes(bad)
+                self.corrupted += 1
+            self.link.write(tx)
+        if self._truth:
+            s = self.plant.state()
+            self._truth.write(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{th},{al},{mV},"
+                              f"{self.core.mode},{self.core.faults}\n")
+        self.plant.step(mV)
+        self.k += 1
+
+    def run(self, control: bool = False, stop_after_s: float | None = None) -> None:
+        """Tick in real time (times `speed`) until `stop_after_s` [s of rig time] or, with `control`, until a
+        "stop" request or EOF on stdin (operator requests: one JSON list per line, replies on stdout)."""
+        tick_wall = self.config.tick_us * 1e-6 / self.config.speed
+        spin = min(self.config.spin_us * 1e-6, tick_wall)
+        ctl = sys.stdin.fileno() if control else None
+        if ctl is not None:
+            os.set_blocking(ctl, False)
+        fds: list[Any] = [self.link] + ([ctl] if ctl is not None else [])
+        pending = b""
+        t0 = time.perf_counter()
+        rx = bytearray()
+        try:
+            while True:
+                due = t0 + self.k * tick_wall
+                wait = due - spin - time.perf_counter()
+                if wait > 0:
+                    ready, _, _ = select.select(fds, [], [], wait)
+                    if ctl is not None and ctl in ready:
+                        try:
+                            chunk: bytes | None = os.read(ctl, 4096)
+                        except BlockingIOError:
+                            chunk = None
+                        if chunk == b"":
+                            return
+                        pending += chunk or b""
+                        while b"\n" in pending:
+                            line, pending = pending.split(b"\n", 1)
+                            if line.strip() and not self._control(json.loads(line)):
+                                return
+                while time.perf_counter() < due:
+                    pass
+                rx += self.link.read()
+                self.tick(bytes(rx))
+                rx.clear()
+                if stop_after_s is not None and self.k * self.config.tick_us * 1e-6 >= stop_after_s:
+                    return
+        finally:
+            self.close()
+
+    def _control(self, request: list) -> bool:
+        """Handle one operator request; False to stop."""
+        op, *args = request
+        reply: dict[str, Any] = {"ok": True}
+        if op == "stop":
+            self._reply({"ok": True, "ticks": self.k, "corrupted": self.corrupted})
+            return False
+        if op == "place":
+            self.plant.place(*args)
+        elif op == "hold_arm":
+            self.plant.hold_arm(*args)
+        elif op == "state":
+            th, al = self.plant.counts()
+            reply.update(dict(zip(("theta", "alpha", "theta_dot", "alpha_dot"), self.plant.state())),
+                         t_us=self.k * self.config.tick_us, theta_count=th, alpha_count=al, mode=self.core.mode,
+                         faults=self.core.faults, applied_mV=self.core.applied_mV, counters=self.core.counters,
+                         corrupted=self.corrupted)
+        else:
+            reply = {"ok": False, "error": f"unknown operator request {op!r}"}
+        self._reply(reply)
+        return True
+
+    @staticmethod
+    def _reply(obj: dict) -> None:
+        sys.stdout.write(json.dumps(obj) + "\n")
+        sys.stdout.flush()
+
+    def close(self) -> None:
+        if self._truth:
+            self._truth.close()
+            self._truth = None
+        self.link.close()
+
+
+class VirtualRig:
+    """A virtual rig in a child process (`furuta-gym virtual-rig --control`: no GIL shared with the host).
+
+        with VirtualRig(params="seed-rig", truth="truth.csv") as rig:
+            env = gymnasium.make("FurutaReal-v0", rig=rig.spec)
+            rig.place(0.0, 3.0)   # the operator's hands (not part of the protocol)
+
+    `spec` is the rig spec to connect to; `nice` runs the child at that niceness.
+    """
+
+    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0, nice: int = 0,
+                 **kwargs: Any) -> None:
+        self.config = config if config is not None else VirtualRigConfig(**kwargs)
+        self.start_timeout, self.nice = start_timeout, nice
+        self.spec: str | None = None
+        self._proc: subprocess.Popen | None = None
+
+    def argv(self) -> list[str]:
+        """The child's command line."""
+        c = self.config
+        argv = [sys.executable, "-m", "furuta_gym.cli", "virtual-rig", "--control", "--params", str(c.params),
+                "--seed", str(c.seed), "--speed", repr(c.speed), "--init-alpha", repr(c.init_alpha),
+                "--watchdog-ms", str(c.watchdog_ms), "--tick-us", str(c.tick_us), "--deadband", repr(c.deadband),
+                "--latency", str(c.latency), "--spin-us", repr(c.spin_us), "--corrupt-tx", repr(c.corrupt_tx)]
+        for flag, value in (("--arm-limit", c.arm_limit_rad), ("--pwm-bits", c.pwm_bits), ("--truth", c.truth),
+                            ("--udp", c.udp)):
+            if value is not None:
+                argv += [flag, str(value)]
+        return (["nice", "-n", str(self.nice)] if self.nice else []) + argv
+
+    def start(self) -> "VirtualRig":
+        if not isinstance(self.config.params, (str, os.PathLike)):
+            raise ValueError("VirtualRig needs params as a preset name or a YAML path (it runs in a child process)")
+        self._proc = subprocess.Popen(self.argv(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                      bufsize=1)
+        line = self._readline(self.start_timeout)
+        if not line.startswith(("serial:", "udp:")):
+            self.stop()
+            raise RuntimeError(f"the virtual rig failed to start (first line {line.strip()!r}; see its stderr)")
+        self.spec = line.strip()
+        return self
+
+    def _readline(self, timeout: float) -> str:
+        assert self._proc is not None and self._proc.stdout is not None
+        ready, _, _ = select.select([self._proc.stdout], [], [], timeout)
+        return self._proc.stdout.readline() if ready else ""
+
+    def _ask(self, *request: Any) -> dict[str, Any]:
+        if self._proc is None or self._proc.poll() is not None:
+            raise RuntimeError("the virtual rig is not running")
+        assert self._proc.stdin is not None
+        self._proc.stdin.write(json.dumps(list(request)) + "\n")
+        self._proc.stdin.flush()
+        line = self._readline(10.0)
+        if not line:
+            raise RuntimeError(f"the virtual rig did not answer {request[0]!r}")
+        reply = json.loads(line)
+        if not reply.get("ok"):
+            raise ValueError(reply.get("error", reply))
+        return reply
+
+    def place(self, theta: float, alpha: float) -> None:
+        """Put the arm and the pendulum at rest at (theta, alpha) [rad]."""
+        self._ask("place", float(theta), float(alpha))
+
+    def hold_arm(self, held: bool = True) -> None:
+        """Hold the arm still by hand (free-decay experiments), or release it."""
+        self._ask("hold_arm", bool(held))
+
+    def state(self) -> dict[str, Any]:
+        """The plant's true state and the firmware's now: t_us, theta, alpha, theta_dot, alpha_dot,
+        theta_count, alpha_count, mode, faults, applied_mV, counters, corrupted."""
+        return self._ask("state")
+
+    def stop(self) -> dict[str, Any]:
+        """Stop the loop (the truth file is flushed and closed); returns {"ticks", "corrupted"} if it answered."""
+        if self._proc is None:
+            return {}
+        proc, self._proc = self._proc, None
+        out: dict[str, Any] = {}
+        try:
+            if proc.poll() is None:
+                assert proc.stdin is not None and proc.stdout is not None
+                proc.stdin.write(json.dumps(["stop"]) + "\n")
+                proc.stdin.flush()
+                ready, _, _ = select.select([proc.stdout], [], [], 10.0)
+                if ready:
+                    line = proc.stdout.readline()
+                    out = json.loads(line) if line.strip() else {}
+                proc.stdin.close()
+            proc.wait(10.0)
+        except (OSError, ValueError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait()
+        return out
+
+    def __enter__(self) -> "VirtualRig":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "virtual-rig", help="run the firmware core against the MuJoCo plant in real time, on a pty or UDP",
+        description="A virtual rig: the firmware's C core (built with cc, loaded with ctypes) on the MuJoCo plant, "
+                    "in real time. The first stdout line is the rig spec to pass to --rig.")
+    p.add_argument("--params", default="seed-rig", help="plant: preset or FurutaParams YAML (default seed-rig)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start offset and of --corrupt-tx")
+    p.add_argument("--udp", default=None, metavar="HOST:PORT", help="serve over UDP instead of a pty (port 0: any)")
+    p.add_argument("--speed", type=float, default=1.0, help="rig clock / wall clock (default 1, real time)")
+    p.add_argument("--init-alpha", type=float, default=0.0, help="start offset from hanging, U(-x, x) rad")
+    p.add_argument("--watchdog-ms", type=int, default=50, help="firmware watchdog default [ms]")
+    p.add_argument("--arm-limit", type=float, default=None, help="firmware soft arm limit [rad] (default 1.25 pi)")
+    p.add_argument("--tick-us", type=int, default=1000, help="firmware tick [us] (default 1000)")
+    p.add_argument("--pwm-bits", type=int, default=None, help="amplifier PWM resolution (default continuous)")
+    p.add_argument("--deadband", type=float, default=0.0, help="amplifier deadband [V]")
+    p.add_argument("--corrupt-tx", type=float, default=0.0, help="fraction of reply chunks with a bit flipped")
+    p.add_argument("--truth", default=None, help="write the plant's true state per tick to this CSV (debug aid)")
+    p.add_argument("--latency", type=int, default=0, help="amplifier command latency [ticks]")
+    p.add_argument("--spin-us", type=float, default=150.0, help="busy-wait before each tick's deadline [us]")
+    p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds of rig time (default: ^C)")
+    p.add_argument("--control", action="store_true", help="read operator requests (JSON lines) on stdin; EOF stops")
+    p.set_defaults(func=run_cli)
+    return p
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    config = VirtualRigConfig(params=args.params, seed=args.seed, init_alpha=args.init_alpha, speed=args.speed,
+                              tick_us=args.tick_us, watchdog_ms=args.watchdog_ms, arm_limit_rad=args.arm_limit,
+                              pwm_bits=args.pwm_bits, deadband=args.deadband, latency=args.latency,
+                              spin_us=args.spin_us, corrupt_tx=args.corrupt_tx, truth=args.truth, udp=args.udp)
+    loop = RigLoop(config)
+    print(loop.link.spec, flush=True)
+    print(f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "
+          f"speed x{config.speed:g}; ^C to stop", file=sys.stderr, flush=True)
+    try:
+        loop.run(args.control, args.seconds)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
