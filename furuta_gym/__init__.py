@@ -7,7 +7,8 @@ from .params import FurutaParams, as_params
 
 __version__ = "0.1.0"
 
-ENV_IDS = {"Furuta-v0": "furuta_gym.envs:FurutaSwingUpEnv", "FurutaBalance-v0": "furuta_gym.envs:FurutaBalanceEnv"}
+ENV_IDS = {"Furuta-v0": "furuta_gym.envs:FurutaSwingUpEnv", "FurutaBalance-v0": "furuta_gym.envs:FurutaBalanceEnv",
+           "FurutaReal-v0": "furuta_gym.envs:FurutaRealEnv"}
 for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point)

@@ -14,6 +14,8 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     sysid_cli.add_parser(sub)
     importlib.import_module("furuta_gym.rig.virtual").add_parser(sub)
+    importlib.import_module("furuta_gym.rig.deploy").add_parser(sub)
+    importlib.import_module("furuta_gym.rig.record").add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -115,6 +115,7 @@ class Rig:
         self._decoder = P.Decoder(accept=P.RIG_TYPES)
         self._seq = 0
         self._pending: list[P.Frame] = []
+        self._unanswered = 0  # `send`s whose reply has not been taken
         if self.connect:
             try:
                 self.hello()
@@ -123,16 +124,30 @@ class Rig:
                 raise
 
     # ---------------------------------------------------------------------------- frames
+    @property
+    def seq(self) -> int:
+        """SEQ of the last frame sent."""
+        return self._seq
+
     def _next_seq(self) -> int:
         self._seq = (self._seq + 1) & 0xFFFF
         return self._seq
 
-    def send(self, type_: P.FrameType, **fields: int) -> int:
-        """Send one frame now (no waiting); returns its SEQ."""
+    def _write(self, type_: P.FrameType, **fields: int) -> int:
         seq = self._next_seq()
         self.link.write(P.encode(type_, seq, **fields))
         self.counters.sent += 1
         return seq
+
+    def send(self, type_: P.FrameType, **fields: int) -> int:
+        """Send one frame now without waiting for its reply; returns its SEQ. The reply is taken (and
+        counted, or counted as dropped if it has not come) by the next `request`."""
+        self._unanswered += 1
+        return self._write(type_, **fields)
+
+    def absorb(self, timeout: float) -> None:
+        """Read what arrives within `timeout` [s] (returns at the first bytes) into the reply queue."""
+        self._feed(self.link.read(timeout))
 
     def _feed(self, data: bytes) -> None:
         for frame in self._decoder.feed(data):
@@ -164,13 +179,17 @@ class Rig:
     def request(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> P.Frame | None:
         """Send a frame and wait for its reply; None (counted as dropped) if none came in time.
 
-        Replies still unread from earlier requests are drained first (counted as late).
+        Replies still unread are drained first: those of `send`s are counted as replies (the `send`s
+        without one as dropped), the others as late.
         """
-        late = self.drain()
-        self.counters.late += len(late)
-        for frame in late:
+        frames = self.drain()
+        acks = min(len(frames), self._unanswered)
+        c = self.counters
+        c.replies, c.dropped, c.late = c.replies + acks, c.dropped + self._unanswered - acks, c.late + len(frames) - acks
+        self._unanswered = 0
+        for frame in frames:
             self._note(frame)
-        self.send(type_, **fields)
+        self._write(type_, **fields)
         reply = self.wait_reply(timeout)
         if reply is None:
             self.counters.dropped += 1

@@ -17,7 +17,8 @@ The first stdout line is the rig spec to connect to (``serial:/dev/pts/N`` on a 
 Pacing: absolute perf_counter deadlines, a select() sleep, then a spin over the last `spin_us`; a late
 loop runs the missed ticks at once (the plant and the firmware see the rig clock, tick k at k tick_us,
 whatever the wall clock did). `speed` > 1 runs the rig clock that many times faster than the wall
-clock (the host must pace at the same factor, `--time-scale` of `furuta-gym record`).
+clock (the host must pace at the same factor, `--time-scale` of `furuta-gym record`); `lockstep` N
+runs N ticks per host frame instead, as fast as the host sends (`record --time-scale inf`).
 
 Not part of the protocol (test and operator aids): `truth`, a CSV side file with the plant's true
 state per tick (t_us, theta, alpha, theta_dot, alpha_dot, theta_count, alpha_count, applied_mV, mode,
@@ -56,7 +57,8 @@ class VirtualRigConfig:
 
     params: the plant (preset, YAML path or FurutaParams); seed: the initial pendulum offset draw and
     the corruption stream; init_alpha: half-width of the uniform start offset from hanging [rad];
-    speed: rig clock / wall clock; tick_us, watchdog_ms, arm_limit_rad: firmware configuration;
+    speed: rig clock / wall clock; lockstep: N > 0 runs N ticks per chunk of bytes received instead of
+    real time (see `RigLoop.run`); tick_us, watchdog_ms, arm_limit_rad: firmware configuration;
     pwm_bits, deadband [V], latency [ticks]: the amplifier (`AmplifierConfig`); spin_us: busy-wait
     before each deadline [us]; corrupt_tx: fraction of transmitted chunks corrupted; truth: side file
     path; udp: "HOST:PORT" to serve over UDP instead of a pty.
@@ -72,6 +74,7 @@ class VirtualRigConfig:
     pwm_bits: int | None = None
     deadband: float = 0.0
     latency: int = 0
+    lockstep: int = 0
     spin_us: float = 150.0
     corrupt_tx: float = 0.0
     truth: str | None = None
@@ -82,6 +85,8 @@ class VirtualRigConfig:
             raise ValueError(f"speed must be > 0, got {self.speed!r}")
         if not 0 <= self.corrupt_tx <= 1:
             raise ValueError(f"corrupt_tx must be in [0, 1], got {self.corrupt_tx!r}")
+        if int(self.lockstep) != self.lockstep or self.lockstep < 0:
+            raise ValueError(f"lockstep must be a whole number of ticks >= 0, got {self.lockstep!r}")
         if not self.init_alpha >= 0:
             raise ValueError(f"init_alpha must be >= 0 rad, got {self.init_alpha!r}")
 
@@ -256,44 +261,69 @@ class RigLoop:
         self.k += 1
 
     def run(self, control: bool = False, stop_after_s: float | None = None) -> None:
-        """Tick in real time (times `speed`) until `stop_after_s` [s of rig time] or, with `control`, until a
-        "stop" request or EOF on stdin (operator requests: one JSON list per line, replies on stdout)."""
-        tick_wall = self.config.tick_us * 1e-6 / self.config.speed
-        spin = min(self.config.spin_us * 1e-6, tick_wall)
-        ctl = sys.stdin.fileno() if control else None
-        if ctl is not None:
-            os.set_blocking(ctl, False)
-        fds: list[Any] = [self.link] + ([ctl] if ctl is not None else [])
-        pending = b""
+        """Tick in real time (times `speed`), or in lockstep, until `stop_after_s` [s of rig time] or, with
+        `control`, until a "stop" request or EOF on stdin (operator requests: one JSON list per line,
+        replies on stdout).
+
+        Real time: tick k is due at t0 + k tick / speed; a loop that wakes late runs the due ticks at once
+        and hands the received bytes to the last of them (as if they had arrived late). Lockstep (`lockstep`
+        = N > 0): the rig clock stands still until bytes come, then runs N ticks, the last with the bytes,
+        so every host frame advances the rig by exactly N ticks (deterministic, as fast as the host goes).
+        """
+        c = self.config
+        tick_wall = c.tick_us * 1e-6 / c.speed
+        spin = min(c.spin_us * 1e-6, tick_wall)
+        self._ctl = sys.stdin.fileno() if control else None
+        if self._ctl is not None:
+            os.set_blocking(self._ctl, False)
+        self._ctl_pending = b""
+        fds: list[Any] = [self.link] + ([self._ctl] if self._ctl is not None else [])
         t0 = time.perf_counter()
-        rx = bytearray()
         try:
-            while True:
+            while stop_after_s is None or self.k * c.tick_us * 1e-6 < stop_after_s:
+                if c.lockstep:
+                    ready, _, _ = select.select(fds, [], [])
+                    if not self._serve_control(ready):
+                        return
+                    rx = self.link.read()
+                    if rx:
+                        for _ in range(c.lockstep - 1):
+                            self.tick(b"")
+                        self.tick(rx)
+                    continue
                 due = t0 + self.k * tick_wall
                 wait = due - spin - time.perf_counter()
                 if wait > 0:
                     ready, _, _ = select.select(fds, [], [], wait)
-                    if ctl is not None and ctl in ready:
-                        try:
-                            chunk: bytes | None = os.read(ctl, 4096)
-                        except BlockingIOError:
-                            chunk = None
-                        if chunk == b"":
-                            return
-                        pending += chunk or b""
-                        while b"\n" in pending:
-                            line, pending = pending.split(b"\n", 1)
-                            if line.strip() and not self._control(json.loads(line)):
-                                return
-                while time.perf_counter() < due:
+                    if not self._serve_control(ready):
+                        return
+                    if self.link not in ready and time.perf_counter() < due - spin:
+                        continue  # woken early by an operator request: sleep on
+                while (now := time.perf_counter()) < due:
                     pass
-                rx += self.link.read()
-                self.tick(bytes(rx))
-                rx.clear()
-                if stop_after_s is not None and self.k * self.config.tick_us * 1e-6 >= stop_after_s:
-                    return
+                behind = int((now - due) / tick_wall)  # ticks overdue besides this one
+                for _ in range(behind):
+                    self.tick(b"")
+                self.tick(self.link.read())
         finally:
             self.close()
+
+    def _serve_control(self, ready: list) -> bool:
+        """Handle the operator requests on stdin, if it is among `ready`; False to stop."""
+        if self._ctl is None or self._ctl not in ready:
+            return True
+        try:
+            chunk = os.read(self._ctl, 4096)
+        except BlockingIOError:
+            return True
+        if chunk == b"":
+            return False
+        self._ctl_pending += chunk
+        while b"\n" in self._ctl_pending:
+            line, self._ctl_pending = self._ctl_pending.split(b"\n", 1)
+            if line.strip() and not self._control(json.loads(line)):
+                return False
+        return True
 
     def _control(self, request: list) -> bool:
         """Handle one operator request; False to stop."""
@@ -352,7 +382,7 @@ class VirtualRig:
         argv = [sys.executable, "-m", "furuta_gym.cli", "virtual-rig", "--control", "--params", str(c.params),
                 "--seed", str(c.seed), "--speed", repr(c.speed), "--init-alpha", repr(c.init_alpha),
                 "--watchdog-ms", str(c.watchdog_ms), "--tick-us", str(c.tick_us), "--deadband", repr(c.deadband),
-                "--latency", str(c.latency), "--spin-us", repr(c.spin_us), "--corrupt-tx", repr(c.corrupt_tx)]
+                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us), "--corrupt-tx", repr(c.corrupt_tx)]
         for flag, value in (("--arm-limit", c.arm_limit_rad), ("--pwm-bits", c.pwm_bits), ("--truth", c.truth),
                             ("--udp", c.udp)):
             if value is not None:
@@ -451,6 +481,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--corrupt-tx", type=float, default=0.0, help="fraction of reply chunks with a bit flipped")
     p.add_argument("--truth", default=None, help="write the plant's true state per tick to this CSV (debug aid)")
     p.add_argument("--latency", type=int, default=0, help="amplifier command latency [ticks]")
+    p.add_argument("--lockstep", type=int, default=0, metavar="N",
+                   help="not real time: run N ticks per host frame (deterministic; record --time-scale inf)")
     p.add_argument("--spin-us", type=float, default=150.0, help="busy-wait before each tick's deadline [us]")
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds of rig time (default: ^C)")
     p.add_argument("--control", action="store_true", help="read operator requests (JSON lines) on stdin; EOF stops")
@@ -462,7 +494,7 @@ def run_cli(args: argparse.Namespace) -> int:
     config = VirtualRigConfig(params=args.params, seed=args.seed, init_alpha=args.init_alpha, speed=args.speed,
                               tick_us=args.tick_us, watchdog_ms=args.watchdog_ms, arm_limit_rad=args.arm_limit,
                               pwm_bits=args.pwm_bits, deadband=args.deadband, latency=args.latency,
-                              spin_us=args.spin_us, corrupt_tx=args.corrupt_tx, truth=args.truth, udp=args.udp)
+                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx, truth=args.truth, udp=args.udp)
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)
     print(f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "

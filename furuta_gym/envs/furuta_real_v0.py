@@ -1,0 +1,349 @@
+"""FurutaReal-v0: a simulated Furuta environment's real twin, run on a rig through its firmware."""
+
+from __future__ import annotations
+
+import atexit
+import signal
+import threading
+import time
+import weakref
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..actuator import AmplifierConfig, motor_torque
+from ..rewards import wrap_angle_scalar
+from ..rig.pacing import SPIN, sleep_until
+from ..rig.client import Rig, RigError, RigState, fault_names
+from ..rig.protocol import FrameType
+from ..task import INFO_FLAG_COLUMNS, INFO_FLAG_START, INFO_VALUE_COLUMNS, INFO_VALUE_START, FurutaTask
+
+#: A step's info entries from `FurutaTask.finish_period_counts` (measured state in place of the true one).
+_INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
+#: Angles of count 0 on the board: arm at its power-up position, pendulum hanging (alpha = pi).
+COUNT_ZERO = np.array([0.0, np.pi])
+
+
+class FurutaRealEnv(gym.Env):
+    """
+    ## Description
+    The real twin of a simulated Furuta environment (`sim_env`, default `Furuta-v0`): the same action
+    and observation spaces, estimator, scaling and episode rules, run on a rig that speaks the
+    furuta-gym wire protocol (`firmware/PROTOCOL.md`) over serial or UDP. The task layer
+    (`FurutaTask.finish_period_counts`) is fed the rig's encoder counts instead of the physics' true
+    angles. Steps are paced at the control rate on absolute `time.perf_counter` deadlines (a short
+    sleep, then a spin): `step(a)` sends the command at once, waits for the period's deadline, then
+    samples the rig (POLL) for the next observation.
+
+    ## Action Space
+    `Box(-1, 1, (1,), float32)`, as the simulated env: V_in = a * V_cmd_max of the sim env's params, sent
+    in mV, clamped to the firmware's `cmd_limit_mV`. A NaN or inf action disables the rig, then raises
+    ValueError.
+
+    ## Observation Space
+    The simulated env's: `[cos theta, sin theta, cos alpha, sin alpha, theta_dot_est, alpha_dot_est]`
+    (or `observation="angles"`) from theta = 2 pi count / theta_cpr and alpha = pi + 2 pi count /
+    alpha_cpr (the board's count 0: the arm where it powered up, the pendulum hanging), the velocity by
+    the same backward difference and low-pass filter (`sensors.estimate_from_counts`).
+
+    ## Rewards
+    The simulated env's reward, computed from the measured angles and estimated velocities.
+
+    ## Starting State
+    `reset()` disables the rig, clears a latched fault, recentres the arm gently (a PD torque limited
+    to `recentre_torque` x the full torque, until |theta| < `recentre_tolerance`), waits until the
+    pendulum hangs still (`settle_seconds` without moving more than `still_counts`; for a balance
+    env, until an operator holds it within `init_alpha_range` of upright); the first `step` enables
+    the rig (the pacing and the firmware's watchdog start there). Each
+    stage has a timeout and raises `RigError` naming the rig.
+
+    ## Episode End
+    As the simulated env (measured angles): termination when |theta| > `theta_limit`, truncation at
+    `episode_seconds`. Also terminated, with the rig disabled: a latched firmware fault (watchdog, arm
+    limit; `info["faults"]`), the rig found disabled, or |theta| beyond the host-side `arm_limit`. The
+    rig is disabled at every episode end, by `close()`, at interpreter exit (`atexit`) and on SIGINT /
+    SIGTERM (the previous handler then runs).
+
+    ## Info
+    The simulated env's entries (the state ones measured, not true), plus `t_rig_us`, `applied_V`,
+    `mode`, `faults`, timing (`period_error` [s] of this sample against its deadline,
+    `missed_deadlines`, `lost_commands` (COMMANDs the rig did not echo)) and `counters` (the host's link
+    counters and the rig's STATE counters).
+
+    ## Arguments
+    `gymnasium.make("FurutaReal-v0", rig="serial:/dev/ttyACM0", sim_env="Furuta-v0", **sim_kwargs)`:
+    `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is started,
+    `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments (`sim_kwargs`, a
+    dict, and/or further keywords) fix the observation and episode settings; `watchdog_ms` (50);
+    `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s] (0.005) and `retries` (2)
+    of each sample; `deadline_tolerance` [s] (default a tenth of the period: a sample later than that is
+    a missed deadline); `spin` [s] (0.0005) of busy-waiting before each deadline; `settle_seconds`
+    (0.5), `still_counts` (2), `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
+    `recentre_torque` (0.25), `recentre_timeout` (15 s).
+
+    ## Version History
+    * v0: initial version (the twin of Furuta-v0 and FurutaBalance-v0).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, rig: Any = None, sim_env: str = "Furuta-v0", sim_kwargs: dict[str, Any] | None = None, *,
+                 watchdog_ms: int = 50, arm_limit: float | None = None, reply_timeout: float = 0.005,
+                 retries: int = 2, deadline_tolerance: float | None = None, spin: float = SPIN,
+                 settle_seconds: float = 0.5, still_counts: int = 2, settle_timeout: float = 60.0,
+                 recentre_tolerance: float = 0.1, recentre_torque: float = 0.25, recentre_timeout: float = 15.0,
+                 **more_sim_kwargs: Any) -> None:
+        kwargs = {**(sim_kwargs or {}), **more_sim_kwargs}
+        sim = gym.make(sim_env, **kwargs).unwrapped
+        try:
+            t = sim.task
+            self.sim_env_id, self.sim_kwargs = sim_env, kwargs
+            self.nominal_params = sim.nominal_params
+            self.dt = t.period
+            self.task = FurutaTask(1, t.period, t.task, AmplifierConfig(), t.sensor_config, t.reward_config,
+                                   t.observation)
+            self.observation_space, self.action_space = sim.observation_space, sim.action_space
+        finally:
+            sim.close()
+        cfg = self.task.task
+        self.arm_limit = cfg.theta_limit if arm_limit is None else float(arm_limit)
+        if not self.arm_limit > 0:
+            raise ValueError(f"arm_limit must be > 0 rad, got {arm_limit!r}")
+        self.reply_timeout, self.retries, self.spin = reply_timeout, int(retries), spin
+        self.deadline_tolerance = 0.1 * self.dt if deadline_tolerance is None else deadline_tolerance
+        self.settle_seconds, self.still_counts, self.settle_timeout = settle_seconds, still_counts, settle_timeout
+        self.recentre_tolerance, self.recentre_torque = recentre_tolerance, recentre_torque
+        self.recentre_timeout = recentre_timeout
+        self.virtual_rig = None
+        if rig is None:  # a virtual rig of the sim env's params, started and stopped with this env
+            from ..rig.virtual import VirtualRig
+
+            params = kwargs.get("params", "seed-rig")
+            if not isinstance(params, str):
+                raise ValueError("rig=None starts a virtual rig, which needs params as a preset name or YAML path")
+            self.virtual_rig = VirtualRig(params=params).start()
+            rig = self.virtual_rig.spec
+        self.rig = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+        info = self.rig.info
+        assert info is not None
+        self.resolution = 2 * np.pi / np.array([info.theta_cpr, info.alpha_cpr], dtype=float)
+        self._cmd_limit = info.cmd_limit_mV
+        self._closed = False
+        self._install_safety()
+        self.rig.set_watchdog(watchdog_ms)
+        self._counts = np.zeros((1, 2), np.int64)
+        self._act = np.zeros((1, 4))
+        self.missed_deadlines, self.lost_commands = 0, 0
+        self._deadline = 0.0
+        self._last_seq = -1
+        self._running = self._enabled = False
+
+    # ------------------------------------------------------------------ safety
+    def _install_safety(self) -> None:
+        ref = weakref.ref(self)
+        self._atexit = lambda: (env := ref()) is not None and env._emergency_disable()
+        atexit.register(self._atexit)
+        self._old_handlers: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old = signal.getsignal(sig)
+                self._old_handlers[sig] = old
+
+                def handler(signum: int, frame: Any, old: Any = old) -> None:
+                    env = ref()
+                    if env is not None:
+                        env._emergency_disable()
+                    if callable(old):
+                        old(signum, frame)
+                    elif signum == signal.SIGINT:
+                        raise KeyboardInterrupt
+                    else:
+                        raise SystemExit(128 + signum)
+
+                signal.signal(sig, handler)
+
+    def _emergency_disable(self) -> None:
+        """Send DISABLE now without waiting (signal handlers, atexit); never raises."""
+        if self._closed:
+            return
+        try:
+            self.rig.send(FrameType.DISABLE)
+        except Exception:  # noqa: BLE001 (nothing more can be done; the watchdog is the last line)
+            pass
+
+    def _disable(self) -> None:
+        self._running = False
+        self.rig.disable()
+
+    # ------------------------------------------------------------------ pacing and sampling
+    def _sleep_until(self, deadline: float) -> float:
+        """Wait for `deadline`, reading the link meanwhile; returns the lateness [s]."""
+        return sleep_until(deadline, self.spin, self.rig.absorb)
+
+    def _sample(self) -> RigState:
+        """POLL until a STATE comes (`retries` tries); RigError (rig disabled) if none does."""
+        for _ in range(self.retries):
+            state = self.rig.poll(self.reply_timeout)
+            if state is not None:
+                return state
+        self._disable()
+        raise RigError(f"{self.rig.spec}: no STATE in {self.retries} tries of {self.reply_timeout * 1e3:g} ms; "
+                       f"rig disabled")
+
+    def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
+        """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""
+        history: list[tuple[int, int]] = []
+        start = time.perf_counter()
+        deadline = start
+        while True:
+            deadline += self.dt
+            self._sleep_until(deadline)
+            state = self._sample()
+            if state.faulted:
+                self._disable()
+                raise RigError(f"{self.rig.spec}: fault {fault_names(state.faults)} while {what}; rig disabled")
+            history.append((state.theta_count, state.alpha_count))
+            if done(history):
+                return state
+            if time.perf_counter() - start > timeout:
+                self._disable()
+                raise RigError(f"{self.rig.spec}: timed out after {timeout:g} s {what}; rig disabled")
+            if control is not None:
+                self.rig.command(control(state, history), self.reply_timeout)
+
+    def _angles(self, counts: tuple[int, int]) -> tuple[float, float]:
+        return float(counts[0] * self.resolution[0]), float(np.pi + counts[1] * self.resolution[1])
+
+    def _recentre(self) -> None:
+        """Bring the arm within recentre_tolerance of 0 with a gentle, torque-limited PD (rig enabled)."""
+        p = self.nominal_params
+        from ..controllers import max_torque, torque_to_action
+
+        t_max = self.recentre_torque * max_torque(p)
+        w = 2 * np.pi * 1.0  # 1 Hz closed loop
+        kp, kd = p.C1 * w**2, 2 * p.C1 * w
+        n_still = max(2, int(round(0.2 / self.dt)))
+
+        def near(h: list[tuple[int, int]]) -> bool:
+            return len(h) >= n_still and all(abs(self._angles(c)[0]) < self.recentre_tolerance for c in h[-n_still:])
+
+        def control(state: RigState, h: list[tuple[int, int]]) -> int:
+            theta = self._angles(h[-1])[0]
+            theta_dot = (theta - self._angles(h[-2])[0]) / self.dt if len(h) > 1 else 0.0
+            torque = float(np.clip(-kp * theta - kd * theta_dot, -t_max, t_max))
+            return self._mV(float(torque_to_action(p, torque, theta_dot)[0]))
+
+        self.rig.enable()
+        try:
+            self._poll_settled("recentring the arm", self.recentre_timeout, near, control)
+        finally:
+            self._disable()
+
+    def _mV(self, a: float) -> int:
+        return int(np.clip(round(a * self.nominal_params.V_cmd_max * 1000), -self._cmd_limit, self._cmd_limit))
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self._disable()
+        state = self._sample()
+        cleared = fault_names(state.faults) if state.faulted else []
+        if cleared:
+            self.rig.clear_fault()
+        cfg = self.task.task
+        hanging = cfg.start == "hanging"
+        if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
+            self._recentre()
+        n = max(2, int(round(self.settle_seconds / self.dt)))
+
+        def still(h: list[tuple[int, int]]) -> bool:
+            if len(h) < n:
+                return False
+            last = np.array(h[-n:])
+            _, alpha = self._angles(h[-1])
+            near = abs(wrap_angle_scalar(alpha - np.pi)) < 0.1 if hanging else abs(wrap_angle_scalar(alpha)) < cfg.init_alpha_range
+            return near and bool(np.all(np.ptp(last, axis=0) <= self.still_counts))
+
+        what = "waiting for the pendulum to hang still" if hanging else \
+            f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
+        state = self._poll_settled(what, self.settle_timeout, still)
+        self._counts[0] = state.theta_count, state.alpha_count
+        obs = self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
+        self._running, self._enabled = True, False
+        theta, alpha = self._angles(self._counts[0])
+        return obs, {"theta": theta, "alpha": alpha, "theta_dot": 0.0, "alpha_dot": 0.0, "time": 0.0,
+                        "cleared_faults": cleared, "t_rig_us": state.t_us, "params": self.nominal_params}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._running:
+            raise RuntimeError("call reset() before step() (the episode ended or the rig was disabled)")
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.shape != (1,) or not np.isfinite(a[0]):
+            self._disable()
+            raise ValueError(f"action must be one finite number, got {np.asarray(action).tolist()}; rig disabled")
+        a_clip = float(np.clip(a[0], -1.0, 1.0))
+        mV = self._mV(a_clip)
+        if not self._enabled:  # the first step enables the rig (so the watchdog starts with the commands)
+            self.rig.enable()
+            self._enabled = True
+            self._deadline = time.perf_counter()
+        self._last_seq = self.rig.send(FrameType.COMMAND, command_mV=mV)
+        self._deadline += self.dt
+        late = self._sleep_until(self._deadline)
+        if late > self.deadline_tolerance:
+            self.missed_deadlines += 1
+            if late > self.dt:  # do not try to catch up: start the schedule again from now
+                self._deadline = time.perf_counter()
+        state = self._sample()
+        if state.echo_seq != self._last_seq:
+            self.lost_commands += 1
+        self._counts[0] = state.theta_count, state.alpha_count
+        V = state.applied_mV * 1e-3
+        theta_dot = float(self.task.encoders.velocity[0, 0])
+        current, torque = motor_torque(V, theta_dot, self.nominal_params)
+        self._act[0] = a_clip, V, float(current), float(torque)
+        obs, values, flags = self.task.finish_period_counts(self._counts, self.resolution, COUNT_ZERO, self._act)
+        (v,), (f,) = values.tolist(), flags.tolist()
+        info = dict(zip(_INFO_KEYS, v[INFO_VALUE_START:] + f[INFO_FLAG_START:]))
+        info["time"] = self.task.steps[0] * self.dt
+        terminated, truncated = f[0], f[1]
+        reason = None
+        if state.faulted:
+            reason = f"fault {fault_names(state.faults)}"
+        elif not state.enabled:
+            reason = "rig disabled"
+        elif abs(info["theta"]) > self.arm_limit:
+            reason = f"|theta| {abs(info['theta']):.3f} rad beyond the host arm limit {self.arm_limit:.3f} rad"
+        if reason is not None:
+            terminated, truncated = True, False
+        if terminated or truncated:
+            self._disable()
+        info.update(t_rig_us=state.t_us, applied_V=V, mode=state.mode, faults=fault_names(state.faults),
+                    stop_reason=reason, period_error=late, missed_deadlines=self.missed_deadlines,
+                    lost_commands=self.lost_commands, counters=self.counters())
+        return obs[0], float(v[0]), bool(terminated), bool(truncated), info
+
+    def counters(self) -> dict[str, int]:
+        """The host's link counters and the rig's (from its last STATE, prefixed rig_)."""
+        out = dict(vars(self.rig.counters))
+        s = self.rig.last_state
+        if s is not None:
+            out.update(rig_crc_errors=s.crc_errors, rig_bad_frames=s.bad_frames, rig_stale_frames=s.stale_frames)
+        return out
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        try:
+            self.rig.close()
+        finally:
+            self._closed = True
+            if self.virtual_rig is not None:
+                self.virtual_rig.stop()
+            atexit.unregister(self._atexit)
+            if threading.current_thread() is threading.main_thread():
+                for sig, old in self._old_handlers.items():
+                    signal.signal(sig, old)
+        super().close()
+

@@ -1,0 +1,154 @@
+"""``furuta-gym deploy POLICY --rig SPEC --seconds S --log run.csv``: run a policy on a rig.
+
+POLICY is anything `furuta_gym.evaluate.load_policy` accepts (ONNX, SB3 zip, ``lqr``, ``energy``,
+``shipped``). The rig runs `FurutaReal-v0`, the twin of `--sim-env` (the env the policy was trained
+on) with `--env-kwargs`; the episode is `--seconds` long. The log is in the sysid format
+(``t,voltage,theta,alpha``: nominal sample time, the command sent after the sample [V], measured
+angles [rad]) plus the estimates, the action, the rig's time and applied command, timing and flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: Columns after t,voltage,theta,alpha.
+EXTRA = ("theta_dot_est", "alpha_dot_est", "action", "applied_V", "t_rig_us", "t_host", "period_error", "missed",
+         "mode", "faults", "reward", "upright")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("deploy", help="run a policy on a rig (serial or UDP) and log it",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("policy", help="ONNX, SB3 zip, lqr, energy, shipped[:NAME] or module:factory")
+    p.add_argument("--rig", required=True, help="serial:PATH or udp:HOST:PORT")
+    p.add_argument("--seconds", type=float, default=10.0, help="episode length [s] (default 10)")
+    p.add_argument("--log", type=Path, default=None, help="CSV log (sysid format plus estimates and flags)")
+    p.add_argument("--sim-env", default="Furuta-v0", help="the simulated env the policy was trained on")
+    p.add_argument("--env-kwargs", default="{}", help="that env's keyword arguments, as JSON")
+    p.add_argument("--watchdog-ms", type=int, default=50, help="firmware command watchdog [ms] (default 50)")
+    p.add_argument("--algo", default=None, help="SB3 algorithm if it cannot be told from the zip")
+    p.add_argument("--vecnormalize", default=None, help="VecNormalize statistics of an SB3 policy")
+    p.add_argument("--onnx-actions", default="normalized", choices=("normalized", "volts"))
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    kwargs = json.loads(args.env_kwargs)
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
+    summary = deploy(args.policy, args.rig, args.seconds, args.log, args.sim_env, kwargs, args.watchdog_ms,
+                     algo=args.algo, vecnormalize=args.vecnormalize, onnx_actions=args.onnx_actions)
+    print(format_summary(summary))
+    return 130 if summary["stop_reason"] == "interrupted" else 0
+
+
+def _quiet_torch() -> None:
+    """One intra-op thread for an SB3 policy: thread wake-ups cost more than the tiny matmuls."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | None = None,
+           sim_env: str = "Furuta-v0", sim_kwargs: dict[str, Any] | None = None, watchdog_ms: int = 50,
+           **policy_kwargs: Any) -> dict[str, Any]:
+    """Run `policy_spec` on `rig` for one episode of `seconds`; returns the summary (see `format_summary`)."""
+    from ..envs.furuta_real_v0 import FurutaRealEnv
+    from ..evaluate import load_policy
+    from .runlog import RunLog
+
+    env = FurutaRealEnv(rig, sim_env, {**(sim_kwargs or {}), "episode_seconds": float(seconds)},
+                        watchdog_ms=watchdog_ms)
+    log = None
+    rows: list[tuple[float, float, float, float]] = []  # (t_host, alpha, period_error, t_rig_us)
+    stop_reason, info, faults = None, {}, set()
+    try:
+        policy, desc = load_policy(policy_spec, env, **policy_kwargs)
+        _quiet_torch()
+        obs0 = np.zeros(env.observation_space.shape, np.float32)
+        for _ in range(20):  # warm up (first calls allocate, compile, page in) before the rig is enabled
+            policy(obs0)
+        policy.reset()
+        if log_path is not None:
+            log = RunLog(log_path, EXTRA, {"source": "furuta-gym deploy", "policy": policy_spec, "rig": env.rig.spec,
+                                           "sim_env": sim_env, "sim_kwargs": json.dumps(sim_kwargs or {})})
+        obs, info = env.reset()
+        V_max, dt = env.nominal_params.V_cmd_max, env.dt
+        k, t_host0 = 0, time.perf_counter()
+        info = {**info, "theta_dot": 0.0, "alpha_dot": 0.0, "applied_V": 0.0, "period_error": 0.0,
+                "missed_deadlines": 0, "mode": 0, "faults": [], "reward": 0.0}
+        while True:
+            a = float(np.asarray(policy(obs), dtype=float).reshape(-1)[0])
+            t_host = time.perf_counter() - t_host0
+            if log is not None:
+                _log_row(log, k * dt, (a if np.isfinite(a) else 0.0) * V_max, info, a, t_host)
+            rows.append((t_host, info["alpha"], info["period_error"], info["t_rig_us"]))
+            obs, _, terminated, truncated, info = env.step(np.array([a], np.float32))
+            k += 1
+            faults.update(info["faults"])
+            if terminated or truncated:
+                stop_reason = info["stop_reason"] or ("arm limit" if info["out_of_limit"] else
+                                                      "end of episode" if truncated else "terminated")
+                break
+    except KeyboardInterrupt:
+        stop_reason = "interrupted"
+    finally:
+        try:
+            env.close()  # disables the rig
+        finally:
+            if log is not None:
+                if info and stop_reason is not None and "t_rig_us" in info and rows:
+                    _log_row(log, k * env.dt, 0.0, info, 0.0, time.perf_counter() - t_host0)
+                log.close()
+    return summarize(rows, env.dt, env.task.task.success_alpha, stop_reason, info, sorted(faults), log_path)
+
+
+def _log_row(log: Any, t: float, voltage: float, info: dict[str, Any], action: float, t_host: float) -> None:
+    log.row(t, voltage, info["theta"], info["alpha"], info["theta_dot"], info["alpha_dot"], action,
+            info["applied_V"], info["t_rig_us"], t_host, info["period_error"], info["missed_deadlines"],
+            info["mode"], "|".join(info["faults"]), info.get("reward", 0.0), int(abs(_wrap(info["alpha"])) < 0.1))
+
+
+def _wrap(a: float) -> float:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def summarize(rows: list[tuple[float, float, float, float]], dt: float, success_alpha: float,
+              stop_reason: str | None, info: dict[str, Any], faults: list[str],
+              log_path: str | Path | None) -> dict[str, Any]:
+    """Upright time, final upright run, sample-period percentiles, missed deadlines, faults and counters."""
+    r = np.array(rows, dtype=float).reshape(-1, 4)
+    up = np.abs(_wrap(r[1:, 1])) < success_alpha if len(r) > 1 else np.zeros(0, bool)
+    not_up = np.flatnonzero(~up)
+    final_run = (len(up) - (not_up[-1] + 1 if len(not_up) else 0)) * dt
+    periods = np.diff(r[1:, 0]) if len(r) > 2 else np.zeros(1)
+    errors = r[1:, 2] if len(r) > 1 else np.zeros(1)
+    return {"steps": max(len(r) - 1, 0), "seconds": max(len(r) - 1, 0) * dt, "stop_reason": stop_reason,
+            "upright_s": float(up.sum() * dt), "final_upright_s": float(final_run),
+            "period_p50_ms": float(np.percentile(periods, 50) * 1e3),
+            "period_p99_ms": float(np.percentile(periods, 99) * 1e3),
+            "period_error_p99_ms": float(np.percentile(errors, 99) * 1e3),
+            "period_error_max_ms": float(np.max(errors) * 1e3),
+            "missed_deadlines": int(info.get("missed_deadlines", 0)), "lost_commands": int(info.get("lost_commands", 0)),
+            "faults": faults, "counters": info.get("counters", {}), "log": str(log_path) if log_path else None}
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    c = s["counters"]
+    return "\n".join([
+        f"ran {s['steps']} steps ({s['seconds']:.2f} s); stopped: {s['stop_reason']}",
+        f"upright (|alpha| < 0.1 rad): {s['upright_s']:.2f} s in all, {s['final_upright_s']:.2f} s at the end",
+        f"period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms; deadline error p99 "
+        f"{s['period_error_p99_ms']:.3f} ms, max {s['period_error_max_ms']:.3f} ms; missed deadlines "
+        f"{s['missed_deadlines']}",
+        f"faults: {', '.join(s['faults']) or 'none'}; lost commands {s['lost_commands']}; link: "
+        + ", ".join(f"{k} {v}" for k, v in c.items()),
+        *([f"wrote {s['log']}"] if s["log"] else []),
+    ])

@@ -1,0 +1,167 @@
+"""``furuta-gym record EXCITATION.csv --rig SPEC --out log.csv``: play a command file open loop and log it.
+
+EXCITATION.csv is a file of `furuta-gym sysid --excitations` (``t,voltage``, ``# experiment:`` and
+instruction lines). It is played at `--rate` Hz (default 100: the command is taken at each sample
+time, zero-order hold), each sample one COMMAND whose STATE reply carries the encoder counts of the
+firmware tick that starts applying it. The log is the sysid format (``t,voltage,theta,alpha``, the
+``# experiment:`` tag kept, so `furuta-gym sysid` knows a free decay) plus the rig's time and applied
+command. `--time-scale X` paces X times faster than real time, for a virtual rig run with
+``--speed X`` (``inf``: no pacing, each command right after the last reply, for a virtual rig run with
+``--lockstep N``, N = ticks per sample); a real rig needs 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .client import Rig, RigError, fault_names
+from .pacing import sleep_until
+from .runlog import RunLog
+
+EXTRA = ("t_rig_us", "applied_V", "mode")
+
+
+def load_excitation(path: str | Path) -> tuple[np.ndarray, np.ndarray, dict[str, str], list[str]]:
+    """(t [s], voltage [V], metadata, instruction lines) of a command file; ValueError names what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"excitation file {str(path)!r} does not exist")
+    meta: dict[str, str] = {}
+    notes: list[str] = []
+    rows = []
+    header = None
+    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep and key.strip().isidentifier():
+                meta[key.strip()] = value.strip()
+            else:
+                notes.append(line[1:].strip())
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if header is None:
+            header = [c.lower() for c in cells]
+            if "t" not in header or "voltage" not in header:
+                raise ValueError(f"{path}: line {lineno}: header needs columns t,voltage, got {line!r}")
+            ti, vi = header.index("t"), header.index("voltage")
+            continue
+        try:
+            t, v = float(cells[ti]), float(cells[vi])
+        except (ValueError, IndexError):
+            raise ValueError(f"{path}: line {lineno}: expected numbers in t,voltage, got {line!r}") from None
+        if not (math.isfinite(t) and math.isfinite(v)):
+            raise ValueError(f"{path}: line {lineno}: non-finite value in {line!r}")
+        rows.append((t, v))
+    if len(rows) < 2:
+        raise ValueError(f"{path}: needs at least two samples")
+    data = np.array(rows)
+    if np.any(np.diff(data[:, 0]) <= 0):
+        raise ValueError(f"{path}: time is not increasing")
+    return data[:, 0], data[:, 1], meta, notes
+
+
+def resample(t: np.ndarray, voltage: np.ndarray, rate: float) -> np.ndarray:
+    """The command at each sample of `rate` [Hz] from t[0] to t[-1] (zero-order hold of the file)."""
+    if not rate > 0:
+        raise ValueError(f"rate must be > 0 Hz, got {rate!r}")
+    n = int(math.floor((t[-1] - t[0]) * rate + 1e-9)) + 1
+    times = t[0] + np.arange(n) / rate
+    return voltage[np.clip(np.searchsorted(t, times + 1e-12, side="right") - 1, 0, len(t) - 1)]
+
+
+def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.0, time_scale: float = 1.0,
+           before_start: Callable[[], object] | None = None, reply_timeout: float = 0.005,
+           watchdog_ms: int = 100) -> dict[str, Any]:
+    """Play `excitation` on `rig` (a spec, `Rig` or Transport) and write the log `out`; returns a summary.
+
+    before_start: called right before the first command (the operator's step: hold the arm, release
+    the pendulum). The rig is disabled at the end, on any error and on KeyboardInterrupt.
+    """
+    if not time_scale > 0:
+        raise ValueError(f"time_scale must be > 0, got {time_scale!r}")
+    t, voltage, meta, notes = load_excitation(excitation)
+    v = resample(t, voltage, rate)
+    client = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+    info = client.info
+    assert info is not None
+    mV = np.clip(np.round(v * 1000), -info.cmd_limit_mV, info.cmd_limit_mV).astype(int)
+    q = 2 * np.pi / np.array([info.theta_cpr, info.alpha_cpr], dtype=float)
+    dt = 1.0 / rate
+    period = dt / time_scale
+    lost = late = 0
+    log = RunLog(out, EXTRA, {**meta, "source": "furuta-gym record", "rig": client.spec, "rate_hz": rate})
+    try:
+        client.disable()
+        state = client.poll()
+        if state is not None and state.faulted:
+            client.clear_fault()
+        client.set_watchdog(watchdog_ms)
+        if before_start is not None:
+            before_start()
+        client.enable()
+        deadline = time.perf_counter()
+        for k, cmd in enumerate(mV):
+            if k and period > 0:  # (time_scale inf: no pacing, for a virtual rig in lockstep)
+                deadline += period
+                if sleep_until(deadline, min(0.0005, period / 4), client.absorb) > 0.1 * period:
+                    late += 1
+            state = None
+            for _ in range(2):  # a lost frame: send the command again (new SEQ)
+                state = client.command(int(cmd), reply_timeout)
+                if state is not None:
+                    break
+            if state is None:
+                raise RigError(f"{client.spec}: no STATE for sample {k} (t = {k * dt:.3f} s) in 2 tries")
+            if state.faulted or not state.enabled:
+                raise RigError(f"{client.spec}: the rig stopped at t = {k * dt:.3f} s "
+                               f"({'fault ' + str(fault_names(state.faults)) if state.faulted else 'disabled'})")
+            if state.echo_seq != client.seq:
+                lost += 1
+            log.row(k * dt, cmd * 1e-3, state.theta_count * q[0], math.pi + state.alpha_count * q[1], state.t_us,
+                    state.applied_mV * 1e-3, state.mode)
+    finally:
+        try:
+            client.disable()
+        finally:
+            log.close()
+            if not isinstance(rig, Rig):
+                client.link.close()
+    return {"samples": log.rows, "late": late, "lost_commands": lost, "counters": vars(client.counters),
+            "experiment": meta.get("experiment"), "notes": notes, "out": str(out)}
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("record", help="play a sysid excitation file open loop on a rig and log it",
+                              description=__doc__.split("\n\n")[0])
+    p.add_argument("excitation", type=Path, help="command file t,voltage (furuta-gym sysid --excitations)")
+    p.add_argument("--rig", required=True, help="serial:PATH or udp:HOST:PORT")
+    p.add_argument("--out", type=Path, required=True, help="log CSV (t,voltage,theta,alpha + rig time, applied)")
+    p.add_argument("--rate", type=float, default=100.0, help="sample rate [Hz] (default 100)")
+    p.add_argument("--time-scale", type=float, default=1.0, help="pace X times faster (virtual rig --speed X)")
+    p.add_argument("--yes", action="store_true", help="do not wait for Enter after printing the instructions")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    _, _, meta, notes = load_excitation(args.excitation)
+    print(f"{args.excitation}: experiment {meta.get('experiment', '?')}" + "".join(f"\n  {n}" for n in notes))
+    wait = None
+    if not args.yes and sys.stdin.isatty():
+        wait = lambda: input("set the rig up as above, then press Enter to start (^C to abort) ")  # noqa: E731
+    s = record(args.excitation, args.rig, args.out, args.rate, args.time_scale, wait)
+    c = s["counters"]
+    print(f"wrote {s['out']}: {s['samples']} samples; late samples {s['late']}, lost commands {s['lost_commands']}, "
+          f"dropped replies {c['dropped']}, CRC errors {c['crc_errors']}")
+    return 0
+

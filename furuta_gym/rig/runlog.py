@@ -1,0 +1,44 @@
+"""Run logs of the rig in the sysid CSV format: ``t,voltage,theta,alpha`` first (`furuta_gym.sysid.logs`),
+then any extra columns; ``# key: value`` metadata lines before the header."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..sysid.logs import REQUIRED
+
+
+class RunLog:
+    """A CSV log written row by row (flushed every `flush_every` rows and on close)."""
+
+    def __init__(self, path: str | Path, extra: Sequence[str] = (), meta: Mapping[str, Any] | None = None,
+                 flush_every: int = 100) -> None:
+        self.path = Path(path)
+        self.columns = (*REQUIRED, *extra)
+        self._fh = self.path.open("w")
+        for k, v in (meta or {}).items():
+            self._fh.write(f"# {k}: {v}\n")
+        self._fh.write(",".join(self.columns) + "\n")
+        self._fh.flush()
+        self.rows, self._flush_every = 0, flush_every
+
+    def row(self, *values: Any) -> None:
+        if len(values) != len(self.columns):
+            raise ValueError(f"log row has {len(values)} values for {len(self.columns)} columns {self.columns}")
+        self._fh.write(",".join(repr(float(v)) if isinstance(v, (float, np.floating)) else str(v) for v in values) + "\n")
+        self.rows += 1
+        if self.rows % self._flush_every == 0:
+            self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
