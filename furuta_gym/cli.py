@@ -3,19 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .rig import deploy as rig_deploy, firmware_cli, record as rig_record, virtual as rig_virtual
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
     sub = parser.add_subparsers(dest="command", required=True)
     sysid_cli.add_parser(sub)
-    importlib.import_module("furuta_gym.rig.virtual").add_parser(sub)
-    importlib.import_module("furuta_gym.rig.deploy").add_parser(sub)
-    importlib.import_module("furuta_gym.rig.record").add_parser(sub)
+    firmware_cli.add_parser(sub)
+    rig_virtual.add_parser(sub)
+    rig_deploy.add_parser(sub)
+    rig_record.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
