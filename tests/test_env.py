@@ -13,7 +13,8 @@ from furuta_gym import FurutaParams
 from furuta_gym.actuator import command_voltage, motor_current
 from furuta_gym.sensors import filter_matrices
 
-IDS = list(furuta_gym.ENV_IDS)
+# the simulated envs (FurutaReal-v0 runs a rig in real time and cannot be step-deterministic: tests/test_rig_*.py)
+IDS = [i for i in furuta_gym.ENV_IDS if i != "FurutaReal-v0"]
 
 
 @pytest.mark.parametrize("env_id, kwargs", [(i, {}) for i in IDS] + [("Furuta-v0", {"params": "qube-servo-2"}),

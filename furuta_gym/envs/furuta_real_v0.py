@@ -76,8 +76,8 @@ class FurutaRealEnv(gym.Env):
     `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is started,
     `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments (`sim_kwargs`, a
     dict, and/or further keywords) fix the observation and episode settings; `watchdog_ms` (50);
-    `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s] (0.005) and `retries` (2)
-    of each sample; `deadline_tolerance` [s] (default a tenth of the period: a sample later than that is
+    `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s] (0.005) of a sample's POLL, then
+    `stall_timeout` (0.2) of a second one; `deadline_tolerance` [s] (default a tenth of the period: a sample later than that is
     a missed deadline); `spin` [s] (0.0005) of busy-waiting before each deadline; `settle_seconds`
     (0.5), `still_counts` (2), `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
     `recentre_torque` (0.25), `recentre_timeout` (15 s).
@@ -90,7 +90,7 @@ class FurutaRealEnv(gym.Env):
 
     def __init__(self, rig: Any = None, sim_env: str = "Furuta-v0", sim_kwargs: dict[str, Any] | None = None, *,
                  watchdog_ms: int = 50, arm_limit: float | None = None, reply_timeout: float = 0.005,
-                 retries: int = 2, deadline_tolerance: float | None = None, spin: float = SPIN,
+                 stall_timeout: float = 0.2, deadline_tolerance: float | None = None, spin: float = SPIN,
                  settle_seconds: float = 0.5, still_counts: int = 2, settle_timeout: float = 60.0,
                  recentre_tolerance: float = 0.1, recentre_torque: float = 0.25, recentre_timeout: float = 15.0,
                  **more_sim_kwargs: Any) -> None:
@@ -110,7 +110,7 @@ class FurutaRealEnv(gym.Env):
         self.arm_limit = cfg.theta_limit if arm_limit is None else float(arm_limit)
         if not self.arm_limit > 0:
             raise ValueError(f"arm_limit must be > 0 rad, got {arm_limit!r}")
-        self.reply_timeout, self.retries, self.spin = reply_timeout, int(retries), spin
+        self.reply_timeout, self.stall_timeout, self.spin = reply_timeout, stall_timeout, spin
         self.deadline_tolerance = 0.1 * self.dt if deadline_tolerance is None else deadline_tolerance
         self.settle_seconds, self.still_counts, self.settle_timeout = settle_seconds, still_counts, settle_timeout
         self.recentre_tolerance, self.recentre_torque = recentre_tolerance, recentre_torque
@@ -182,14 +182,16 @@ class FurutaRealEnv(gym.Env):
         return sleep_until(deadline, self.spin, self.rig.absorb)
 
     def _sample(self) -> RigState:
-        """POLL until a STATE comes (`retries` tries); RigError (rig disabled) if none does."""
-        for _ in range(self.retries):
-            state = self.rig.poll(self.reply_timeout)
-            if state is not None:
-                return state
-        self._disable()
-        raise RigError(f"{self.rig.spec}: no STATE in {self.retries} tries of {self.reply_timeout * 1e3:g} ms; "
-                       f"rig disabled")
+        """POLL for a STATE; if none comes within reply_timeout, POLL again and wait up to stall_timeout
+        (a lost frame, or a stalled host or link); RigError, with the rig disabled, if none comes."""
+        state = self.rig.poll(self.reply_timeout)
+        if state is None:
+            state = self.rig.poll(self.stall_timeout)
+        if state is None:
+            self._disable()
+            raise RigError(f"{self.rig.spec}: no STATE within {self.reply_timeout * 1e3:g} + "
+                           f"{self.stall_timeout * 1e3:g} ms; rig disabled")
+        return state
 
     def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
         """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""

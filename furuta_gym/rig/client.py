@@ -23,6 +23,10 @@ from . import protocol as P
 from .transport import Transport, open_transport
 
 
+#: A partial frame held this long with no new byte is flushed [s] (the firmware's idle flush: 2 ms).
+IDLE_FLUSH = 0.002
+
+
 class RigError(RuntimeError):
     """The rig is silent, is not a furuta-gym rig, speaks another protocol version, or refused a request."""
 
@@ -116,6 +120,7 @@ class Rig:
         self._seq = 0
         self._pending: list[P.Frame] = []
         self._unanswered = 0  # `send`s whose reply has not been taken
+        self._last_rx = 0.0
         if self.connect:
             try:
                 self.hello()
@@ -150,7 +155,17 @@ class Rig:
         self._feed(self.link.read(timeout))
 
     def _feed(self, data: bytes) -> None:
-        for frame in self._decoder.feed(data):
+        # a partial frame held while the link is idle for IDLE_FLUSH (a bogus header from noise) is flushed,
+        # so a good frame it swallowed is still taken (protocol.Decoder.flush, as the firmware does)
+        now = time.perf_counter()
+        if data:
+            self._last_rx = now
+            frames = self._decoder.feed(data)
+        elif self._decoder.pending and now - self._last_rx > IDLE_FLUSH:
+            frames = self._decoder.flush()
+        else:
+            frames = []
+        for frame in frames:
             if frame.type == P.FrameType.FAULT:
                 self.counters.fault_frames += 1
                 self.faults_seen.append((frame["faults"], frame["t_us"]))

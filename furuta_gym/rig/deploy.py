@@ -10,6 +10,7 @@ angles [rad]) plus the estimates, the action, the rig's time and applied command
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 import time
@@ -80,6 +81,8 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
             log = RunLog(log_path, EXTRA, {"source": "furuta-gym deploy", "policy": policy_spec, "rig": env.rig.spec,
                                            "sim_env": sim_env, "sim_kwargs": json.dumps(sim_kwargs or {})})
         obs, info = env.reset()
+        gc.collect()
+        gc.freeze()  # no collection pauses over the setup's objects during the run
         V_max, dt = env.nominal_params.V_cmd_max, env.dt
         k, t_host0 = 0, time.perf_counter()
         info = {**info, "theta_dot": 0.0, "alpha_dot": 0.0, "applied_V": 0.0, "period_error": 0.0,

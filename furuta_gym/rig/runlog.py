@@ -12,10 +12,11 @@ from ..sysid.logs import REQUIRED
 
 
 class RunLog:
-    """A CSV log written row by row (flushed every `flush_every` rows and on close)."""
+    """A CSV log: the header is written at once, rows are kept in memory and written by `close()` (or every
+    `flush_every` rows): no file I/O inside a control loop, where a write that blocks would stall it."""
 
     def __init__(self, path: str | Path, extra: Sequence[str] = (), meta: Mapping[str, Any] | None = None,
-                 flush_every: int = 100) -> None:
+                 flush_every: int | None = None) -> None:
         self.path = Path(path)
         self.columns = (*REQUIRED, *extra)
         self._fh = self.path.open("w")
@@ -24,17 +25,26 @@ class RunLog:
         self._fh.write(",".join(self.columns) + "\n")
         self._fh.flush()
         self.rows, self._flush_every = 0, flush_every
+        self._buffer: list[str] = []
 
     def row(self, *values: Any) -> None:
         if len(values) != len(self.columns):
             raise ValueError(f"log row has {len(values)} values for {len(self.columns)} columns {self.columns}")
-        self._fh.write(",".join(repr(float(v)) if isinstance(v, (float, np.floating)) else str(v) for v in values) + "\n")
+        self._buffer.append(",".join(repr(float(v)) if isinstance(v, (float, np.floating)) else str(v)
+                                     for v in values))
         self.rows += 1
-        if self.rows % self._flush_every == 0:
-            self._fh.flush()
+        if self._flush_every and self.rows % self._flush_every == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._buffer:
+            self._fh.write("\n".join(self._buffer) + "\n")
+            self._buffer.clear()
+        self._fh.flush()
 
     def close(self) -> None:
         if not self._fh.closed:
+            self.flush()
             self._fh.close()
 
     def __enter__(self) -> "RunLog":

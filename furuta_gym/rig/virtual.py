@@ -232,9 +232,7 @@ class RigLoop:
         self.plant.place(0.0, math.pi + self._rng.uniform(-c.init_alpha, c.init_alpha))
         self.link = _Link(c.udp)
         self.k = 0  # ticks run
-        self._truth = open(c.truth, "w", buffering=1 << 20) if c.truth else None
-        if self._truth:
-            self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
+        self._truth: list[str] | None = [",".join(TRUTH_COLUMNS)] if c.truth else None  # written by close()
         self.corrupted = 0
 
     def tick(self, rx: bytes) -> None:
@@ -253,10 +251,10 @@ class RigLoop:
                 tx = bytes(bad)
                 self.corrupted += 1
             self.link.write(tx)
-        if self._truth:
+        if self._truth is not None:
             s = self.plant.state()
-            self._truth.write(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{th},{al},{mV},"
-                              f"{self.core.mode},{self.core.faults}\n")
+            self._truth.append(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{th},{al},{mV},"
+                               f"{self.core.mode},{self.core.faults}")
         self.plant.step(mV)
         self.k += 1
 
@@ -353,8 +351,9 @@ class RigLoop:
         sys.stdout.flush()
 
     def close(self) -> None:
-        if self._truth:
-            self._truth.close()
+        if self._truth is not None and self.config.truth:
+            with open(self.config.truth, "w") as fh:
+                fh.write("\n".join(self._truth) + "\n")
             self._truth = None
         self.link.close()
 

@@ -1,0 +1,130 @@
+"""The host side without a real-time loop: rig specs, transports, the client's handshake and errors, the
+task layer's counts entry point, and the corrupting transport."""
+
+import time
+
+import numpy as np
+import pytest
+
+from furuta_gym.actuator import AmplifierConfig
+from furuta_gym.rewards import RewardConfig
+from furuta_gym.rig import protocol as P
+from furuta_gym.rig.client import Rig, RigError
+from furuta_gym.rig.transport import CorruptingTransport, Transport, open_transport, parse_spec
+from furuta_gym.sensors import SensorConfig
+from furuta_gym.task import FurutaTask, TaskConfig
+
+from rig_helpers import FakeDevice, hello_reply
+
+
+@pytest.mark.parametrize("spec, expected", [("serial:/dev/ttyACM0", ("serial", ("/dev/ttyACM0", 115200))),
+                                            ("serial:/dev/ttyUSB1@57600", ("serial", ("/dev/ttyUSB1", 57600))),
+                                            ("udp:127.0.0.1:5005", ("udp", ("127.0.0.1", 5005)))])
+def test_rig_specs(spec, expected):
+    assert parse_spec(spec) == expected
+
+
+@pytest.mark.parametrize("spec", ["/dev/ttyACM0", "serial:", "udp:127.0.0.1", "udp:host:99999", "quarc:0",
+                                  "serial:/dev/x@fast"])
+def test_bad_rig_spec_is_a_clear_value_error(spec):
+    with pytest.raises(ValueError, match="rig spec"):
+        parse_spec(spec)
+
+
+def test_missing_serial_port_names_it():
+    with pytest.raises(ConnectionError, match="serial:/dev/no-such-rig"):
+        open_transport("serial:/dev/no-such-rig")
+
+
+def _timed_error(spec, timeout, match):
+    start = time.perf_counter()
+    with pytest.raises(RigError, match=match) as err:
+        Rig(spec, connect_timeout=timeout)
+    assert spec in str(err.value)
+    assert time.perf_counter() - start < timeout + 0.5
+    return err
+
+
+def test_silent_device_is_a_clear_error_within_the_timeout():
+    with FakeDevice(lambda data: b"") as dev:
+        _timed_error(dev.spec, 0.5, "no reply to HELLO")
+
+
+def test_wrong_device_is_a_clear_error():
+    with FakeDevice(lambda data: b"$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n") as dev:
+        _timed_error(dev.spec, 0.5, "not a furuta-gym rig")
+
+
+def test_version_mismatch_is_a_clear_error():
+    with FakeDevice(lambda data: hello_reply(protocol_version=2)) as dev:
+        _timed_error(dev.spec, 1.0, "speaks protocol version 2, this host speaks 1")
+    nack = P.encode(P.FrameType.NACK, 0, refused_type=P.FrameType.HELLO, reason=P.NackReason.VERSION)
+    with FakeDevice(lambda data: nack) as dev:
+        _timed_error(dev.spec, 1.0, "refused host protocol version 1")
+
+
+def test_handshake_takes_the_configuration_and_the_rigs_seq():
+    with FakeDevice(lambda data: hello_reply()) as dev:
+        rig = Rig(dev.spec, connect=False)
+        info = rig.hello()
+        assert (info.theta_cpr, info.cmd_limit_mV, info.tick_us, info.firmware) == (4096, 10000, 1000, "1.0")
+        assert rig.seq == 0xFFFF  # next_seq 0: the first frame sent has SEQ 0
+        rig.link.close()
+
+
+class _Sink(Transport):
+    spec = "sink"
+
+    def __init__(self):
+        self.frames = []
+
+    def write(self, data):
+        self.frames.append(bytes(data))
+
+    def read(self, timeout):
+        return b""
+
+    def close(self):
+        pass
+
+
+def test_corrupting_transport_flips_one_bit_in_the_given_fraction_of_frames():
+    sink = _Sink()
+    t = CorruptingTransport(sink, 0.05, seed=1)
+    frames = [P.encode(P.FrameType.COMMAND, k, command_mV=k) for k in range(4000)]
+    for f in frames:
+        t.write(f)
+    bad = [k for k, (a, b) in enumerate(zip(frames, sink.frames)) if a != b]
+    assert len(bad) == len(t.corrupted) and 0.04 < len(bad) / 4000 < 0.06
+    for k in bad:
+        diff = np.unpackbits(np.frombuffer(frames[k], np.uint8) ^ np.frombuffer(sink.frames[k], np.uint8))
+        assert diff.sum() == 1
+    # none of them decodes to a frame (CRC-16 catches every single-bit error; a hit SYNC or LEN loses the frame)
+    assert all(P.Decoder().feed(sink.frames[k]) == [] for k in bad)
+
+
+def _task():
+    return FurutaTask(1, 0.01, TaskConfig(), AmplifierConfig(), SensorConfig(), RewardConfig())
+
+
+def test_counts_entry_point_is_the_simulated_estimator_on_the_same_readings():
+    """finish_period_counts on a board's counts = finish_period on the true angles they were read from."""
+    rng = np.random.default_rng(0)
+    sim, real = _task(), _task()
+    from furuta_gym import FurutaParams
+
+    q = 2 * np.pi / 4096
+    theta = np.cumsum(rng.normal(0, 0.02, 300))
+    alpha = np.pi + np.cumsum(rng.normal(0, 0.03, 300))
+    sim.reset(0, FurutaParams(), np.array([theta[0], alpha[0]]), np.zeros(2), rng)
+    counts0 = np.floor(np.array([theta[0], alpha[0] - np.pi]) / q).astype(int)
+    real.reset_counts(0, counts0, np.full(2, q), np.array([0.0, np.pi]))
+    act = np.zeros((1, 4))
+    for th, al in zip(theta[1:], alpha[1:]):
+        qpos = np.array([[th, al]])
+        o_sim, v_sim, f_sim = sim.finish_period(qpos, np.zeros((1, 2)), act, [rng])
+        counts = np.floor(np.array([[th, al - np.pi]]) / q).astype(np.int64)
+        o_real, v_real, f_real = real.finish_period_counts(counts, np.full(2, q), np.array([0.0, np.pi]), act)
+        np.testing.assert_allclose(o_real, o_sim, atol=1e-5)  # float32 observations
+        np.testing.assert_allclose(real.encoders.velocity, sim.encoders.velocity, atol=1e-9)
+        np.testing.assert_array_equal(f_real[:, 2:], f_sim[:, 2:])

@@ -1,0 +1,143 @@
+"""The host code against the virtual rig (firmware core + MuJoCo plant) over a pty, in real time (seconds).
+
+Where this user may (root), the real-time processes run at nice -10: on a loaded 2-core box the pty's
+kernel worker and the loops otherwise wait tens of ms for a core. Timing figures are the benchmark's
+(bench/bench_rig.py), not asserted here.
+"""
+
+import csv
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from furuta_gym.rig.client import Rig, RigError
+from furuta_gym.rig.virtual import VirtualRig
+
+from rig_helpers import RT_NICE
+
+PERIOD_US = 10_000  # the host's 100 Hz
+
+
+def read_csv(path):
+    with open(path) as fh:
+        rows = [line for line in fh if not line.startswith("#")]
+    return {k: np.array([float(r[k]) if r[k] not in ("",) else np.nan for r in csv.DictReader(rows)])
+            for k in csv.DictReader(rows[:1]).fieldnames}
+
+
+def truth(path):
+    return read_csv(path)
+
+
+def test_watchdog_end_to_end(tmp_path):
+    """Host stops sending -> output 0 within watchdog + one period (rig clock), fault reported, enable refused
+    until the fault is cleared."""
+    with VirtualRig(truth=str(tmp_path / "truth.csv"), watchdog_ms=50, nice=-10 if RT_NICE else 0) as vr:
+        rig = Rig(vr.spec, reply_timeout=0.05)
+        rig.enable()
+        last = None
+        for _ in range(30):
+            last = rig.command(1500) or last
+            time.sleep(0.01)
+        assert last is not None and last.applied_mV == 1500
+        t_last = last.t_us  # the tick that accepted the last command
+        deadline = time.perf_counter() + 1.0
+        while not rig.faults_seen and time.perf_counter() < deadline:
+            rig.poll(0.05)
+        state = rig.poll(0.05)
+        assert state.faulted and state.faults & 0x01 and state.applied_mV == 0
+        fault_mask, fault_t = rig.faults_seen[0]
+        assert fault_mask & 0x01 and t_last < fault_t <= t_last + 50_000 + PERIOD_US
+        with pytest.raises(RigError, match="FAULTED.*watchdog"):
+            rig.enable()
+        rig.clear_fault()
+        assert rig.enable().enabled
+        rig.close()
+    tr = truth(tmp_path / "truth.csv")
+    after = tr["t_us"] > t_last
+    first_zero = tr["t_us"][after & (tr["applied_mV"] == 0)][0]
+    assert first_zero <= t_last + 50_000 + PERIOD_US
+    assert np.all(tr["applied_mV"][after & (tr["t_us"] < first_zero)] == 1500)
+
+
+def test_arm_beyond_the_soft_limit_gives_output_zero_and_a_fault_within_one_period(tmp_path):
+    limit = 0.5  # rad
+    with VirtualRig(truth=str(tmp_path / "truth.csv"), arm_limit_rad=limit, watchdog_ms=200,
+                    nice=-10 if RT_NICE else 0) as vr:
+        rig = Rig(vr.spec, reply_timeout=0.05)
+        rig.enable()
+        deadline = time.perf_counter() + 5.0
+        state = None
+        while time.perf_counter() < deadline:
+            state = rig.command(3000) or state
+            if state is not None and state.faulted:
+                break
+            time.sleep(0.01)
+        assert state is not None and state.faulted and state.faults & 0x02 and state.applied_mV == 0
+        assert any(f & 0x02 for f, _ in rig.faults_seen)
+        rig.close()
+    tr = truth(tmp_path / "truth.csv")
+    limit_counts = round(limit * 4096 / (2 * math.pi))
+    beyond = np.flatnonzero(np.abs(tr["theta_count"]) > limit_counts)
+    t_beyond = tr["t_us"][beyond[0]]
+    zero = (tr["t_us"] >= t_beyond) & (tr["applied_mV"] == 0) & (tr["mode"] == 2)
+    assert tr["t_us"][zero][0] - t_beyond <= PERIOD_US
+    assert np.all(tr["applied_mV"][tr["t_us"] >= tr["t_us"][zero][0]] == 0)
+
+
+def _deploy_cmd(spec, log, seconds):
+    return [*RT_NICE, sys.executable, "-m", "furuta_gym.cli", "deploy", "shipped", "--rig", spec, "--seconds",
+            str(seconds), "--log", str(log), "--watchdog-ms", "200"]
+
+
+def test_shipped_policy_deployed_over_a_pty_is_upright_and_its_log_agrees_with_the_truth(tmp_path):
+    """10 s in real time: upright (|alpha| < 0.1) over the last 2 s; the log's angles are the firmware's counts
+    of the plant's true angles (joined on the rig clock). The watchdog is 200 ms here: the watchdog test
+    checks it; a loaded box may stall the pty for tens of ms, which would (rightly) fault at 50."""
+    log, tr_path = tmp_path / "run.csv", tmp_path / "truth.csv"
+    with VirtualRig(truth=str(tr_path), nice=-10 if RT_NICE else 0) as vr:
+        done = subprocess.run(_deploy_cmd(vr.spec, log, 10), capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr[-3000:]
+        state = vr.state()
+    assert state["mode"] == 0 and state["applied_mV"] == 0  # disabled at the end
+    assert "upright (|alpha| < 0.1 rad)" in done.stdout
+    run = read_csv(log)
+    assert run["t"][-1] == pytest.approx(10.0)
+    last2 = run["t"] > run["t"][-1] - 2.0
+    wrapped = (run["alpha"][last2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.max(np.abs(wrapped)) < 0.1, done.stdout
+    tr = truth(tr_path)
+    idx = np.searchsorted(tr["t_us"], run["t_rig_us"])
+    assert np.all(tr["t_us"][idx] == run["t_rig_us"])
+    q = 2 * np.pi / 4096
+    np.testing.assert_allclose(run["theta"], tr["theta_count"][idx] * q, atol=1e-12)
+    np.testing.assert_allclose(run["alpha"], np.pi + tr["alpha_count"][idx] * q, atol=1e-12)
+    # and the counts are the true angles floored to whole counts
+    assert np.all((tr["theta"][idx] - run["theta"] >= -1e-9) & (tr["theta"][idx] - run["theta"] < q + 1e-9))
+    assert np.all((tr["alpha"][idx] - run["alpha"] >= -1e-9) & (tr["alpha"][idx] - run["alpha"] < q + 1e-9))
+
+
+def test_sigint_during_deploy_disables_the_rig_and_flushes_the_log(tmp_path):
+    log = tmp_path / "run.csv"
+    with VirtualRig(nice=-10 if RT_NICE else 0) as vr:
+        proc = subprocess.Popen(_deploy_cmd(vr.spec, log, 30), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        deadline = time.perf_counter() + 60
+        while vr.state()["mode"] != 1:  # wait until the policy runs with the motor on
+            assert proc.poll() is None and time.perf_counter() < deadline, proc.stderr.read() if proc.poll() else ""
+            time.sleep(0.05)
+        time.sleep(1.0)
+        assert vr.state()["applied_mV"] != 0
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        state = vr.state()
+    assert proc.returncode == 130, err[-3000:]
+    assert state["mode"] == 0 and state["applied_mV"] == 0
+    assert "stopped: interrupted" in out
+    run = read_csv(log)
+    assert len(run["t"]) > 50 and np.all(np.isfinite(run["theta"]))
