@@ -266,8 +266,20 @@ class Rig:
         return self._state(self.request(P.FrameType.POLL, timeout))
 
     def command(self, mV: int, timeout: float | None = None) -> RigState | None:
-        """Command the amplifier input [mV] (clamped by the firmware); its STATE, or None."""
-        return self._state(self.request(P.FrameType.COMMAND, timeout, command_mV=int(mV)))
+        """Command the amplifier input [mV] (clamped by the firmware); its STATE (the one echoing its SEQ:
+        a late reply to an earlier frame is skipped and counted late), or None."""
+        end = time.perf_counter() + (self.reply_timeout if timeout is None else timeout)
+        reply = self.request(P.FrameType.COMMAND, timeout, command_mV=int(mV))
+        while reply is not None and reply.type == P.FrameType.STATE and reply["echo_seq"] != self._seq:
+            self.counters.replies -= 1
+            self.counters.late += 1
+            reply = self.wait_reply(max(0.0, end - time.perf_counter()))
+            if reply is None:
+                self.counters.dropped += 1
+            else:
+                self.counters.replies += 1
+                self._note(reply)
+        return self._state(reply)
 
     def _checked(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> RigState:
         """A request whose refusal or silence is an error."""

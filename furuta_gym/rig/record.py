@@ -91,6 +91,8 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
         raise ValueError(f"time_scale must be > 0, got {time_scale!r}")
     t, voltage, meta, notes = load_excitation(excitation)
     v = resample(t, voltage, rate)
+    if math.isinf(time_scale):  # no real time: wait as long as the (virtual) rig takes
+        reply_timeout = max(reply_timeout, 1.0)
     client = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
     info = client.info
     assert info is not None
