@@ -87,29 +87,36 @@ def run_policy(spec: str, seconds: float, corrupt: float = 0.0, seed: int = 0, w
         note(frame)
 
     rig._note = keep
-    env = FurutaRealEnv(rig, episode_seconds=seconds, watchdog_ms=watchdog_ms)
+    env = FurutaRealEnv(rig, episode_seconds=min(seconds, 60.0), watchdog_ms=watchdog_ms)
     policy, _ = load_policy("shipped", env)
     import torch
 
     torch.set_num_threads(1)
     for _ in range(20):
         policy(np.zeros(6, np.float32))
-    obs, _ = env.reset()
-    errors, t_samples, alpha = [], [], []
-    info = {}
-    while True:
-        obs, _, term, trunc, info = env.step(policy(obs))
-        errors.append(info["period_error"])
-        t_samples.append(time.perf_counter())
-        alpha.append(info["alpha"])
-        if term or trunc:
-            break
+    errors, t_samples, alpha, stops = [], [], [], []
+    info: dict = {}
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:  # episodes until the time is up (a fault ends one; reset clears it)
+        obs, _ = env.reset()
+        policy.reset()
+        while True:
+            obs, _, term, trunc, info = env.step(policy(obs))
+            errors.append(info["period_error"])
+            t_samples.append(time.perf_counter())
+            alpha.append(info["alpha"])
+            if term or trunc or time.perf_counter() > end:
+                break
+        stops.append(info.get("stop_reason") or ("end" if trunc else "running" if not term else "terminated"))
+        t_samples.append(np.nan)  # no period across a reset
     faults = sorted({name for f, _ in rig.faults_seen for name in fault_names(f)})
     env.close()
-    out = {"steps": len(errors), "stop": info.get("stop_reason") or ("end" if trunc else "terminated"),
+    periods = np.diff(np.array(t_samples))
+    periods = periods[np.isfinite(periods)]
+    out = {"steps": len(errors), "episodes": len(stops), "stops": stops,
            "error_p50_ms": pct(errors, 50), "error_p99_ms": pct(errors, 99), "error_max_ms": max(errors) * 1e3,
-           "period_p50_ms": pct(np.diff(t_samples), 50), "period_p99_ms": pct(np.diff(t_samples), 99),
-           "missed_deadlines": info["missed_deadlines"], "faults": faults, "counters": info["counters"],
+           "period_p50_ms": pct(periods, 50), "period_p99_ms": pct(periods, 99),
+           "missed_deadlines": info["missed_deadlines"], "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)), "faults": faults, "counters": info["counters"],
            "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1))}
     if corrupt:
         commands = {s: f["command_mV"] for s, (t, f) in rec.sent.items() if t == P.FrameType.COMMAND}
