@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .policies import ALGOS, SB3Policy, vecnormalize_beside
 from .params import FurutaParams, as_params
+from .policies import ALGOS, SB3Policy, vecnormalize_beside
+from .task import OBS_COLUMNS
 
 
 def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | None:
@@ -35,6 +36,9 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
     import torch
 
     class Exported(torch.nn.Module):
+        mean: torch.Tensor
+        std: torch.Tensor
+
         def __init__(self) -> None:
             super().__init__()
             self.policy = model.policy
@@ -71,7 +75,7 @@ def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | 
     module = policy_module(model, normalizer, scale)
     obs_dim = model.observation_space.shape[0]
     dummy = torch.zeros(1, obs_dim)
-    torch.onnx.export(module, dummy, str(out), input_names=["observation"], output_names=["action"],
+    torch.onnx.export(module, (dummy,), str(out), input_names=["observation"], output_names=["action"],
                       dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, dynamo=False)
     report = parity_check(out, sb3, scale, n_check, seed)
     report.update(units=units, V_cmd_max=rig.V_cmd_max, obs_dim=obs_dim, onnx=str(out))
@@ -84,7 +88,10 @@ def sample_observations(n: int, obs_dim: int, seed: int) -> np.ndarray:
     """Observations spread over what the env produces: unit-circle angles, velocities up to +-20 rad/s."""
     rng = np.random.default_rng(seed)
     theta, alpha = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
-    obs = np.column_stack([np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha), rng.normal(0, 5, (n, 2))])
+    velocity = rng.normal(0, 5, (n, 2))
+    columns = {"cos_theta": np.cos(theta), "sin_theta": np.sin(theta), "cos_alpha": np.cos(alpha),
+               "sin_alpha": np.sin(alpha), "theta_dot": velocity[:, 0], "alpha_dot": velocity[:, 1]}
+    obs = np.column_stack([columns[c] for c in OBS_COLUMNS["trig"]])
     return obs[:, :obs_dim].astype(np.float32)
 
 

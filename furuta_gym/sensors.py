@@ -1,8 +1,8 @@
 """Incremental optical encoders and the controller's velocity estimator.
 
-The reading is written once, as a compiled scalar function (`quantize_scalar`, numba); the
-environments run one per-period kernel (`read_and_estimate`) over (n, 2) arrays of [theta, alpha] for
-n rigs, and `quantize` maps the same function over arrays.
+The reading is written once, as a compiled NumPy ufunc (`quantize`, numba): the environments'
+per-period kernel (`read_and_estimate`, over (n, 2) arrays of [theta, alpha] for n rigs) calls it per
+value, and Python code calls it on arrays.
 
 Encoder: an up/down counter, angle_meas = floor((angle + offset + noise) / res) * res with
 res = 2 pi / encoder_cpr [rad]; `offset` models an index (zero) misalignment.
@@ -23,7 +23,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .compiled import kernel
+from .compiled import kernel, ufunc
+from .params import FurutaParams
 
 
 @dataclass(frozen=True)
@@ -54,18 +55,10 @@ class SensorConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-@kernel
-def quantize_scalar(angle: float, cpr: float) -> float:
-    """Encoder reading [rad]: the angle floored to whole counts of 2 pi / cpr."""
+@ufunc("float64(float64, float64)")
+def quantize(angle: float, cpr: float) -> float:
+    """Encoder reading [rad]: the angle [rad] floored to whole counts of 2 pi / cpr (a ufunc: any shape)."""
     return np.floor(angle * (cpr / (2 * np.pi))) * (2 * np.pi / cpr)
-
-
-_quantize = np.vectorize(quantize_scalar, otypes=[float])
-
-
-def quantize(angle: Any, cpr: Any) -> np.ndarray:
-    """Encoder reading [rad] of angles [rad] (any shape, broadcast with cpr): `quantize_scalar`."""
-    return _quantize(np.asarray(angle, dtype=float), np.asarray(cpr, dtype=float))
 
 
 @kernel
@@ -79,22 +72,41 @@ def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndar
     (filter) and velocity (n, 2) (estimate) is updated. Filter order 0 (Ad = 0, Bd = C = 1) is the raw
     backward difference. `Encoders.kernel_args` holds every argument after true_angle.
     """
-    order = Bd.shape[0]
     for k in range(true_angle.shape[0]):
         for j in range(2):
-            reading = quantize_scalar(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
-            u = (reading - angle[k, j]) * (1.0 / period)
-            angle[k, j] = reading
-            xs = x[k, j].copy()
-            y = 0.0
-            for r in range(order):
-                acc = 0.0
-                for c in range(order):
-                    acc += xs[c] * Ad[r, c]
-                acc += u * Bd[r]
-                x[k, j, r] = acc
-                y += C[r] * acc
-            velocity[k, j] = y + noise[k, 2 + j]
+            reading = quantize(true_angle[k, j] + offset[k, j] + noise[k, j], cpr[k])
+            estimate_scalar(reading, k, j, period, Ad, Bd, C, angle, x, velocity, noise[k, 2 + j])
+
+
+@kernel
+def estimate_scalar(reading: float, k: int, j: int, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray,
+                    angle: np.ndarray, x: np.ndarray, velocity: np.ndarray, velocity_noise: float) -> None:
+    """The estimator of axis j of rig k for one period, in place: a new `reading` [rad] replaces angle[k, j],
+    its backward difference goes through the filter (x[k, j]) into velocity[k, j] (plus `velocity_noise`)."""
+    u = (reading - angle[k, j]) * (1.0 / period)
+    angle[k, j] = reading
+    order = Bd.shape[0]
+    xs = x[k, j].copy()
+    y = 0.0
+    for r in range(order):
+        acc = 0.0
+        for c in range(order):
+            acc += xs[c] * Ad[r, c]
+        acc += u * Bd[r]
+        x[k, j, r] = acc
+        y += C[r] * acc
+    velocity[k, j] = y + velocity_noise
+
+
+@kernel
+def estimate_from_counts(counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray, period: float,
+                         Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray, x: np.ndarray,
+                         velocity: np.ndarray) -> None:
+    """`read_and_estimate` for real encoders: counts (n, 2) of [theta, alpha] from a board whose count 0
+    is at angle `zero` (2,) [rad], `resolution` (2,) [rad/count]; no noise is added (the rig has its own)."""
+    for k in range(counts.shape[0]):
+        for j in range(2):
+            estimate_scalar(zero[j] + counts[k, j] * resolution[j], k, j, period, Ad, Bd, C, angle, x, velocity, 0.0)
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
@@ -137,7 +149,7 @@ class Encoders:
         order = len(self.Bd)
         # filter state that holds a unit input: x = (I - Ad)^-1 Bd (reset scales it by the velocity)
         self._x_unit = np.linalg.solve(np.eye(order) - self.Ad, self.Bd) if config.filter_order else np.ones(1)
-        self.cpr = np.full(num_envs, 4096.0)
+        self.cpr = np.full(num_envs, float(FurutaParams.encoder_cpr))  # each rig's own at its reset
         self.offset = np.zeros((num_envs, 2))
         self.angle = np.zeros((num_envs, 2))  # last quantized reading [rad]
         self.velocity = np.zeros((num_envs, 2))  # last estimate [rad/s]
@@ -163,8 +175,13 @@ class Encoders:
         self.offset[index] = offset
         self._set_noise_std(index, angle_noise_std, velocity_noise_std)
         self.noise[index] = 0.0
-        self.angle[index] = self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng)
-        v = np.asarray(true_velocity, dtype=float)
+        self.start(index, self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng),
+                   true_velocity)
+
+    def start(self, index: Any, reading: np.ndarray, velocity: Any) -> None:
+        """Start envs `index` from a reading [rad] with the filter in its steady state for `velocity` [rad/s]."""
+        self.angle[index] = reading
+        v = np.asarray(velocity, dtype=float)
         self._x[index] = v[..., None] * self._x_unit
         self.velocity[index] = self._x[index] @ self.C
 

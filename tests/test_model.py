@@ -3,12 +3,11 @@
 import mujoco
 import numpy as np
 import pytest
+from physics_helpers import perturbed_rig, set_state, state
 
 from furuta_gym import FurutaParams, build_model
 from furuta_gym import dynamics as dyn
 from furuta_gym.model import ASSET_PATH, DEFAULT_TIMESTEP, furuta_xml
-
-from physics_helpers import perturbed_rig, set_state, state
 
 ONE_COUNT = 2 * np.pi / 4096
 RIGS = [("seed-rig", FurutaParams())] + [(f"perturbed-{s}", perturbed_rig(np.random.default_rng(s))) for s in range(3)]
@@ -109,7 +108,7 @@ def test_finite_difference_linearization_matches_linearize(name, p):
 def measured_frequency(m, d, seconds=12.0):
     """Mean angular frequency of alpha's oscillation about hanging, from upward zero crossings."""
     n = round(seconds / m.opt.timestep)
-    t = np.empty(n); y = np.empty(n)
+    t, y = np.empty(n), np.empty(n)
     for k in range(n):
         mujoco.mj_step(m, d)
         t[k], y[k] = d.time, d.qpos[1] - np.pi
@@ -153,7 +152,9 @@ def test_stiction_holds_below_coulomb_torque_and_slips_above():
     set_state(d, [0, 0, np.pi, 0])
     d.ctrl[0] = 0.8 * p.Tf_theta
     mujoco.mj_step(m, d, round(2.0 / m.opt.timestep))
-    assert abs(d.qpos[0]) < 1e-3
+    # the soft constraint creeps in proportion to 1 - solimpfriction[0]: measured 1.4e-7 rad in 2 s at
+    # 0.9999 (1.4e-6 at 0.999, 1.4e-5 at 0.99), a thousandth of an encoder count
+    assert abs(d.qpos[0]) < 5e-7
     d.ctrl[0] = 1.5 * p.Tf_theta
     mujoco.mj_step(m, d, round(0.5 / m.opt.timestep))
     assert d.qpos[0] > 1e-2  # and sliding friction is exactly Tf: acceleration (T - Tf)/C1 early on

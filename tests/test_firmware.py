@@ -1,0 +1,382 @@
+"""The reference firmware: its C unit tests under cc, and the C core driven through ctypes on a simulated clock."""
+
+from __future__ import annotations
+
+import math
+import random
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from furuta_gym.params import FurutaParams
+from furuta_gym.rig import firmware as F
+from furuta_gym.rig import protocol as P
+from furuta_gym.rig.firmware import FirmwareBuildError, FirmwareConfig, FirmwareCore
+
+FW = F.FIRMWARE_DIR
+STRICT = ["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+TICK = 1000
+
+
+def _cc(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([F.find_cc(), *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+def test_c_unit_tests_build_warning_free_and_pass(tmp_path):
+    assert tuple(STRICT) == F.CFLAGS[:5]
+    run = F.run_c_tests(directory=tmp_path)  # FirmwareBuildError on any warning (-Werror)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert " 0 failures" in run.stdout and "fuzz: 5000 injections" in run.stdout
+
+
+def test_c_unit_tests_pass_under_address_and_undefined_behaviour_sanitizers(tmp_path):
+    probe = tmp_path / "probe.c"
+    probe.write_text("int main(void) { return 0; }\n")
+    flags = ("-fsanitize=address,undefined", "-fno-sanitize-recover=undefined", "-fno-omit-frame-pointer")
+    if _cc([*flags, str(probe), "-o", str(tmp_path / "probe")], tmp_path).returncode != 0:
+        pytest.skip("this cc cannot build with -fsanitize=address,undefined")
+    run = F.run_c_tests(directory=tmp_path, extra_flags=flags)
+    assert run.returncode == 0 and " 0 failures" in run.stdout, run.stdout + run.stderr
+
+
+def test_c_unit_tests_fail_when_the_core_is_broken(tmp_path, monkeypatch):
+    """The C tests can fail: a core whose watchdog never trips is caught."""
+    copy = tmp_path / "firmware"
+    shutil.copytree(FW, copy)
+    src = copy / "core" / "fr_core.c"
+    text = src.read_text()
+    assert text.count("latch_fault(c, FR_FAULT_WATCHDOG);") == 1
+    src.write_text(text.replace("latch_fault(c, FR_FAULT_WATCHDOG);", "(void)0;"))
+    monkeypatch.setattr(F, "FIRMWARE_DIR", copy)
+    run = F.run_c_tests(directory=tmp_path)
+    assert run.returncode == 1 and "check_watchdog" in run.stderr
+
+
+def test_teensy_sketch_exports_and_passes_a_host_syntax_check(tmp_path):
+    """No Teensy toolchain here: the exported sketch is type-checked by c++ against declarations of the
+    Teensyduino, QuadEncoder and Watchdog_t4 calls it makes (boards/teensy41/host_check), and its C core
+    files are the package's."""
+    assert F.sketch_config((F.SKETCH_DIR / "board_config.h").read_text()) == vars(FirmwareConfig())
+    cfg = FirmwareConfig.from_params(FurutaParams.preset("qube-servo-2"), arm_limit_rad=2.0, watchdog_ms=20)
+    out = F.export_sketch(tmp_path, cfg)
+    assert (out / "furuta_rig.ino").exists() and (out / "fr_core.c").read_bytes() == (F.CORE_DIR / "fr_core.c").read_bytes()
+    assert F.sketch_config((out / "board_config.h").read_text()) == vars(cfg)
+    with pytest.raises(ValueError, match="already exists"):
+        F.export_sketch(tmp_path)
+    cxx = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
+    if cxx is None:
+        pytest.skip("no C++ compiler for the sketch's syntax check")
+    mocks = FW / "boards" / "teensy41" / "host_check"
+    for src, extra in (("board_teensy41.cpp", []), ("furuta_rig.ino", ["-include", "Arduino.h", "-x", "c++"])):
+        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", f"-I{mocks}", f"-I{out}",
+                            *extra, str(out / src)], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+    for src in ("fr_frame.c", "fr_core.c", "fr_app.c"):  # the core also compiles as C++ (Arduino builds mix both)
+        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", "-x", "c++", str(out / src)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+
+
+def test_firmware_cli(tmp_path, capsys):
+    from furuta_gym.cli import main
+
+    assert main(["firmware", "build"]) == 0 and Path(capsys.readouterr().out.strip()).exists()
+    assert main(["firmware", "sketch", str(tmp_path), "--params", "qube-servo-2", "--watchdog-ms", "30"]) == 0
+    cfg = F.sketch_config((tmp_path / "furuta_rig" / "board_config.h").read_text())
+    assert cfg == vars(FirmwareConfig.from_params(FurutaParams.preset("qube-servo-2"), watchdog_ms=30))
+    assert main(["firmware", "sketch", str(tmp_path)]) == 2 and "already exists" in capsys.readouterr().err
+    assert main(["firmware", "sketch", str(tmp_path / "x"), "--watchdog-ms", "2"]) == 2
+    assert "watchdog_ms must be in 5..1000" in capsys.readouterr().err
+
+
+def test_core_compiles_under_stricter_warnings(tmp_path):
+    extra = ["-Wconversion", "-Wshadow", "-Wcast-qual", "-Wstrict-prototypes", "-Wmissing-prototypes"]
+    for src in ("core/fr_frame.c", "core/fr_core.c", "core/fr_app.c"):
+        r = _cc([*STRICT, *extra, "-Icore", "-c", src, "-o", str(tmp_path / "x.o")], FW)
+        assert r.returncode == 0 and not r.stderr, (src, r.stderr)
+
+
+def test_vectors_header_is_generated_from_vectors_json():
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("gen_vectors", FW / "tests" / "gen_vectors.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    assert (FW / "tests" / "vectors.h").read_text() == gen.make_header(json.loads((FW / "tests" / "vectors.json").read_text()))
+
+
+def test_build_is_cached_by_source_hash_and_missing_cc_is_a_clear_error(tmp_path, monkeypatch):
+    a = F.build_core(directory=tmp_path)
+    assert F.build_core(directory=tmp_path) == a and a.stat().st_size > 0
+    copy = tmp_path / "core"
+    shutil.copytree(F.CORE_DIR, copy)
+    (copy / "fr_core.c").write_text((copy / "fr_core.c").read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(F, "CORE_DIR", copy)
+    b = F.build_core(directory=tmp_path)
+    assert b != a and b.exists()
+    with pytest.raises(FirmwareBuildError, match="no C compiler 'no-such-cc-xyz'"):
+        F.build_core(cc="no-such-cc-xyz", directory=tmp_path)
+    (copy / "fr_core.c").write_text("this is not C;\n")
+    with pytest.raises(FirmwareBuildError, match="C compiler failed"):
+        F.build_core(directory=tmp_path)
+
+
+def test_config_from_params_and_validation():
+    cfg = FirmwareConfig.from_params(FurutaParams().replace(encoder_cpr=2048, V_cmd_max=5.0), arm_limit_rad=math.pi)
+    assert (cfg.theta_cpr, cfg.alpha_cpr, cfg.cmd_limit_mV, cfg.arm_limit_counts) == (2048, 2048, 5000, 1024)
+    for bad in [dict(theta_cpr=0), dict(cmd_limit_mV=40000), dict(arm_limit_counts=0), dict(watchdog_ms=2),
+                dict(tick_us=20), dict(tick_us=5000, watchdog_ms=5), dict(watchdog_ms=50.0)]:
+        with pytest.raises(ValueError, match="FirmwareConfig"):
+            FirmwareConfig(**bad)
+    with pytest.raises(ValueError, match="arm_limit_rad"):
+        FirmwareConfig.from_params(FurutaParams(), arm_limit_rad=float("nan"))
+    with pytest.raises(ValueError, match="FirmwareConfig"):
+        FirmwareCore().init({"theta_cpr": 1})
+
+
+class Host:
+    """A minimal host: encodes with one SEQ counter, decodes replies."""
+
+    def __init__(self, core: FirmwareCore, seq: int = 0) -> None:
+        self.core, self.seq, self.decoder = core, seq, P.Decoder(accept=P.RIG_TYPES, check_seq=True)
+
+    def send(self, type_: P.FrameType, now_us: int, **fields: int) -> None:
+        self.core.receive(P.encode(type_, self.seq, **fields), now_us)
+        self.seq = (self.seq + 1) & 0xFFFF
+
+    def replies(self) -> list[P.Frame]:
+        return self.decoder.feed(self.core.transmit())
+
+
+def _enabled(cfg: FirmwareConfig | None = None, mV: int = 2000) -> tuple[FirmwareCore, Host, int]:
+    core = FirmwareCore(cfg)
+    host = Host(core)
+    host.send(P.FrameType.HELLO, 0, protocol_version=P.PROTOCOL_VERSION)
+    core.tick(0, 0, TICK)
+    (hello,) = host.replies()
+    assert hello.type == P.FrameType.HELLO_REPLY and hello["next_seq"] == 0
+    host.send(P.FrameType.ENABLE, TICK + 100)
+    host.send(P.FrameType.COMMAND, TICK + 200, command_mV=mV)
+    assert core.tick(0, 0, 2 * TICK) == mV and core.mode == P.Mode.ENABLED and core.output_enabled
+    host.replies()
+    return core, host, 2 * TICK
+
+
+@pytest.mark.parametrize("watchdog_ms", [50, 20])
+def test_watchdog_zeroes_the_output_within_watchdog_plus_one_tick_and_latches(watchdog_ms):
+    core, host, t = _enabled()
+    if watchdog_ms != 50:
+        host.send(P.FrameType.SET_WATCHDOG, t + 10, timeout_ms=watchdog_ms)
+    rng = random.Random(3)
+    for i in range(40):  # the host commands with jitter, then stops
+        t_last = t + rng.randrange(100, 900)
+        host.send(P.FrameType.COMMAND, t_last, command_mV=1000 + i)
+        t += TICK
+        assert core.tick(5, 6, t) == 1000 + i
+    host.replies()
+    outputs = []
+    while t - t_last <= 1000 * watchdog_ms + 3 * TICK:
+        t += TICK
+        outputs.append((t - t_last, core.tick(5, 6, t)))
+    zero_at = min(dt for dt, mV in outputs if mV == 0)
+    assert 1000 * watchdog_ms < zero_at <= 1000 * watchdog_ms + TICK
+    assert all(mV == 1039 for dt, mV in outputs if dt < zero_at) and all(mV == 0 for dt, mV in outputs if dt >= zero_at)
+    assert core.mode == P.Mode.FAULT and core.faults == P.Fault.WATCHDOG and not core.output_enabled
+    (fault,) = host.replies()
+    assert fault.type == P.FrameType.FAULT and fault["faults"] == P.Fault.WATCHDOG and fault["t_us"] == t_last + zero_at
+    host.send(P.FrameType.ENABLE, t + 10)  # refused until cleared
+    host.send(P.FrameType.COMMAND, t + 20, command_mV=3000)
+    t += TICK
+    assert core.tick(5, 6, t) == 0
+    nack, state = host.replies()
+    assert (nack.type, nack["refused_type"], nack["reason"]) == (P.FrameType.NACK, P.FrameType.ENABLE, P.NackReason.FAULTED)
+    assert (state["mode"], state["faults"], state["applied_mV"]) == (P.Mode.FAULT, P.Fault.WATCHDOG, 0)
+    host.send(P.FrameType.CLEAR_FAULT, t + 10)
+    host.send(P.FrameType.ENABLE, t + 20)
+    host.send(P.FrameType.COMMAND, t + 30, command_mV=3000)
+    assert core.tick(5, 6, t + TICK) == 3000 and core.faults == 0
+
+
+def test_arm_beyond_the_soft_limit_zeroes_the_output_within_one_tick():
+    cfg = FirmwareConfig.from_params(FurutaParams())
+    core, host, t = _enabled(cfg, mV=-4000)
+    theta = 0
+    while True:  # the arm runs away at 3 counts per tick
+        theta += 3
+        host.send(P.FrameType.COMMAND, t + 100, command_mV=-4000)
+        t += TICK
+        out = core.tick(theta, 0, t)
+        frames = host.replies()
+        if theta > cfg.arm_limit_counts:
+            break
+        assert out == -4000 and [f["applied_mV"] for f in frames] == [-4000]
+    assert out == 0 and core.mode == P.Mode.FAULT and core.faults == P.Fault.ARM_LIMIT
+    assert frames[-2].type == P.FrameType.FAULT and frames[-2]["faults"] == P.Fault.ARM_LIMIT
+    assert frames[-1]["applied_mV"] == 0 and frames[-1]["theta_count"] == theta
+
+
+def _flush_like_the_core(d: P.Decoder, idle_us: int) -> None:
+    if d.pending and idle_us > 2000:  # FR_RX_IDLE_US
+        d.flush()
+
+
+def test_core_fuzz_counts_drops_and_recovers_and_matches_the_python_decoder():
+    """Thousands of seeded injections into an enabled core: random bytes, bogus headers, truncated frames, flipped bits
+    (CRC, header or payload) and replayed SEQs carrying commands the host never meant (odd mV). None is
+    applied, each is counted, the next good command is applied, and the core's counters equal the Python
+    Decoder's on the same bytes."""
+    rng = random.Random(1215)
+    core, host, t = _enabled(mV=0)
+    mirror = P.Decoder(accept=P.HOST_TYPES, check_seq=True)
+    mirror.feed(P.encode(P.FrameType.COMMAND, host.seq - 1, command_mV=0))  # same last SEQ as the core
+    mirror.counters = P.DecoderCounters()
+    last_rx = t
+    for i in range(3000):
+        kind = i % 4
+        bad_mV = 2 * rng.randrange(-2000, 2000) + 1
+        if kind == 0:
+            junk = rng.randbytes(rng.randrange(1, 120))
+            if rng.random() < 0.5:  # a bogus header (LEN 0..63) from line noise
+                junk = P.SYNC + bytes([rng.randrange(64)]) + junk
+        elif kind == 3:
+            junk = P.encode(P.FrameType.COMMAND, (host.seq - 1 - rng.randrange(0, 32768)) & 0xFFFF, command_mV=bad_mV)
+        else:
+            frame = bytearray(P.encode(P.FrameType.COMMAND, host.seq, command_mV=bad_mV))
+            host.seq = (host.seq + 1) & 0xFFFF
+            if kind == 1:
+                n = rng.randrange(1, len(frame))
+                while len(frame) - n <= 2 and P.SYNC.startswith(bytes(frame[n:])):
+                    n -= 1  # cut bytes equal to the next SYNC would leave the frame whole
+                junk = bytes(frame[:n])
+            else:
+                frame[rng.randrange(2, len(frame))] ^= 1 << rng.randrange(8)
+                junk = bytes(frame)
+        before = core.counters
+        core.receive(junk, t)
+        mirror.feed(junk)
+        good_mV = 2 * rng.randrange(-2000, 2000)
+        good = P.encode(P.FrameType.COMMAND, host.seq, command_mV=good_mV)
+        host.seq = (host.seq + 1) & 0xFFFF
+        core.receive(good, t + 100)
+        mirror.feed(good)
+        last_rx = t + 100
+        for _ in range(10):
+            t += TICK
+            _flush_like_the_core(mirror, t - last_rx)
+            out = core.tick(0, 0, t)
+            assert out % 2 == 0, (i, kind, junk.hex())
+            if out == good_mV:
+                break
+        assert core.applied_mV == good_mV, (i, kind, junk.hex())
+        after = core.counters
+        assert after["commands"] == before["commands"] + 1
+        if kind == 3:
+            assert after["stale_frames"] == before["stale_frames"] + 1
+        else:
+            assert sum(after[k] - before[k] for k in ("crc_errors", "bad_frames", "garbage_bytes")) > 0
+        m = mirror.counters
+        assert (after["crc_errors"], after["bad_frames"], after["garbage_bytes"], after["stale_frames"]) == (
+            m.crc_errors, m.bad_frames, m.garbage_bytes, m.stale_frames), i
+        host.replies()
+    assert core.mode == P.Mode.ENABLED and core.counters["stale_frames"] == 750
+
+
+def test_replayed_enable_after_disable_is_dropped_and_hello_reports_next_seq():
+    core, host, t = _enabled()
+    host.send(P.FrameType.DISABLE, t + 10)
+    replay = P.encode(P.FrameType.ENABLE, host.seq - 1)  # same SEQ as the DISABLE
+    core.receive(replay, t + 20)
+    core.receive(P.encode(P.FrameType.ENABLE, 1), t + 30)  # the session's own old ENABLE
+    t += TICK
+    assert core.tick(0, 0, t) == 0 and core.mode == P.Mode.DISABLED
+    assert len(host.replies()) == 1 and core.counters["stale_frames"] == 2
+    core.receive(P.encode(P.FrameType.HELLO, 0, protocol_version=1), t + 10)  # a reconnecting host
+    t += TICK
+    core.tick(0, 0, t)
+    (hello,) = host.decoder.feed(core.transmit())
+    assert hello["next_seq"] == host.seq
+
+
+def test_zero_and_count_conventions_through_ctypes():
+    core, host = FirmwareCore(), None
+    host = Host(core)
+    core.tick(100, -4096, TICK)
+    host.send(P.FrameType.ZERO, TICK + 10)
+    core.tick(103, -4097, 2 * TICK)
+    (state,) = host.replies()
+    assert (state["theta_count"], state["alpha_count"]) == (0, 0)
+    core.tick(2**31 + 5, -4097, 3 * TICK)  # the board's int32 counter wraps; so do the differences
+    assert core.theta_count == F._wrap_i32(2**31 + 5 - 103)
+    core.receive(b"", 0)  # empty reads are fine
+    core.tick(np.int64(0), np.int32(0), np.uint32(2 * TICK + 10))  # numpy integers are fine, floats are not
+    for bad in [dict(theta_count=1.5), dict(alpha_count=float("nan")), dict(now_us=3.0)]:
+        args = dict(theta_count=0, alpha_count=0, now_us=3 * TICK) | bad
+        with pytest.raises(ValueError, match=f"{next(iter(bad))} must be a whole number"):
+            core.tick(**args)
+    with pytest.raises(ValueError, match="now_us must be a whole number"):
+        core.receive(b"\x00", 1.0)
+    core.receive(bytearray(P.encode(P.FrameType.POLL, host.seq)), 4 * TICK)
+    core.tick(0, 0, 5 * TICK)
+    assert len(host.replies()) == 1
+
+
+def test_safety_invariants_under_random_host_sessions():
+    """20000 ticks of a random host (every frame type, random values, gaps, replays, a SEQ falling behind) and
+    a random arm: after every tick the output is 0 unless ENABLED and within the clamp; ENABLED only with
+    the arm inside its limit and the last accepted COMMAND (or the ENABLE) at most watchdog_ms old; faults
+    latched exactly in FAULT; the enable line high exactly in ENABLED; every good non-stale frame answered."""
+    rng = random.Random(99)
+    cfg = FirmwareConfig(arm_limit_counts=500, watchdog_ms=20)
+    core = FirmwareCore(cfg)
+    host = Host(core)
+    t, theta, fed_at, replies = 0, 0, None, 0
+    mode_counts = {m: 0 for m in P.Mode}
+    for _ in range(20000):
+        t += rng.choice([TICK, TICK, TICK, 3 * TICK, 17 * TICK])
+        theta = max(-800, min(800, theta + rng.randrange(-40, 41)))
+        for _ in range(rng.choice([0, 1, 1, 1, 2, 3])):
+            r, t_rx = rng.random(), t - rng.randrange(TICK)
+            was, commands = core.mode, core.counters["commands"]
+            if r < 0.55:
+                host.send(P.FrameType.COMMAND, t_rx, command_mV=rng.randrange(-32768, 32768))
+            elif r < 0.65:
+                host.send(P.FrameType.ENABLE, t_rx)
+            elif r < 0.70:
+                host.send(P.FrameType.CLEAR_FAULT, t_rx)
+            elif r < 0.74:
+                host.send(P.FrameType.DISABLE, t_rx)
+            elif r < 0.78:
+                host.send(P.FrameType.SET_WATCHDOG, t_rx, timeout_ms=rng.randrange(0, 1200))
+            elif r < 0.82:
+                host.send(P.FrameType.ZERO, t_rx)
+            elif r < 0.86:
+                host.send(P.FrameType.POLL, t_rx)
+            elif r < 0.88:
+                host.send(P.FrameType.HELLO, t_rx, protocol_version=rng.choice([1, 1, 2]))
+            elif r < 0.99:  # a replay of an old SEQ
+                core.receive(P.encode(P.FrameType.ENABLE, (host.seq - 1 - rng.randrange(100)) & 0xFFFF), t_rx)
+            else:  # the host's counter falls behind (stale until it passes the rig's again)
+                host.seq = (host.seq - rng.randrange(1, 60)) & 0xFFFF
+            if core.mode == P.Mode.ENABLED and (was != P.Mode.ENABLED or core.counters["commands"] > commands):
+                fed_at = t_rx  # an ENABLE, or a COMMAND accepted while enabled, feeds the watchdog
+        out = core.tick(theta, 0, t)
+        got = host.decoder.feed(core.transmit())
+        replies += sum(f.type != P.FrameType.FAULT for f in got)
+        mode = P.Mode(core.mode)
+        mode_counts[mode] += 1
+        assert out == core.applied_mV and abs(out) <= cfg.cmd_limit_mV
+        assert (mode == P.Mode.ENABLED) == core.output_enabled
+        assert out == 0 or mode == P.Mode.ENABLED
+        assert (core.faults != 0) == (mode == P.Mode.FAULT)
+        if mode == P.Mode.ENABLED:
+            assert abs(core.theta_count) <= cfg.arm_limit_counts
+            assert t - fed_at <= 1000 * core.watchdog_ms
+        assert all(f["faults"] & (P.Fault.WATCHDOG | P.Fault.ARM_LIMIT) for f in got if f.type == P.FrameType.FAULT)
+    c = core.counters
+    assert replies == c["rx_frames"] - c["stale_frames"] - c["tx_dropped"]
+    assert c["stale_frames"] > 1000 and min(mode_counts.values()) > 500, (c, mode_counts)  # all paths visited
+    assert c["crc_errors"] == c["bad_frames"] == c["garbage_bytes"] == 0
