@@ -1,0 +1,103 @@
+"""Closed-loop synthetic logs, recorded as a lab records a balance run.
+
+`balance_log` runs a state-feedback balance controller on the MuJoCo model of a rig with the
+pendulum upright and logs ``t,voltage,theta,alpha`` the way a lab's real-time loop does at each
+sample k: read both encoders (noise, then floor to whole counts), estimate the speeds by backward
+difference through a first-order low-pass, compute the command
+
+    V[k] = clip(-K_V [theta - theta_ref, theta_dot, alpha, alpha_dot], +-v_limit)    [V]
+
+and apply V[k] from sample k to k + 1 through the rig's amplifier (`actuator.motor_torque`). The
+reference theta_ref is a pseudo-random step sequence (new level uniform in +-ref_amplitude rad after
+a hold drawn uniformly in ref_hold s). K_V [V/rad, V s/rad] is a PD gain on both joints: given, or
+by default the discrete LQR gain (`controllers.lqr_gain`) of the design rig, turned from torque into
+volts at rest by the design rig's amplifier gain. The log's commands are thus a function of the
+measured state: feedback correlates them with the sensor noise, which is what biases least squares
+on filtered derivatives (see `pem`).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from ..actuator import motor_torque
+from ..controllers import lqr_gain
+from ..model import DEFAULT_TIMESTEP
+from ..params import FurutaParams, as_params
+from .known import torque_per_volt
+from .logs import Log
+from .synth import quantize, rig_model
+
+#: LQR weights of the default balance gain: [theta, theta_dot, alpha, alpha_dot] and torque.
+LQR_Q = (4.0, 0.05, 40.0, 0.2)
+LQR_R = 1.0e3
+
+
+def balance_gain(design: FurutaParams, dt: float, Q: Sequence[float] = LQR_Q, R: float = LQR_R) -> np.ndarray:
+    """Default PD gain K_V (4,) in volts for `balance_log`: discrete LQR on `design`, torque weight
+    R scaled by the arm inertia (C1 / 2.3e-4 kg m^2, a QUBE's), so rigs of any size get similar poles."""
+    k_torque = lqr_gain(design, dt, Q, R * design.C1 / 2.3e-4).reshape(-1)
+    return k_torque / torque_per_volt(design)
+
+
+def reference_steps(n: int, dt: float, amplitude: float, hold: tuple[float, float], rng: np.random.Generator,
+                    start_hold: float = 0.5) -> np.ndarray:
+    """Pseudo-random steps: 0 for start_hold s, then levels U(-amplitude, amplitude) held U(*hold) s [rad]."""
+    ref = np.zeros(n)
+    k = int(round(start_hold / dt))
+    while k < n:
+        span = int(round(rng.uniform(*hold) / dt))
+        ref[k:k + span] = rng.uniform(-amplitude, amplitude)
+        k += span
+    return ref
+
+
+def balance_log(params: FurutaParams | str, duration: float = 10.0, dt: float = 2e-3, cpr: int = 2048,
+                noise_counts: float = 0.3, v_limit: float = 10.0, gains: Sequence[float] | None = None,
+                design: FurutaParams | str | None = None, ref_amplitude: float = 0.6,
+                ref_hold: tuple[float, float] = (0.6, 1.5), velocity_cutoff: float = 50.0,
+                x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), seed: int = 0, name: str = "balance",
+                timestep: float = DEFAULT_TIMESTEP) -> Log:
+    """A closed-loop balance log of `duration` s on the rig `params`, sampled every dt [s].
+
+    cpr: encoder counts/rev; noise_counts: Gaussian angle noise before quantization [counts];
+    v_limit: command saturation [V]; gains: K_V (4,) [V/rad, V s/rad] (None: `balance_gain(design)`,
+    design defaults to the rig itself); velocity_cutoff: the lab's speed low-pass [Hz]; seed: noise
+    and reference. Raises ValueError if the pendulum falls (|alpha| > 0.8 rad).
+    """
+    p = as_params(params)
+    des = p if design is None else as_params(design)
+    K = np.asarray(balance_gain(des, dt) if gains is None else gains, dtype=float).reshape(4)
+    nsub = int(round(dt / timestep))
+    if nsub < 1 or abs(nsub * timestep - dt) > 1e-9 * dt:
+        raise ValueError(f"sample period {dt!r} s must be a whole multiple of the physics timestep {timestep!r} s")
+    n = int(round(duration / dt))
+    rng = np.random.default_rng(seed)
+    ref = reference_steps(n, dt, ref_amplitude, ref_hold, rng)
+    m = rig_model(p, False, timestep)
+    d = mujoco.MjData(m)
+    d.qpos[:] = x0[0], x0[2]
+    d.qvel[:] = x0[1], x0[3]
+    mujoco.mj_forward(m, d)
+    q = 2 * np.pi / cpr
+    a_lp = np.exp(-2 * np.pi * velocity_cutoff * dt)
+    theta, alpha, volt = np.empty(n), np.empty(n), np.empty(n)
+    prev = None
+    vel = np.zeros(2)
+    for k in range(n):
+        meas = quantize(np.array([d.qpos[0], d.qpos[1]]) + noise_counts * q * rng.standard_normal(2), cpr)
+        if prev is not None:
+            vel = a_lp * vel + (1 - a_lp) * (meas - prev) / dt
+        prev = meas
+        v = float(np.clip(-K @ [meas[0] - ref[k], vel[0], meas[1], vel[1]], -v_limit, v_limit))
+        theta[k], alpha[k], volt[k] = meas[0], meas[1], v
+        if abs(d.qpos[1]) > 0.8:
+            raise ValueError(f"{name}: the pendulum fell at t = {k * dt:.3f} s (|alpha| > 0.8 rad); "
+                             "use a gentler reference (ref_amplitude) or other gains")
+        d.ctrl[0] = float(motor_torque(v, d.qvel[0], p)[1])
+        mujoco.mj_step(m, d, nsub)
+    meta = {"source": "furuta_gym.sysid.closedloop", "cpr": str(cpr), "experiment": "closed_loop_balance"}
+    return Log(np.arange(n) * dt, volt, theta, alpha, name=name, meta=meta)

@@ -1,0 +1,414 @@
+"""Prediction-error identification over short horizons: consistent on closed-loop logs.
+
+Least squares on filtered derivatives is biased on feedback data: the filter's phase and gain error
+and the sensor noise that the controller feeds back into the command both correlate with the
+regressors. Here each log is cut into windows of `horizon` s; in each window the model
+(`shooting.simulate_batch`) is run from a free initial state x0 = [theta, theta_dot, alpha,
+alpha_dot] with the logged command, and the angle errors (in encoder counts) are minimized over
+the lumped constants, the friction terms and alpha_offset (`fit.NAMES`), the initial states being
+fitted for each window inside every evaluation (variable projection: the Jacobian of the globals is
+projected off each window's initial-state directions). The derivative filter only seeds the
+initial states, so the result does not depend on its cutoff; the noise enters as output error and
+the logged command is the model's input, so feedback does not bias it.
+
+Bounds (never a silent clamp): friction terms >= 0 and a positive-definite mass matrix,
+C1 - C2^2 / C3 >= 0 (the fit runs on that reduced arm inertia instead of C1) and C2, C3, C4 > 0.
+Every bound active at the solution is returned in `info["active_bounds"]`.
+
+Intervals: a bootstrap over logs and, within each resampled log, over its windows, of the
+linearized fit (one Gauss-Newton step per replicate from the optimum with the replicate's window
+weights); it covers window-to-window differences (model error, friction regimes), not only noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..actuator import motor_torque
+from ..controllers import max_torque
+from ..params import FurutaParams, as_params
+from .logs import Log
+from .shooting import MAX_SUBSTEP, SIGN_EPS, motor_model, simulate_batch
+from .signals import DEFAULT_CUTOFF, derivatives, nrmse_fit
+
+#: Default window length [s], k-step horizons reported [s], observer span for the k-step fit [s].
+DEFAULT_HORIZON = 0.25
+HORIZONS = (0.1, 0.25, 0.5)
+OBSERVE = 0.1
+#: Finite-difference steps of the initial state [rad, rad/s, rad, rad/s].
+_X0_STEP = np.array([1e-4, 1e-3, 1e-4, 1e-3])
+#: Seconds dropped at the start and end of each log (filter edges).
+EDGE = 0.1
+#: Span of the local quadratic that seeds each window's initial state [s].
+GUESS_SPAN = 0.03
+
+
+@dataclass
+class Windows:
+    """Windows of all logs: inputs u (W, L), measured angles (W, L+1), x0 guesses (W, 4)."""
+
+    log_index: np.ndarray
+    start: np.ndarray
+    u: np.ndarray
+    theta: np.ndarray
+    alpha: np.ndarray
+    held: np.ndarray
+    x0: np.ndarray
+    dt: float
+    motor: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.start)
+
+
+def drive_input(log: Log, base: FurutaParams, theta_dot: np.ndarray, held: bool) -> np.ndarray:
+    """Per-sample input u of `shooting.simulate_batch` for the base rig's drive."""
+    if held:
+        return np.zeros(len(log))
+    if base.drive == "voltage":
+        return np.clip(base.K_A * log.voltage, -base.V_supply, base.V_supply)
+    return np.asarray(motor_torque(log.voltage, theta_dot, base)[1], dtype=float)
+
+
+def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff: float, held: Sequence[bool],
+                 stride: float | None = None, max_windows: int | None = None) -> Windows:
+    """Cut each log into windows of `horizon` s every `stride` s (default: back to back)."""
+    dt = logs[0].dt
+    if any(abs(log.dt - dt) > 1e-6 * dt for log in logs):
+        raise ValueError(f"all logs must share one sample period; got {[log.dt for log in logs]}")
+    L = int(round(horizon / dt))
+    if L < 5:
+        raise ValueError(f"horizon {horizon!r} s is under 5 samples of {dt:g} s")
+    step = L if stride is None else max(1, int(round(stride / dt)))
+    rows = {k: [] for k in ("log_index", "start", "u", "theta", "alpha", "held", "x0")}
+    for i, (log, hl) in enumerate(zip(logs, held)):
+        th, thd, _ = derivatives(log.theta, dt, cutoff)
+        al_raw = np.unwrap(log.alpha)
+        al, ad, _ = derivatives(al_raw, dt, cutoff)
+        u = drive_input(log, base, thd, hl)
+        ne = int(round(EDGE / dt))
+        for s in range(ne, len(log) - L - ne, step):
+            rows["log_index"].append(i)
+            rows["start"].append(s)
+            rows["u"].append(u[s:s + L])
+            rows["theta"].append(log.theta[s:s + L + 1])
+            rows["alpha"].append(al_raw[s:s + L + 1])
+            rows["held"].append(hl)
+            rows["x0"].append(_local_state(log.theta, al_raw, s, dt, hl, thd[s], ad[s]))
+    if not rows["start"]:
+        raise ValueError(f"logs are shorter than one window ({horizon:g} s plus {EDGE:g} s edges)")
+    idx = np.arange(len(rows["start"]))
+    if max_windows is not None and len(idx) > max_windows:
+        idx = np.unique(np.linspace(0, len(idx) - 1, max_windows).round().astype(int))
+    arr = {k: np.asarray(v)[idx] for k, v in rows.items()}
+    return Windows(arr["log_index"], arr["start"], np.ascontiguousarray(arr["u"], dtype=float),
+                   arr["theta"].astype(float), arr["alpha"].astype(float), arr["held"].astype(np.bool_),
+                   arr["x0"].astype(float), dt, motor_model(base))
+
+
+def _local_state(theta: np.ndarray, alpha: np.ndarray, s: int, dt: float, held: bool, thd: float,
+                 ad: float) -> list[float]:
+    """x0 guess at sample s: angles and speeds of a quadratic fit to the next GUESS_SPAN s.
+
+    With fewer than 6 samples there the filtered speeds thd, ad are used."""
+    n = int(round(GUESS_SPAN / dt))
+    if n < 6 or s + n > len(theta):
+        return [theta[s], 0.0 if held else thd, alpha[s], ad]
+    t = np.arange(n) * dt
+    A = np.column_stack([np.ones(n), t, t**2])
+    c = np.linalg.lstsq(A, np.column_stack([theta[s:s + n], alpha[s:s + n]]), rcond=None)[0]
+    return [c[0, 0], 0.0 if held else c[1, 0], c[0, 1], c[1, 1]]
+
+
+def param_row(values: np.ndarray, b_ratio: float) -> np.ndarray:
+    """`shooting` parameter row from NAMES-ordered values (alpha_offset left out)."""
+    C1, C2, C3, C4, Bt, Tt, Ba, Ta = values[:8]
+    return np.array([C1, C2, C3, C4, b_ratio * C3, Bt, Tt, Ba, Ta])
+
+
+class Shooter:
+    """Runs the windows for parameter rows and fits their initial states."""
+
+    def __init__(self, win: Windows, q: float):
+        self.w = win
+        self.q = q  # residual unit [rad]: one encoder count
+        self.nsub = max(1, int(np.ceil(win.dt / MAX_SUBSTEP - 1e-9)))
+
+    def angles(self, P: np.ndarray, pidx: np.ndarray, X0: np.ndarray, widx: np.ndarray) -> np.ndarray:
+        out = np.empty((len(X0), self.w.u.shape[1] + 1, 2))
+        return simulate_batch(np.ascontiguousarray(P), pidx.astype(np.int64), np.ascontiguousarray(X0),
+                              self.w.u, widx.astype(np.int64), self.w.held, self.w.motor, self.w.dt, self.nsub,
+                              SIGN_EPS, out)
+
+    def residual(self, sim: np.ndarray, widx: np.ndarray, offset: float) -> np.ndarray:
+        """(n, L+1, 2) errors in counts: simulated minus measured (alpha in the log's frame)."""
+        r = np.empty_like(sim)
+        r[..., 0] = sim[..., 0] - self.w.theta[widx]
+        r[..., 1] = sim[..., 1] - offset - self.w.alpha[widx]
+        r[self.w.held[widx], :, 0] = 0.0
+        return r / self.q
+
+    def fit_x0(self, prow: np.ndarray, offset: float, X0: np.ndarray, iters: int = 3,
+               mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Levenberg-Marquardt on each window's x0 (true frame), all windows at once.
+
+        Returns (x0, residual (W, R), J_x0 (W, R, 4)) at the last accepted x0; mask (L+1,): samples
+        that count (default all)."""
+        W = len(self.w)
+        widx = np.arange(W)
+        P = prow[None, :]
+        wts = np.ones(self.w.u.shape[1] + 1) if mask is None else mask.astype(float)
+        X = X0.copy()
+        X[self.w.held, 1] = 0.0
+        lam = np.full(W, 1e-3)
+        eye = np.eye(4)
+        for it in range(iters + 1):
+            pert = np.concatenate([X] + [X + _X0_STEP[c] * eye[c] for c in range(4)])
+            sim = self.angles(P, np.zeros(5 * W, np.int64), pert, np.tile(widx, 5))
+            res = self.residual(sim, np.tile(widx, 5), offset) * wts[None, :, None]
+            r0 = res[:W].reshape(W, -1)
+            J = np.stack([(res[(c + 1) * W:(c + 2) * W].reshape(W, -1) - r0) / _X0_STEP[c] for c in range(4)], axis=2)
+            if self.w.held.any():
+                J[self.w.held, :, 0:2] = 0.0
+            if it == iters:
+                return X, r0, J
+            JtJ = np.einsum("wri,wrj->wij", J, J)
+            JtJ[self.w.held, 0, 0] += 1.0
+            JtJ[self.w.held, 1, 1] += 1.0
+            g = np.einsum("wri,wr->wi", J, r0)
+            cost = np.sum(r0**2, axis=1)
+            todo = np.ones(W, bool)
+            for _ in range(8):  # raise lambda in the windows whose step did not lower the cost
+                t = np.flatnonzero(todo)
+                D = JtJ[t] + lam[t, None, None] * (np.einsum("wii->wi", JtJ[t])[:, :, None] * eye + 1e-12 * eye)
+                Xn = X.copy()
+                Xn[t] = X[t] - np.linalg.solve(D, g[t, :, None])[..., 0]
+                simn = self.angles(P, np.zeros(len(t), np.int64), Xn[t], t)
+                cn = np.full(W, np.inf)
+                cn[t] = np.sum((self.residual(simn, t, offset) * wts[None, :, None]).reshape(len(t), -1) ** 2, axis=1)
+                ok = todo & (cn < cost)
+                X = np.where(ok[:, None], Xn, X)
+                lam = np.where(ok, lam * 0.3, np.where(todo, lam * 10.0, lam))
+                todo &= ~ok
+                if not todo.any():
+                    break
+        raise AssertionError("unreachable")
+
+
+#: What each fitted variable's lower bound means (z order; z[0] = C1 - C2^2/C3, z[9] = torque scale k).
+BOUND_LABELS = ("C1 - C2^2/C3 >= 0 (positive-definite inertia)", "C2 > 0", "C3 > 0", "C4 > 0",
+                "B_theta >= 0", "Tf_theta >= 0", "B_alpha >= 0", "Tf_alpha >= 0", "alpha_offset", "torque scale > 0")
+_CONSTANTS = ("C1", "C2", "C3", "C4")
+
+
+def from_z(z: np.ndarray, known: dict[str, float] | None = None) -> np.ndarray:
+    """NAMES-ordered values in the base's torque units from z (see BOUND_LABELS).
+
+    known: constants in N m units; they enter as known / k, k = z[9]."""
+    v = np.array(z[:9], dtype=float)
+    for j, name in enumerate(_CONSTANTS):
+        if known and name in known:
+            v[j] = known[name] / z[9]
+    if not (known and "C1" in known):
+        v[0] = z[0] + v[1] ** 2 / v[2]
+    return v
+
+
+def to_z(v: np.ndarray, k: float = 1.0) -> np.ndarray:
+    z = np.append(np.array(v[:9], dtype=float), k)
+    z[0] = v[0] - v[1] ** 2 / v[2]
+    return z
+
+
+def _start(initial: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """A start inside the bounds: constants from `initial` where it is physical, else the base's."""
+    x = np.array(initial, dtype=float)
+    for k in range(4):
+        if not (np.isfinite(x[k]) and 0.1 * ref[k] < x[k] < 10 * ref[k]):
+            x[k] = ref[k]
+    if not x[0] > x[1] ** 2 / x[2]:
+        x[:4] = ref[:4]
+    x[4:8] = np.where(np.isfinite(x[4:8]) & (x[4:8] > 0), x[4:8], 0.0)
+    x[8] = x[8] if np.isfinite(x[8]) and abs(x[8]) < 0.1 else 0.0
+    return x
+
+
+def bootstrap(values: np.ndarray, jac: np.ndarray, res: np.ndarray, groups: np.ndarray, clusters: np.ndarray,
+              n: int = 400, seed: int = 0) -> np.ndarray:
+    """Replicates (n, p) of `values` by a two-level bootstrap of a least-squares fit, linearized.
+
+    jac (N, p), res (N,): Jacobian and residuals at the optimum (in the parameters of `values`);
+    groups (N,): the window of each residual; clusters: the log of each window (index = window).
+    Each replicate draws logs with replacement, then windows within each drawn log, and takes one
+    Gauss-Newton step with those counts as weights.
+    """
+    ng = int(groups.max()) + 1
+    p = jac.shape[1]
+    H = np.zeros((ng, p, p))
+    g = np.zeros((ng, p))
+    np.add.at(H, groups, jac[:, :, None] * jac[:, None, :])
+    np.add.at(g, groups, jac * res[:, None])
+    rng = np.random.default_rng(seed)
+    logs = np.unique(clusters)
+    members = {c: np.flatnonzero(clusters == c) for c in logs}
+    out = np.empty((n, p))
+    for b in range(n):
+        cnt = np.zeros(ng)
+        for c in rng.choice(logs, len(logs)):
+            m = members[c]
+            np.add.at(cnt, rng.choice(m, len(m)), 1.0)
+        Hb = np.tensordot(cnt, H, 1)
+        gb = cnt @ g
+        out[b] = values - np.linalg.lstsq(Hb, gb, rcond=None)[0]
+    return out
+
+
+def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: np.ndarray | None = None,
+                         horizon: float = DEFAULT_HORIZON, cutoff: float = DEFAULT_CUTOFF,
+                         held: Sequence[bool] | None = None, known: dict[str, float] | None = None,
+                         torque_scale: float | None = None, max_windows: int | None = 400, max_nfev: int = 30,
+                         n_boot: int = 400, seed: int = 0):
+    """Fit NAMES-ordered constants to `logs` by short-horizon prediction error (module docstring).
+
+    initial: start values (NAMES order; non-physical entries are replaced by the base's).
+    known: lumped constants known in N m units ({"C3": ..., "C4": ...}); torque_scale: k = G / G_base
+    if known (None: fitted when `known` is given, else 1). Returns a `fit.Estimate` in the base's
+    torque units whose std is the bootstrap's; info holds torque_scale and its std, active_bounds,
+    windows, nfev, cost, the replicates (`boot`) and the initial states.
+    """
+    from .fit import Estimate
+    from .split import beta
+
+    base = as_params(base)
+    known = dict(known or {})
+    held = [False] * len(logs) if held is None else list(held)
+    win = make_windows(logs, base, horizon, cutoff, held, max_windows=max_windows)
+    q = 2 * np.pi / base.encoder_cpr
+    sh = Shooter(win, q)
+    br = beta(base)
+    ref = np.array([base.C1, base.C2, base.C3, base.C4, base.B_theta, base.Tf_theta, base.B_alpha, base.Tf_alpha, 0.0])
+    k0 = 1.0 if torque_scale is None else float(torque_scale)
+    x_start = _start(ref if initial is None else initial, ref)
+    for j, name in enumerate(_CONSTANTS):
+        if name in known:
+            x_start[j] = known[name] / k0
+    if not x_start[0] > x_start[1] ** 2 / x_start[2]:
+        x_start[0] = 1.05 * x_start[1] ** 2 / x_start[2]
+    zs = to_z(x_start, k0)
+    zref = np.abs(to_z(ref))
+    tau = max_torque(base)
+    floor = np.concatenate([0.05 * zref[:4], [0.01 * tau, 0.01 * tau, 1e-3 * base.C4, 1e-3 * base.C4]])
+    scale = np.concatenate([np.maximum(np.abs(zs[:8]), floor), [q, 1.0]])
+    lo_all = np.array([0.0, 1e-6 * zref[1], 1e-6 * zref[2], 1e-6 * zref[3], 0, 0, 0, 0, -np.inf, 1e-3]) / scale
+    free = [j for j in range(10) if not ((j < 4 and _CONSTANTS[j] in known)
+                                         or (j == 9 and (torque_scale is not None or not known)))]
+    if "C1" in known and 0 in free:
+        free.remove(0)
+    free = np.array(free)
+    lo, hi = lo_all[free], np.full(len(free), np.inf)
+    zfull0 = zs / scale
+
+    def full(zf):
+        z = zfull0.copy()
+        z[free] = zf
+        return z * scale
+
+    def values(zf):
+        return from_z(full(zf), known)
+
+    X_init = win.x0.copy()
+    X_init[:, 2] += x_start[8]
+    state = {"x0": sh.fit_x0(param_row(x_start, br), x_start[8], X_init, iters=8)[0]}
+
+    def evaluate(zf):
+        v = values(zf)
+        X, r, Jx = sh.fit_x0(param_row(v, br), v[8], state["x0"], iters=3)
+        state.update(x0=X, z=zf.copy(), r=r, Jx=Jx)
+        return v, X, r, Jx
+
+    def fun(zf):
+        if "z" in state and np.array_equal(state["z"], zf):
+            return state["r"].ravel()
+        return evaluate(zf)[2].ravel()
+
+    W = len(win)
+    fd = [i for i, j in enumerate(free) if j != 8]  # columns by finite differences (offset: analytic)
+
+    def jac(zf):
+        if "z" in state and np.array_equal(state["z"], zf):
+            v, X, r, Jx = values(zf), state["x0"], state["r"], state["Jx"]
+        else:
+            v, X, r, Jx = evaluate(zf)
+        rows, steps = [], []
+        for i in fd:
+            dz = zf.copy()
+            steps.append(1e-4 * max(abs(zf[i]), 1.0))
+            dz[i] += steps[-1]
+            rows.append(param_row(values(dz), br))
+        n = len(rows)
+        sims = sh.angles(np.stack(rows), np.repeat(np.arange(n), W), np.tile(X, (n, 1)), np.tile(np.arange(W), n))
+        res = sh.residual(sims, np.tile(np.arange(W), n), v[8]).reshape(n, W, -1)
+        Jg = np.zeros((W, r.shape[1], len(free)))
+        for c, (i, h) in enumerate(zip(fd, steps)):
+            Jg[:, :, i] = (res[c] - r) / h
+        if 8 in free:
+            d_off = np.zeros((W, r.shape[1] // 2, 2))
+            d_off[..., 1] = -scale[8] / q
+            Jg[:, :, list(free).index(8)] = d_off.reshape(W, -1)
+        Q, _ = np.linalg.qr(Jx)
+        Jp = Jg - np.einsum("wri,wij->wrj", Q, np.einsum("wri,wrj->wij", Q, Jg))
+        return Jp.reshape(-1, len(free))
+
+    z0 = np.clip(zfull0[free], lo, hi)
+    sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev,
+                        ftol=1e-6, xtol=1e-6)
+    v, X, r, Jx = evaluate(sol.x)
+    Jp = jac(sol.x)
+    groups = np.repeat(np.arange(W), r.shape[1])
+    zb = np.clip(bootstrap(sol.x, Jp, r.ravel(), groups, win.log_index, n_boot, seed), lo, hi)
+    vb = np.array([values(z) for z in zb])
+    kb = np.array([full(z)[9] for z in zb])
+    active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
+    info = {"torque_scale": float(full(sol.x)[9]), "torque_scale_std": float(kb.std(ddof=1)),
+            "torque_scale_fitted": 9 in free, "active_bounds": active, "windows": W, "horizon": horizon,
+            "nfev": sol.nfev, "cost": float(sol.cost), "status": sol.message, "boot": vb, "x0": X,
+            "rms_counts": float(np.sqrt(np.mean(r**2)))}
+    return Estimate(v, vb.std(axis=0, ddof=1), f"prediction error ({horizon:g} s windows)", info)
+
+
+# ------------------------------------------------------------------------------------- k-step fit
+def kstep_fit(values: np.ndarray, base: FurutaParams | str, log: Log, horizons: Sequence[float] = HORIZONS,
+              held: bool = False, observe: float = OBSERVE, stride: float = 0.02,
+              cutoff: float = DEFAULT_CUTOFF) -> dict[float, dict[str, float]]:
+    """k-step-ahead prediction NRMSE fit [%] per horizon [s] and angle.
+
+    At start times t0 every `stride` s the model state at t0 - `observe` is fitted to the samples in
+    [t0 - observe, t0] only (a least-squares observer, no later data), then the model runs on with
+    the logged command; the prediction of each angle `horizon` s after t0 is compared with the log.
+    """
+    base = as_params(base)
+    from .split import beta
+
+    H = max(horizons)
+    win = make_windows([log], base, observe + H, cutoff, [held], stride=stride)
+    sh = Shooter(win, 2 * np.pi / base.encoder_cpr)
+    nobs = int(round(observe / win.dt))
+    mask = np.zeros(win.u.shape[1] + 1)
+    mask[:nobs + 1] = 1.0
+    X0 = win.x0.copy()
+    X0[:, 2] += values[8]
+    prow = param_row(np.asarray(values, dtype=float), beta(base))
+    X, _, _ = sh.fit_x0(prow, values[8], X0, iters=3, mask=mask)
+    sim = sh.angles(prow[None, :], np.zeros(len(win), np.int64), X, np.arange(len(win)))
+    out = {}
+    for h in horizons:
+        k = nobs + int(round(h / win.dt))
+        q = {"alpha": nrmse_fit(win.alpha[:, k], sim[:, k, 1] - values[8])}
+        if not held:
+            q = {"theta": nrmse_fit(win.theta[:, k], sim[:, k, 0]), **q}
+        out[float(h)] = q
+    return out
