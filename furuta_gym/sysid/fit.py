@@ -41,7 +41,12 @@ from scipy.optimize import least_squares
 from ..actuator import motor_torque
 from ..model import DEFAULT_TIMESTEP
 from ..params import FurutaParams, as_params
+from . import pem
+from .diagnose import encoder_cpr, is_closed_loop, log_warnings, nonpositive_causes
+from .known import Known
+from .known import resolve as resolve_known
 from .logs import MIN_MOTION_COUNTS, Log
+from .pem import bootstrap
 from .signals import DEFAULT_CUTOFF, derivatives, lowpass, nrmse_fit, wrap_hanging
 from .split import beta, params_from_constants
 from .synth import rig_model, simulate
@@ -328,8 +333,14 @@ def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Est
     n_eff = max(len(segs) * segment * 50.0, len(x) + 1)
     cov = s2 * np.linalg.pinv(J.T @ J) * (len(sol.fun) / n_eff)
     std = np.sqrt(np.clip(np.diag(cov), 0, None)) * scale
+    # intervals that cover segment-to-segment differences too: bootstrap over logs and segments
+    groups = np.concatenate([np.full(len(sg.torque) * (1 if sg.held else 2), i) for i, sg in enumerate(segs)])
+    zb = np.clip(bootstrap(sol.x, J, sol.fun, groups, np.array([sg.log_index for sg in segs])), lo, hi)
+    std = np.maximum(std, zb.std(axis=0, ddof=1) * scale)
+    labels = [f"{n} >= 0.2 x start" for n in NAMES[:4]] + [f"{n} >= 0" for n in NAMES[4:8]] + ["alpha_offset"]
+    active = [labels[j] for j in np.flatnonzero(sol.active_mask)]
     return Estimate(x, std, "output error", {"nfev": sol.nfev, "cost": float(sol.cost), "segments": len(segs),
-                                             "status": sol.message})
+                                             "status": sol.message, "active_bounds": active})
 
 
 # ------------------------------------------------------------------------------------- validation
@@ -361,33 +372,164 @@ def fit_quality(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0)
 
 @dataclass
 class Identification:
-    """Result of `identify`: the rig, the estimates of each stage, fit quality per log."""
+    """Result of `identify`: the rig, the estimates of each stage, fit quality per log.
+
+    estimate: in N m units of the torque scale found (`torque_scale` times the base's, 1 when it is
+    not identified: then every constant is relative to the base's K_T K_A). quality: open-loop
+    simulation NRMSE fit [%] of each whole log, meaningful only where `open_loop_valid`; kstep:
+    k-step-ahead prediction fit [%] per log, horizon [s] and angle; warnings: one line per problem;
+    sensitivity: the estimate at each derivative-filter cutoff tried [Hz].
+    """
 
     params: FurutaParams
     estimate: Estimate
-    least_squares: Estimate
+    least_squares: Estimate | None
     quality: dict[str, dict[str, float]]
     logs: list[Log]
+    method: str = "ls-oe"
+    closed_loop: dict[str, bool] = field(default_factory=dict)
+    open_loop_valid: dict[str, bool] = field(default_factory=dict)
+    kstep: dict[str, dict[float, dict[str, float]]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    torque_scale: float = 1.0
+    torque_scale_std: float | None = None
+    torque_scale_source: str = "base"  # "base" (assumed), "known" (given), "fitted" (from known parts)
+    known: Known = field(default_factory=Known)
+    sensitivity: dict[float, np.ndarray] = field(default_factory=dict)
+    base: FurutaParams | None = None
 
     @property
     def alpha_offset(self) -> float:
         return float(self.estimate.values[8])
 
 
+METHODS = ("auto", "ls-oe", "pem")
+
+
+def _estimate(logs: Sequence[Log], base: FurutaParams, method: str, cutoff: float, refine: bool, segment: float,
+              max_segments: int | None, max_nfev: int, horizon: float, known: Known, held: list[bool],
+              max_windows: int | None, pem_nfev: int) -> tuple[Estimate | None, Estimate, float, float | None, str]:
+    """(least squares, final estimate in the base's torque units, k, std of k, source of k) at one cutoff."""
+    try:
+        ls = least_squares_fit(logs, base, cutoff)
+    except ValueError:
+        if method != "pem":
+            raise
+        ls = None
+    if method == "pem":
+        est = pem.prediction_error_fit(logs, base, None if ls is None else ls.values, horizon, cutoff, held,
+                                       known.constants, 1.0 if known.scale is not None else None, max_windows,
+                                       pem_nfev)
+        k, k_std = est.info["torque_scale"], est.info["torque_scale_std"]
+        source = "known" if known.scale is not None else ("fitted" if est.info["torque_scale_fitted"] else "base")
+        return ls, est, k, (k_std if source == "fitted" else None), source
+    est = output_error_fit(logs, base, ls, segment, max_segments, max_nfev, cutoff) if refine else ls
+    if known.scale is not None:
+        return ls, est, 1.0, None, "known"
+    ratios = [(known.constants[c] / est.values[j], est.std[j] / abs(est.values[j]))
+              for j, c in enumerate(NAMES[:4]) if c in known.constants and est.values[j] > 0]
+    if not ratios:
+        return ls, est, 1.0, None, "base"
+    k, rel = min(ratios, key=lambda kr: kr[1])  # the best-determined known constant sets k
+    return ls, est, k, k * rel, "fitted"
+
+
+def _to_absolute(est: Estimate, k: float, k_std: float | None, known: Known) -> Estimate:
+    """The estimate in N m units of torque scale k; known constants take their known values."""
+    v, sd = est.values.copy(), est.std.copy()
+    rel_k = 0.0 if not k_std else k_std / k
+    if "boot" in est.info and "boot_k" in est.info:
+        boot = est.info["boot"] * est.info["boot_k"][:, None]
+        boot[:, 8] = est.info["boot"][:, 8]
+        sd = boot.std(axis=0, ddof=1)
+    else:
+        sd[:8] = k * np.hypot(sd[:8], np.abs(v[:8]) * rel_k)
+    v[:8] *= k
+    for j, c in enumerate(NAMES[:4]):
+        if c in known.constants:
+            v[j], sd[j] = known.constants[c], 0.0
+    return Estimate(v, sd, est.method, dict(est.info, relative_values=est.values, relative_std=est.std))
+
+
+def scale_torque(params: FurutaParams, k: float) -> FurutaParams:
+    """`params` with k times the drive's torque at every command and speed (K_T; voltage drive: R, i_max)."""
+    if k == 1.0:
+        return params
+    if params.drive == "voltage":
+        return params.replace(R=params.R / k, i_max=params.i_max * k)
+    return params.replace(K_T=params.K_T * k)
+
+
 def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine: bool = True,
              segment: float = 2.0, max_segments: int | None = 16, max_nfev: int = 12,
-             cutoff: float = DEFAULT_CUTOFF, quality: bool = True) -> Identification:
-    """Least squares, then (if `refine`) output error; returns the calibrated FurutaParams."""
+             cutoff: float = DEFAULT_CUTOFF, quality: bool = True, method: str = "auto",
+             known: Sequence[str] | dict[str, float] | None = None, horizon: float = pem.DEFAULT_HORIZON,
+             sensitivity: Sequence[float] | None = None, max_windows: int | None = 400, pem_nfev: int = 30,
+             horizons: Sequence[float] = pem.HORIZONS) -> Identification:
+    """Identify the rig from `logs`; returns the calibrated FurutaParams and the evidence.
+
+    method: "ls-oe" least squares then (if `refine`) output error over `segment` s (open-loop logs),
+    "pem" short-horizon prediction error (`pem`, consistent in closed loop), "auto": "pem" when a log
+    is closed loop or balanced upright (`diagnose.is_closed_loop`), else "ls-oe". known: measured
+    parts (``["m2=0.024", ...]`` or a mapping, see `known`). sensitivity: other derivative-filter
+    cutoffs [Hz] to refit at; a constant that moves more than its 95 % interval gets a warning.
+    """
     if not logs:
         raise ValueError("identify needs at least one log")
-    base = as_params(base)
-    ls = least_squares_fit(logs, base, cutoff)
-    est = output_error_fit(logs, base, ls, segment, max_segments, max_nfev, cutoff) if refine else ls
-    v = est.values
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    base0 = as_params(base)
+    base, kn = resolve_known(base0, known)
+    warnings = log_warnings(logs, base)
+    cprs = {c for log in logs for c in (encoder_cpr(log.theta), encoder_cpr(log.alpha)) if c is not None}
+    if len(cprs) == 1 and cprs != {base.encoder_cpr}:
+        base = base.replace(encoder_cpr=cprs.pop())
+    closed = {log.name: is_closed_loop(log) for log in logs}
+    held = [is_arm_held(log, base.encoder_cpr) for log in logs]
+    if method == "auto":
+        method = "pem" if any(closed.values()) else "ls-oe"
+    fit_args = (refine, segment, max_segments, max_nfev, horizon, kn, held, max_windows, pem_nfev)
+    ls, est_rel, k, k_std, source = _estimate(logs, base, method, cutoff, *fit_args)
+    v = est_rel.values
     bad = [n for n, x in zip(NAMES[:4], v[:4]) if not x > 0]
     if bad:
-        raise ValueError(f"identified {bad} not positive ({dict(zip(NAMES, v.round(8)))}): the logs do not excite "
-                         "the system enough; use larger commands or longer logs")
-    params = params_from_constants(base, *np.maximum(v[:8], 0.0))
-    q = {log.name: fit_quality(params, log, est.values[8]) for log in logs} if quality else {}
-    return Identification(params, est, ls, q, list(logs))
+        raise ValueError(nonpositive_causes(bad, any(closed.values()), cutoff, logs[0].dt) +
+                         f" (values {dict(zip(NAMES, v.round(8)))})")
+    for label in est_rel.info.get("active_bounds", []):
+        warnings.append(f"bound active in the {est_rel.method} fit: {label}: the data push past it, the value "
+                        "sits on the bound (friction the fit wants negative usually means feedback, a wrong "
+                        "torque scale or back-EMF, or an unmodelled effect; see the least-squares column)")
+    neg = [n for n, x in zip(NAMES[4:8], v[4:8]) if x < 0]
+    if neg:
+        warnings.append(f"{est_rel.method} gives negative friction {', '.join(f'{n} = {v[NAMES.index(n)]:.3g}' for n in neg)}"
+                        "; written to the YAML as 0 (non-physical: likely feedback or noise through the "
+                        "derivative filter; try --method pem)")
+    est = _to_absolute(est_rel, k, k_std, kn)
+    sens: dict[float, np.ndarray] = {float(cutoff): est.values}
+    for c in sensitivity or ():
+        if float(c) == float(cutoff):
+            continue
+        try:
+            _, e_c, k_c, _, _ = _estimate(logs, base, method, float(c), *fit_args)
+            sens[float(c)] = _to_absolute(e_c, k_c, None, kn).values
+        except ValueError as exc:
+            warnings.append(f"derivative-filter sensitivity: the fit at {c:g} Hz failed: {exc}")
+    if len(sens) > 1:
+        allv = np.array(list(sens.values()))
+        for j, n in enumerate(NAMES[:8]):
+            spread = float(np.ptp(allv[:, j]))
+            half = 1.96 * est.std[j]
+            if spread > half and spread > 1e-12 * abs(est.values[j]):
+                warnings.append(f"derivative-filter sensitivity: {n} moves by {spread:.3g} "
+                                f"({100 * spread / max(abs(est.values[j]), 1e-30):.1f} %) across cutoffs "
+                                f"{sorted(sens)} Hz, more than its 95 % interval +-{half:.3g}: the estimate "
+                                "depends on the filter, so the interval understates its error")
+    params = scale_torque(params_from_constants(base, *np.maximum(est.values[:8], 0.0)), k)
+    q, ks, valid = {}, {}, {}
+    if quality:
+        for log, hl in zip(logs, held):
+            valid[log.name] = not closed[log.name]
+            q[log.name] = fit_quality(params, log, est.values[8])
+            ks[log.name] = pem.kstep_fit(est_rel.values, base, log, horizons, held=hl, cutoff=cutoff)
+    return Identification(params, est, ls, q, list(logs), method, closed, valid, ks, warnings, k, k_std, source, kn,
+                          sens if len(sens) > 1 else {}, base)

@@ -375,7 +375,7 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
     info = {"torque_scale": float(full(sol.x)[9]), "torque_scale_std": float(kb.std(ddof=1)),
             "torque_scale_fitted": 9 in free, "active_bounds": active, "windows": W, "horizon": horizon,
-            "nfev": sol.nfev, "cost": float(sol.cost), "status": sol.message, "boot": vb, "x0": X,
+            "nfev": sol.nfev, "cost": float(sol.cost), "status": sol.message, "boot": vb, "boot_k": kb, "x0": X,
             "rms_counts": float(np.sqrt(np.mean(r**2)))}
     return Estimate(v, vb.std(axis=0, ddof=1), f"prediction error ({horizon:g} s windows)", info)
 
