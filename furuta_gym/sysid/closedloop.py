@@ -57,8 +57,8 @@ def reference_steps(n: int, dt: float, amplitude: float, hold: tuple[float, floa
 
 def balance_log(params: FurutaParams | str, duration: float = 10.0, dt: float = 2e-3, cpr: int = 2048,
                 noise_counts: float = 0.3, v_limit: float = 10.0, gains: Sequence[float] | None = None,
-                design: FurutaParams | str | None = None, ref_amplitude: float = 0.6,
-                ref_hold: tuple[float, float] = (0.6, 1.5), velocity_cutoff: float = 50.0,
+                design: FurutaParams | str | None = None, ref_amplitude: float = 1.0,
+                ref_hold: tuple[float, float] = (0.15, 0.4), velocity_cutoff: float = 50.0,
                 x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), seed: int = 0, name: str = "balance",
                 timestep: float = DEFAULT_TIMESTEP) -> Log:
     """A closed-loop balance log of `duration` s on the rig `params`, sampled every dt [s].

@@ -19,7 +19,7 @@ from .signals import derivatives, wrap_hanging
 #: A pendulum within this of upright [rad] for UPRIGHT_FRACTION of a log is being balanced.
 UPRIGHT_BAND = 0.5
 UPRIGHT_FRACTION = 0.2
-#: Fraction of the command's variance explained by the measured state that marks feedback.
+#: Fraction of the command's sample-to-sample variance explained by the angles' (`feedback_r2`) that marks feedback.
 FEEDBACK_R2 = 0.6
 #: Runs of at least this many samples at the log's largest |command| are saturation segments.
 SATURATION_RUN = 3
@@ -30,20 +30,27 @@ def upright_fraction(log: Log) -> float:
     return float(np.mean(np.abs(wrap_hanging(log.alpha + np.pi)) < UPRIGHT_BAND))
 
 
-def feedback_r2(log: Log, cutoff: float = 8.0) -> float:
-    """R^2 of the command regressed on the filtered state [theta, theta_dot, alpha, alpha_dot, 1]."""
-    if np.ptp(log.voltage) == 0:
+def feedback_r2(log: Log, lags: int = 3) -> float:
+    """R^2 of the command's sample-to-sample change regressed on the angles' changes of the same and
+    the `lags` previous samples.
+
+    A feedback controller answers every encoder count at once, so its command steps with the measured
+    angles; a played excitation is fixed in advance and changes smoothly, whatever the encoders read.
+    """
+    dv = np.diff(log.voltage)
+    if not np.any(dv):
         return 0.0
-    th, thd, _ = derivatives(log.theta, log.dt, cutoff)
-    al, ad, _ = derivatives(np.unwrap(log.alpha), log.dt, cutoff)
-    X = np.column_stack([th, thd, np.sin(al), ad, np.ones(len(al))])
-    coef = np.linalg.lstsq(X, log.voltage, rcond=None)[0]
-    r = log.voltage - X @ coef
-    return float(1.0 - r.var() / log.voltage.var())
+    d = np.column_stack([np.diff(log.theta), np.diff(np.unwrap(log.alpha))])
+    n = len(dv)
+    X = np.column_stack([np.roll(d, j, axis=0) for j in range(lags + 1)] + [np.ones(n)])[lags:]
+    y = dv[lags:]
+    r = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+    return float(1.0 - r.var() / y.var())
 
 
 def is_closed_loop(log: Log) -> bool:
-    """Tagged closed loop, or balanced upright (unstable in open loop), or a command that follows the state."""
+    """Tagged closed loop, or balanced upright (unstable in open loop), or a command that steps with the
+    measured angles (`feedback_r2` > FEEDBACK_R2)."""
     tag = (log.experiment or "").lower()
     if "closed" in tag or "balance" in tag:
         return True
@@ -90,7 +97,8 @@ def log_warnings(logs: Sequence[Log], base: FurutaParams) -> list[str]:
             out.append(f"{log.name}: the base rig's current limit i_max = {base.i_max:g} A clips the commanded current in "
                        f"{100 * limited.mean():.1f} % of samples (up to {np.abs(i_cmd).max():.3g} A asked, "
                        f"{i.max():.3g} A applied): the fit trusts that limit; check i_max (and K_A, R) of the base")
-        sat = _runs(v >= vmax * (1 - 1e-9)) if vmax > 0 else []
+        # a controller that clips (a played command sits at its levels by design)
+        sat = _runs(v >= vmax * (1 - 1e-9)) if vmax > 0 and is_closed_loop(log) else []
         sat = [(a, b) for a, b in sat if b - a >= SATURATION_RUN]
         if sat:
             n = sum(b - a for a, b in sat)

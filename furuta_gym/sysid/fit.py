@@ -180,7 +180,8 @@ def least_squares_fit(logs: Sequence[Log], base: FurutaParams | str, cutoff: flo
         raise ValueError("no log moves the arm under motor command: the torque scale (C1..C4 in N m) is "
                          "unidentifiable from free decays alone; add a chirp or multisine log")
     if not any(len(y) for _, _, y in alpha_blocks):
-        raise ValueError("the pendulum never swings in these logs: C2..C4 are unidentifiable; add a free decay or chirp")
+        raise ValueError(f"the pendulum never swings faster than {MIN_SPEED} rad/s in these logs: least squares cannot "
+                         "see C2..C4; add a free decay or chirp, or for balance (closed-loop) logs use --method pem")
     dt = logs[0].dt
     per_row = min(1.0, 2 * cutoff * dt)
     a_cols = [1, 3, 6, 7, 8]

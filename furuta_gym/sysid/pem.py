@@ -274,7 +274,8 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
                          n_boot: int = 400, seed: int = 0):
     """Fit NAMES-ordered constants to `logs` by short-horizon prediction error (module docstring).
 
-    initial: start values (NAMES order; non-physical entries are replaced by the base's).
+    initial: start values (NAMES order; non-physical entries are replaced by the base's); the fit
+    starts from whichever of it and the base's values predicts the windows better.
     known: lumped constants known in N m units ({"C3": ..., "C4": ...}); torque_scale: k = G / G_base
     if known (None: fitted when `known` is given, else 1). Returns a `fit.Estimate` in the base's
     torque units whose std is the bootstrap's; info holds torque_scale and its std, active_bounds,
@@ -292,12 +293,20 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     br = beta(base)
     ref = np.array([base.C1, base.C2, base.C3, base.C4, base.B_theta, base.Tf_theta, base.B_alpha, base.Tf_alpha, 0.0])
     k0 = 1.0 if torque_scale is None else float(torque_scale)
-    x_start = _start(ref if initial is None else initial, ref)
-    for j, name in enumerate(_CONSTANTS):
-        if name in known:
-            x_start[j] = known[name] / k0
-    if not x_start[0] > x_start[1] ** 2 / x_start[2]:
-        x_start[0] = 1.05 * x_start[1] ** 2 / x_start[2]
+    X_guess = win.x0.copy()
+    starts = []
+    for cand in [ref] + ([] if initial is None else [initial]):  # the base's values, and `initial`
+        x = _start(cand, ref)
+        for j, name in enumerate(_CONSTANTS):
+            if name in known:
+                x[j] = known[name] / k0
+        if not x[0] > x[1] ** 2 / x[2]:
+            x[0] = 1.05 * x[1] ** 2 / x[2]
+        X = X_guess.copy()
+        X[:, 2] += x[8]
+        X, r, _ = sh.fit_x0(param_row(x, br), x[8], X, iters=5)
+        starts.append((float(np.sum(r**2)), x, X))
+    _, x_start, X_start = min(starts, key=lambda c: c[0])  # the start that predicts better
     zs = to_z(x_start, k0)
     zref = np.abs(to_z(ref))
     tau = max_torque(base)
@@ -320,9 +329,7 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     def values(zf):
         return from_z(full(zf), known)
 
-    X_init = win.x0.copy()
-    X_init[:, 2] += x_start[8]
-    state = {"x0": sh.fit_x0(param_row(x_start, br), x_start[8], X_init, iters=8)[0]}
+    state = {"x0": X_start}
 
     def evaluate(zf):
         v = values(zf)
@@ -382,11 +389,11 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
 
 # ------------------------------------------------------------------------------------- k-step fit
 def kstep_fit(values: np.ndarray, base: FurutaParams | str, log: Log, horizons: Sequence[float] = HORIZONS,
-              held: bool = False, observe: float = OBSERVE, stride: float = 0.02,
+              held: bool = False, observe: float = OBSERVE, stride: float = 0.02, max_starts: int | None = 60,
               cutoff: float = DEFAULT_CUTOFF) -> dict[float, dict[str, float]]:
     """k-step-ahead prediction NRMSE fit [%] per horizon [s] and angle.
 
-    At start times t0 every `stride` s the model state at t0 - `observe` is fitted to the samples in
+    At start times t0 every `stride` s (at most `max_starts`, spread evenly) the model state at t0 - `observe` is fitted to the samples in
     [t0 - observe, t0] only (a least-squares observer, no later data), then the model runs on with
     the logged command; the prediction of each angle `horizon` s after t0 is compared with the log.
     """
@@ -394,7 +401,7 @@ def kstep_fit(values: np.ndarray, base: FurutaParams | str, log: Log, horizons: 
     from .split import beta
 
     H = max(horizons)
-    win = make_windows([log], base, observe + H, cutoff, [held], stride=stride)
+    win = make_windows([log], base, observe + H, cutoff, [held], stride=stride, max_windows=max_starts)
     sh = Shooter(win, 2 * np.pi / base.encoder_cpr)
     nobs = int(round(observe / win.dt))
     mask = np.zeros(win.u.shape[1] + 1)

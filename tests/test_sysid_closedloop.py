@@ -1,0 +1,179 @@
+"""Closed-loop logs: lab-style balance runs identified back by prediction error; known parts; warnings."""
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from furuta_gym import FurutaParams, as_params
+from furuta_gym.sysid import closedloop, diagnose, fit, pem, synth
+from furuta_gym.sysid.logs import Log
+
+
+def _rod(m, length, diameter):
+    r = diameter / 2
+    t = m * length**2 / 12 + m * r**2 / 4
+    return {"I2xx": t, "I2zz": t, "I2yy": m * r**2 / 2}
+
+
+SEED = FurutaParams()
+HEAVY = SEED.replace(m2=0.095, l2=0.40, l21=0.20, **_rod(0.095, 0.40, 0.0095), I2xy=-5e-6, l1=0.17,
+                     I1zz=3.0e-3, B_theta=4e-4, Tf_theta=5e-3, B_alpha=1.2e-4, Tf_alpha=4e-4)
+QUBE = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
+RIGS = {"qube": (QUBE, "qube-servo-2"), "seed": (SEED, "seed-rig"), "heavy": (HEAVY, "seed-rig")}
+CONSTANTS = ("C1", "C2", "C3", "C4")
+FIT = dict(max_windows=48, pem_nfev=15)
+
+
+#: Seconds per balance log (two logs per rig): the heavy-arm rigs need more to pin C1 within 3 %.
+DURATION = {"qube": 6.0, "seed": 10.0, "heavy": 10.0}
+
+
+def lab_logs(rig, seeds=(1, 2), duration=6.0, **kw):
+    """Balance runs as a lab logs them: 500 Hz, 2048 counts, noise, +-10 V, reference steps."""
+    return [closedloop.balance_log(rig, duration, seed=s, name=f"balance{s}", **kw) for s in seeds]
+
+
+@lru_cache(maxsize=None)
+def rig_logs(name: str) -> tuple:
+    return tuple(lab_logs(RIGS[name][0], duration=DURATION[name]))
+
+
+@lru_cache(maxsize=None)
+def identified(name: str) -> fit.Identification:
+    return fit.identify(list(rig_logs(name)), RIGS[name][1], sensitivity=(4.0, 20.0), **FIT)
+
+
+def rel_err(result, rig, names=CONSTANTS):
+    return {k: result.estimate.as_dict()[k] / getattr(rig, k) - 1 for k in names}
+
+
+def test_recorder_is_closed_loop_and_saturates():
+    log = lab_logs(QUBE, seeds=(1,))[0]
+    assert log.dt == pytest.approx(2e-3) and diagnose.encoder_cpr(log.theta) == 2048
+    assert np.max(np.abs(log.voltage)) == 10.0  # the controller saturates
+    untagged = dataclasses.replace(log, meta={})
+    assert diagnose.feedback_r2(untagged) > 0.9 and diagnose.is_closed_loop(untagged)
+    # played excitations are open loop, tagged or not
+    for lg in synth.protocol_logs(QUBE, seed=1, scale=0.3):
+        assert not diagnose.is_closed_loop(dataclasses.replace(lg, meta={})), lg.name
+    np.testing.assert_array_equal(log.voltage, lab_logs(QUBE, seeds=(1,))[0].voltage)  # seeded
+
+
+@pytest.mark.parametrize("name", sorted(RIGS))
+def test_closed_loop_round_trip(name):
+    rig, _ = RIGS[name]
+    res = identified(name)
+    assert res.method == "pem" and all(res.closed_loop.values())
+    err = rel_err(res, rig)
+    ci = res.estimate.ci95()
+    assert abs(err["C1"]) < 0.03, err
+    if name == "qube":  # the pendulum's reaction on a light arm pins its scale: all four within 3 %
+        assert max(abs(e) for e in err.values()) < 0.03, err
+        assert max((ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in CONSTANTS) < 0.03
+    else:  # on a heavy arm balance data barely see the pendulum's scale: wide intervals, and they hold the truth
+        for k in CONSTANTS:
+            assert ci[k][0] < getattr(rig, k) < ci[k][1], (k, ci[k], getattr(rig, k))
+        assert (ci["C3"][1] - ci["C3"][0]) / 2 / rig.C3 > 0.03
+    # cutoff-insensitive: the estimates at 4, 8 and 20 Hz agree within 3 %, no sensitivity warning
+    allv = np.array([res.sensitivity[c][:4] for c in (4.0, 8.0, 20.0)])
+    assert np.max(np.ptp(allv, axis=0) / np.abs(allv.mean(axis=0))) < 0.03
+    assert not [w for w in res.warnings if "sensitivity" in w]
+
+
+@pytest.mark.parametrize("name", sorted(RIGS))
+def test_held_out_closed_loop_k_step_fit(name):
+    rig, base = RIGS[name]
+    res = identified(name)
+    held = closedloop.balance_log(rig, 5.0, seed=9, name="held-out")
+    b = res.base
+    got = pem.kstep_fit(res.estimate.info["relative_values"], b, held)
+    truth = np.array([rig.C1, rig.C2, rig.C3, rig.C4, rig.B_theta, rig.Tf_theta, rig.B_alpha, rig.Tf_alpha,
+                      np.pi / 2048])
+    best = pem.kstep_fit(truth, b, held)
+    assert got[0.25]["theta"] >= 90 and got[0.1]["alpha"] >= best[0.1]["alpha"] - 3, (got, best)
+    if name == "qube":
+        assert got[0.1]["alpha"] >= 90, got
+    # a wrong model predicts visibly worse, so the measure can fail
+    wrong = truth * [1.0, 1.25, 1.0, 1.25, 1, 1, 1, 1, 1]
+    assert pem.kstep_fit(wrong, b, held)[0.1]["alpha"] < got[0.1]["alpha"] - 10
+    # the report says which measure is valid
+    assert not any(res.open_loop_valid.values())
+    from furuta_gym.sysid.report import table
+    text = table(res)
+    assert "NOT MEANINGFUL" in text and "0.25 s ahead" in text and "torque scale: not identified" in text
+
+
+@pytest.mark.parametrize("name", ["seed", "heavy"])
+def test_known_pendulum_and_drive_pin_the_heavy_arm_rigs(name):
+    rig, base = RIGS[name]
+    known = {"m2": rig.m2, "l2": rig.l2, "l21": rig.l21, "K_T": as_params(base).K_T}
+    res = fit.identify(list(rig_logs(name)), base, known=known, quality=False, **FIT)
+    assert res.torque_scale_source == "known" and res.torque_scale == 1.0
+    err = rel_err(res, rig)
+    assert max(abs(e) for e in err.values()) < 0.03, err
+    assert res.params.m2 == pytest.approx(rig.m2, rel=1e-9) and res.params.l21 == pytest.approx(rig.l21, rel=1e-9)
+
+
+def test_known_parts_identify_the_torque_scale():
+    rig = QUBE.replace(K_T=1.2 * QUBE.K_T)  # the motor is 20 % stronger than the base rig's
+    logs = lab_logs(rig, design=QUBE)
+    res = fit.identify(logs, "qube-servo-2", known=["m2=0.024", "l2=0.129", "l21=0.0645"], quality=False, **FIT)
+    assert res.torque_scale_source == "fitted"
+    assert res.torque_scale == pytest.approx(1.2, rel=0.03)
+    assert res.torque_scale_std and 1.96 * res.torque_scale_std < 0.03 * 1.2
+    err = rel_err(res, rig)
+    assert max(abs(e) for e in err.values()) < 0.03, err
+    # the written rig has the stronger drive: stall torque per volt 1.2 x the base's
+    from furuta_gym.sysid.known import torque_per_volt
+    assert torque_per_volt(res.params) == pytest.approx(torque_per_volt(rig), rel=0.03)
+    # and without the known parts the constants come out 1/1.2 of the truth (relative to the base's scale)
+    rel = fit.identify(logs, "qube-servo-2", quality=False, **FIT)
+    assert rel.torque_scale_source == "base"
+    assert rel.estimate.as_dict()["C4"] == pytest.approx(rig.C4 / 1.2, rel=0.03)
+    with pytest.raises(ValueError, match="unknown FurutaParams field"):
+        fit.identify(logs, "qube-servo-2", known=["mass=0.024"])
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+        fit.identify(logs, "qube-servo-2", known=["m2:0.024"])
+
+
+def test_least_squares_on_closed_loop_moves_with_the_cutoff_and_says_so():
+    logs = list(rig_logs("qube"))
+    res = fit.identify(logs, "qube-servo-2", method="ls-oe", refine=False, sensitivity=(4.0, 20.0), quality=False)
+    moved = [w for w in res.warnings if "derivative-filter sensitivity" in w]
+    assert any(w.split(":")[1].split()[0] in CONSTANTS for w in moved), res.warnings
+    with pytest.raises(ValueError, match="likely causes: feedback.*derivative filter"):
+        fit.identify(logs, "qube-servo-2", method="ls-oe", refine=False, cutoff=80.0, quality=False)
+
+
+def test_warnings_name_the_problem():
+    logs = list(rig_logs("qube"))
+    w = diagnose.log_warnings(logs[:1], as_params("qube-servo-2"))
+    assert any("beyond the base rig's full scale V_cmd_max = 5 V" in x for x in w), w
+    assert any("current limit i_max = 1 A" in x for x in w), w
+    assert any("sits at its largest value +-10 V" in x for x in w), w
+    w = diagnose.log_warnings(logs[:1], SEED)  # a 4096-count base for 2048-count logs
+    assert any("quantized to 2048 counts/rev, the base rig's encoder_cpr is 4096" in x for x in w), w
+    assert not any("current limit" in x or "V_cmd_max" in x for x in w), w  # seed rig: 10 V full scale, 2 A
+    lg = logs[0]
+    slow = Log(np.arange(len(lg)) / 300.0, lg.voltage, lg.theta, lg.alpha, name="odd-rate")
+    w = diagnose.log_warnings([slow], QUBE)
+    assert any("not a whole multiple of the simulator's" in x for x in w), w
+    t = lg.t.copy()
+    t[100:] += 0.0005
+    w = diagnose.log_warnings([Log(t, lg.voltage, lg.theta, lg.alpha, name="jitter")], QUBE)
+    assert any("sample period varies" in x for x in w), w
+    # a clean open-loop log within the base's limits warns about nothing
+    clean = synth.protocol_logs(SEED, seed=1, scale=0.3)
+    assert diagnose.log_warnings(clean, SEED) == []
+
+
+def test_negative_friction_is_never_silent():
+    weak = QUBE.replace(K_T=0.7 * QUBE.K_T, B_theta=1e-5)  # less back-EMF than the base assumes
+    logs = lab_logs(weak, design=QUBE)
+    ls = fit.identify(logs, "qube-servo-2", method="ls-oe", refine=False, quality=False)
+    assert any("negative friction" in w and "written to the YAML as 0" in w for w in ls.warnings), ls.warnings
+    pe = fit.identify(logs, "qube-servo-2", quality=False, **FIT)
+    assert any("bound active" in w and "B_theta >= 0" in w for w in pe.warnings), pe.warnings
+    assert pe.estimate.as_dict()["B_theta"] >= 0
