@@ -38,3 +38,21 @@ def test_sysid_cli_writes_excitations(tmp_path, capsys):
     assert files == ["chirp_command.csv", "constant_command_command.csv", "free_decay_command.csv"]
     t, v = np.loadtxt(tmp_path / "chirp_command.csv", delimiter=",", comments="#", skiprows=3, unpack=True)
     assert np.max(np.abs(v)) <= FurutaParams().V_cmd_max and np.all(np.diff(t) > 0)
+
+
+def test_sysid_cli_closed_loop_with_known_parts(tmp_path, capsys):
+    from furuta_gym.sysid import closedloop
+
+    rig = as_params("qube-servo-2")
+    path = closedloop.balance_log(rig, 5.0, seed=3).to_csv(tmp_path / "balance.csv")
+    out = tmp_path / "qube.yaml"
+    rc = main(["sysid", str(path), "--base", "qube-servo-2", "--known", "m2=0.024", "l2=0.129", "l21=0.0645",
+               "--no-sensitivity", "--max-windows", "30", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "identified by prediction error" in text and "closed-loop or balanced logs: balance" in text
+    assert "torque scale K_T K_A / R = " in text and "identified from the known parts" in text
+    assert "NOT MEANINGFUL" in text and "0.25 s ahead" in text and "V_cmd_max = 5 V" in text
+    p = as_params(str(out))
+    assert abs(p.C4 / rig.C4 - 1) < 0.03 and abs(p.K_T * p.K_A / p.R / (rig.K_T * rig.K_A / rig.R) - 1) < 0.05
+    assert "# warning:" in out.read_text()

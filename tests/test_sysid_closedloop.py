@@ -6,22 +6,13 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from furuta_gym import FurutaParams, as_params
+from furuta_gym import as_params
 from furuta_gym.sysid import closedloop, diagnose, fit, pem, synth
 from furuta_gym.sysid.logs import Log
 
 
-def _rod(m, length, diameter):
-    r = diameter / 2
-    t = m * length**2 / 12 + m * r**2 / 4
-    return {"I2xx": t, "I2zz": t, "I2yy": m * r**2 / 2}
-
-
-SEED = FurutaParams()
-HEAVY = SEED.replace(m2=0.095, l2=0.40, l21=0.20, **_rod(0.095, 0.40, 0.0095), I2xy=-5e-6, l1=0.17,
-                     I1zz=3.0e-3, B_theta=4e-4, Tf_theta=5e-3, B_alpha=1.2e-4, Tf_alpha=4e-4)
-QUBE = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
-RIGS = {"qube": (QUBE, "qube-servo-2"), "seed": (SEED, "seed-rig"), "heavy": (HEAVY, "seed-rig")}
+RIGS = closedloop.study_rigs()
+QUBE, SEED = RIGS["qube"][0], RIGS["seed"][0]
 CONSTANTS = ("C1", "C2", "C3", "C4")
 FIT = dict(max_windows=48, pem_nfev=15)
 
@@ -84,7 +75,7 @@ def test_closed_loop_round_trip(name):
 
 @pytest.mark.parametrize("name", sorted(RIGS))
 def test_held_out_closed_loop_k_step_fit(name):
-    rig, base = RIGS[name]
+    rig, _ = RIGS[name]
     res = identified(name)
     held = closedloop.balance_log(rig, 5.0, seed=9, name="held-out")
     b = res.base

@@ -101,3 +101,18 @@ def balance_log(params: FurutaParams | str, duration: float = 10.0, dt: float = 
         mujoco.mj_step(m, d, nsub)
     meta = {"source": "furuta_gym.sysid.closedloop", "cpr": str(cpr), "experiment": "closed_loop_balance"}
     return Log(np.arange(n) * dt, volt, theta, alpha, name=name, meta=meta)
+
+
+def study_rigs() -> dict[str, tuple[FurutaParams, str]]:
+    """The closed-loop study's rigs (tests, bench/bench_sysid.py): name -> (true rig, base preset).
+
+    qube: a QUBE-Servo 2 (voltage drive) with other friction; seed: the seed rig; heavy: a heavier,
+    longer pendulum on a shorter arm, other friction, identified from the seed rig as base.
+    """
+    from ..params import _rod
+
+    seed = FurutaParams()
+    heavy = seed.replace(m2=0.095, l2=0.40, l21=0.20, **_rod(0.095, 0.40, 0.0095), I2xy=-5e-6, l1=0.17,
+                         I1zz=3.0e-3, B_theta=4e-4, Tf_theta=5e-3, B_alpha=1.2e-4, Tf_alpha=4e-4)
+    qube = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
+    return {"qube": (qube, "qube-servo-2"), "seed": (seed, "seed-rig"), "heavy": (heavy, "seed-rig")}

@@ -86,9 +86,9 @@ def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff
     step = L if stride is None else max(1, int(round(stride / dt)))
     rows = {k: [] for k in ("log_index", "start", "u", "theta", "alpha", "held", "x0")}
     for i, (log, hl) in enumerate(zip(logs, held)):
-        th, thd, _ = derivatives(log.theta, dt, cutoff)
+        _, thd, _ = derivatives(log.theta, dt, cutoff)
         al_raw = np.unwrap(log.alpha)
-        al, ad, _ = derivatives(al_raw, dt, cutoff)
+        _, ad, _ = derivatives(al_raw, dt, cutoff)
         u = drive_input(log, base, thd, hl)
         ne = int(round(EDGE / dt))
         for s in range(ne, len(log) - L - ne, step):
@@ -333,7 +333,7 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
 
     def evaluate(zf):
         v = values(zf)
-        X, r, Jx = sh.fit_x0(param_row(v, br), v[8], state["x0"], iters=3)
+        X, r, Jx = sh.fit_x0(param_row(v, br), v[8], state["x0"], iters=2)
         state.update(x0=X, z=zf.copy(), r=r, Jx=Jx)
         return v, X, r, Jx
 
@@ -373,7 +373,7 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     z0 = np.clip(zfull0[free], lo, hi)
     sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev,
                         ftol=1e-6, xtol=1e-6)
-    v, X, r, Jx = evaluate(sol.x)
+    v, X, r, _ = evaluate(sol.x)
     Jp = jac(sol.x)
     groups = np.repeat(np.arange(W), r.shape[1])
     zb = np.clip(bootstrap(sol.x, Jp, r.ravel(), groups, win.log_index, n_boot, seed), lo, hi)

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from .fit import NAMES, UNITS, Identification, is_arm_held, simulate_log
 from .known import torque_per_volt, torque_scale_name
 from .signals import wrap_hanging
