@@ -46,7 +46,7 @@ from .diagnose import encoder_cpr, is_closed_loop, log_warnings, nonpositive_cau
 from .known import Known
 from .known import resolve as resolve_known
 from .logs import MIN_MOTION_COUNTS, Log
-from .pem import bootstrap
+from .pem import bootstrap, robust_std
 from .signals import DEFAULT_CUTOFF, derivatives, lowpass, nrmse_fit, wrap_hanging
 from .split import beta, params_from_constants
 from .synth import rig_model, simulate
@@ -337,7 +337,7 @@ def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Est
     # intervals that cover segment-to-segment differences too: bootstrap over logs and segments
     groups = np.concatenate([np.full(len(sg.torque) * (1 if sg.held else 2), i) for i, sg in enumerate(segs)])
     zb = np.clip(bootstrap(sol.x, J, sol.fun, groups, np.array([sg.log_index for sg in segs])), lo, hi)
-    std = np.maximum(std, zb.std(axis=0, ddof=1) * scale)
+    std = np.maximum(std, robust_std(zb) * scale)
     labels = [f"{n} >= 0.2 x start" for n in NAMES[:4]] + [f"{n} >= 0" for n in NAMES[4:8]] + ["alpha_offset"]
     active = [labels[j] for j in np.flatnonzero(sol.active_mask)]
     return Estimate(x, std, "output error", {"nfev": sol.nfev, "cost": float(sol.cost), "segments": len(segs),
@@ -442,7 +442,7 @@ def _to_absolute(est: Estimate, k: float, k_std: float | None, known: Known) -> 
     if "boot" in est.info and "boot_k" in est.info:
         boot = est.info["boot"] * est.info["boot_k"][:, None]
         boot[:, 8] = est.info["boot"][:, 8]
-        sd = boot.std(axis=0, ddof=1)
+        sd = robust_std(boot)
     else:
         sd[:8] = k * np.hypot(sd[:8], np.abs(v[:8]) * rel_k)
     v[:8] *= k

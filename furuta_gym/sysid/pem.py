@@ -17,7 +17,8 @@ Every bound active at the solution is returned in `info["active_bounds"]`.
 
 Intervals: a bootstrap over logs and, within each resampled log, over its windows, of the
 linearized fit (one Gauss-Newton step per replicate from the optimum with the replicate's window
-weights); it covers window-to-window differences (model error, friction regimes), not only noise.
+weights), its spread taken as 1.4826 MAD; it covers window-to-window differences (model error,
+friction regimes), not only noise, but not a bias common to every window.
 """
 
 from __future__ import annotations
@@ -267,6 +268,13 @@ def bootstrap(values: np.ndarray, jac: np.ndarray, res: np.ndarray, groups: np.n
     return out
 
 
+def robust_std(samples: np.ndarray) -> np.ndarray:
+    """Per-column standard deviation from the median absolute deviation (1.4826 MAD): a replicate
+    whose resampled windows cannot see a parameter (a singular step) does not swamp it."""
+    med = np.median(samples, axis=0)
+    return 1.4826 * np.median(np.abs(samples - med), axis=0)
+
+
 def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: np.ndarray | None = None,
                          horizon: float = DEFAULT_HORIZON, cutoff: float = DEFAULT_CUTOFF,
                          held: Sequence[bool] | None = None, known: dict[str, float] | None = None,
@@ -380,11 +388,11 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     vb = np.array([values(z) for z in zb])
     kb = np.array([full(z)[9] for z in zb])
     active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
-    info = {"torque_scale": float(full(sol.x)[9]), "torque_scale_std": float(kb.std(ddof=1)),
+    info = {"torque_scale": float(full(sol.x)[9]), "torque_scale_std": float(robust_std(kb[:, None])[0]),
             "torque_scale_fitted": 9 in free, "active_bounds": active, "windows": W, "horizon": horizon,
             "nfev": sol.nfev, "cost": float(sol.cost), "status": sol.message, "boot": vb, "boot_k": kb, "x0": X,
             "rms_counts": float(np.sqrt(np.mean(r**2)))}
-    return Estimate(v, vb.std(axis=0, ddof=1), f"prediction error ({horizon:g} s windows)", info)
+    return Estimate(v, robust_std(vb), f"prediction error ({horizon:g} s windows)", info)
 
 
 # ------------------------------------------------------------------------------------- k-step fit
