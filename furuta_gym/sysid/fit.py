@@ -25,6 +25,12 @@ same filter, so discontinuous terms (sgn, command steps) stay consistent. Rows w
 Output error: the MuJoCo model built from the constants (`split.params_from_constants`) is rolled
 out over segments of each log from the measured state, the torque from the logged command, and the
 angle errors are minimized with scipy's least_squares.
+
+Closed-loop logs (a controller running, or a pendulum balanced upright; `diagnose.is_closed_loop`)
+bias the least squares above through feedback and the filter's lag; `identify` then uses the
+short-horizon prediction-error fit of `pem` instead (`method="auto"`), checks the logs against the
+base rig (`diagnose.log_warnings`), takes known parts (`known`) and refits at other derivative
+cutoffs on request (`sensitivity`).
 """
 
 from __future__ import annotations

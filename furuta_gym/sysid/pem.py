@@ -7,9 +7,11 @@ regressors. Here each log is cut into windows of `horizon` s; in each window the
 alpha_dot] with the logged command, and the angle errors (in encoder counts) are minimized over
 the lumped constants, the friction terms and alpha_offset (`fit.NAMES`), the initial states being
 fitted for each window inside every evaluation (variable projection: the Jacobian of the globals is
-projected off each window's initial-state directions). The derivative filter only seeds the
-initial states, so the result does not depend on its cutoff; the noise enters as output error and
-the logged command is the model's input, so feedback does not bias it.
+projected off each window's initial-state directions). Each window's initial state is seeded by
+a quadratic fitted to its first GUESS_SPAN s; the derivative filter enters only through the start
+values (least squares, in `fit.identify`) and a current drive's supply-headroom limit, so the result
+does not depend on its cutoff. The noise enters as output error and the logged command is the
+model's input, so feedback does not bias it.
 
 Bounds (never a silent clamp): friction terms >= 0 and a positive-definite mass matrix,
 C1 - C2^2 / C3 >= 0 (the fit runs on that reduced arm inertia instead of C1) and C2, C3, C4 > 0.
