@@ -10,7 +10,6 @@ from furuta_gym import as_params
 from furuta_gym.sysid import closedloop, diagnose, fit, pem, synth
 from furuta_gym.sysid.logs import Log
 
-
 RIGS = closedloop.study_rigs()
 QUBE, SEED = RIGS["qube"][0], RIGS["seed"][0]
 CONSTANTS = ("C1", "C2", "C3", "C4")

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from furuta_gym import FurutaParams
-from furuta_gym.sysid import experiments as ex, synth
+from furuta_gym.sysid import experiments as ex
+from furuta_gym.sysid import synth
 
 
 def test_generators_shape_amplitude_and_validation(tmp_path):

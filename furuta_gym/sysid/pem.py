@@ -32,7 +32,6 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..actuator import motor_torque
-from ..controllers import max_torque
 from ..params import FurutaParams, as_params
 from .logs import Log
 from .shooting import MAX_SUBSTEP, SIGN_EPS, motor_model, simulate_batch
@@ -319,7 +318,7 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     _, x_start, X_start = min(starts, key=lambda c: c[0])  # the start that predicts better
     zs = to_z(x_start, k0)
     zref = np.abs(to_z(ref))
-    tau = max_torque(base)
+    tau = base.torque_max
     floor = np.concatenate([0.05 * zref[:4], [0.01 * tau, 0.01 * tau, 1e-3 * base.C4, 1e-3 * base.C4]])
     scale = np.concatenate([np.maximum(np.abs(zs[:8]), floor), [q, 1.0]])
     lo_all = np.array([0.0, 1e-6 * zref[1], 1e-6 * zref[2], 1e-6 * zref[3], 0, 0, 0, 0, -np.inf, 1e-3]) / scale
