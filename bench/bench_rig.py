@@ -5,8 +5,8 @@
 1. Baseline, same run: the pacing alone (`pacing.sleep_until` at 100 Hz, no I/O): what this machine's
    scheduler allows.
 2. Host loop: `FurutaReal-v0` running the shipped policy for `--seconds` at 100 Hz on a virtual rig over a
-   pty: deadline error (sample time minus its deadline) p50/p99/max, sample period p50/p99, missed
-   deadlines (a sample > 1 ms late).
+   pty: deadline error (sample time minus its deadline) p50/p99/max, sample period (between the POLLs
+   that take the samples) p50/p99, missed deadlines (a sample > 1 ms late).
 3. Round trip: `Rig.command` at 100 Hz for 2000 samples: COMMAND sent -> its STATE received, p50/p99.
 4. Soak (`--soak-seconds`, 0 to skip): the same deployment with `--corrupt` of the host's frames (one bit
    flipped, `CorruptingTransport`) and of the rig's replies (`--corrupt-tx`). Every STATE the host gets is
@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import argparse
+from collections import Counter
 import os
 import sys
 import time
@@ -31,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from furuta_gym.envs.furuta_real_v0 import FurutaRealEnv  # noqa: E402
 from furuta_gym.evaluate import load_policy  # noqa: E402
 from furuta_gym.rig import protocol as P  # noqa: E402
-from furuta_gym.rig.client import Rig, fault_names  # noqa: E402
+from furuta_gym.rig.client import Rig, RigError, fault_names  # noqa: E402
 from furuta_gym.rig.pacing import sleep_until  # noqa: E402
 from furuta_gym.rig.transport import CorruptingTransport, Transport, open_transport  # noqa: E402
 from furuta_gym.rig.virtual import VirtualRig  # noqa: E402
@@ -71,8 +72,9 @@ class Recorder(Transport):
         self.inner.close()
 
 
-def run_policy(spec: str, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
-    link: Transport = open_transport(spec)
+def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
+    link: Transport = open_transport(vr.spec)
+    vr_place = vr.place
     corrupted: set[int] = set()
     if corrupt:
         link = CorruptingTransport(link, corrupt, seed, on_corrupt=lambda d: corrupted.add(P.decode(d).seq))
@@ -98,25 +100,31 @@ def run_policy(spec: str, seconds: float, corrupt: float = 0.0, seed: int = 0, w
     info: dict = {}
     end = time.perf_counter() + seconds
     while time.perf_counter() < end:  # episodes until the time is up (a fault ends one; reset clears it)
-        obs, _ = env.reset()
-        policy.reset()
-        while True:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            errors.append(info["period_error"])
-            t_samples.append(time.perf_counter())
-            alpha.append(info["alpha"])
-            if term or trunc or time.perf_counter() > end:
-                break
-        stops.append(info.get("stop_reason") or ("end" if trunc else "running" if not term else "terminated"))
+        if stops:  # a fault dropped the pendulum: it would swing for minutes (no active damping in reset yet),
+            vr_place(0.0, np.pi)  # so the operator stops it by hand (a virtual rig aid, not the protocol)
+        try:
+            obs, _ = env.reset()
+            policy.reset()
+            while True:
+                obs, _, term, trunc, info = env.step(policy(obs))
+                errors.append(info["period_error"])
+                t_samples.append(env._deadline + info["period_error"])  # when this sample was taken
+                alpha.append(info["alpha"])
+                if term or trunc or time.perf_counter() > end:
+                    break
+            stops.append(info.get("stop_reason") or ("end" if trunc else "running" if not term else "terminated"))
+        except RigError as exc:  # a stalled link (the rig is disabled): counted, and the soak goes on
+            stops.append(f"RigError: {exc}")
         t_samples.append(np.nan)  # no period across a reset
     faults = sorted({name for f, _ in rig.faults_seen for name in fault_names(f)})
     env.close()
     periods = np.diff(np.array(t_samples))
     periods = periods[np.isfinite(periods)]
-    out = {"steps": len(errors), "episodes": len(stops), "stops": stops,
+    out = {"steps": len(errors), "episodes": len(stops), "stops": dict(Counter(stops)),
            "error_p50_ms": pct(errors, 50), "error_p99_ms": pct(errors, 99), "error_max_ms": max(errors) * 1e3,
            "period_p50_ms": pct(periods, 50), "period_p99_ms": pct(periods, 99),
-           "missed_deadlines": info["missed_deadlines"], "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)), "faults": faults, "counters": info["counters"],
+           "missed_deadlines": env.missed_deadlines, "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
+           "faults": faults, "counters": env.counters(),
            "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1))}
     if corrupt:
         commands = {s: f["command_mV"] for s, (t, f) in rec.sent.items() if t == P.FrameType.COMMAND}
@@ -156,15 +164,16 @@ def main() -> None:
     load = os.getloadavg()
     print(f"# bench_rig: {os.cpu_count()} CPUs, load {load[0]:.1f} at start, nice {args.nice}")
     print("baseline (pacing only, 10 s):", baseline(10.0))
-    with VirtualRig(nice=0) as vr:  # inherits this process's niceness
-        print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr.spec, args.seconds))
-    with VirtualRig() as vr:
-        print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
+    if args.seconds > 0:
+        with VirtualRig() as vr:  # inherits this process's niceness and scheduling policy
+            print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr, args.seconds))
+        with VirtualRig() as vr:
+            print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
     if args.soak_seconds > 0:
         with VirtualRig(corrupt_tx=args.corrupt, seed=1) as vr:
             print(f"soak ({args.soak_seconds:g} s, {args.corrupt:.0%} of frames corrupted both ways, watchdog "
                   f"{args.soak_watchdog_ms} ms):",
-                  run_policy(vr.spec, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms))
+                  run_policy(vr, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms))
     print(f"load {os.getloadavg()[0]:.1f} at the end")
 
 

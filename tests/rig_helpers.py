@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
 import threading
 import tty
 from typing import Callable
 
 from furuta_gym.rig import protocol as P
 
-#: Prefix for real-time child processes: `nice -n -10` where this user may raise priority (root), else nothing.
-RT_NICE = ["nice", "-n", "-10"] if os.geteuid() == 0 else []
+#: Prefix for the real-time processes of a test: a real-time scheduler (SCHED_FIFO) where this user may
+#: (root), else nothing. On a loaded 2-core box an ordinary process waits tens of ms for a core at times.
+RT = ["chrt", "-f", "10"] if os.geteuid() == 0 and shutil.which("chrt") else []
 
 
 class FakeDevice:
@@ -53,3 +56,17 @@ def hello_reply(protocol_version: int = P.PROTOCOL_VERSION) -> bytes:
     return P.encode(P.FrameType.HELLO_REPLY, 0, protocol_version=protocol_version, firmware_version=0x0100,
                     theta_cpr=4096, alpha_cpr=4096, cmd_limit_mV=10000, arm_limit_counts=2560, watchdog_ms=50,
                     tick_us=1000, next_seq=0)
+
+
+@contextlib.contextmanager
+def realtime():
+    """Run this (test) process under SCHED_FIFO inside the block, where this user may (as `RT`)."""
+    if not RT:
+        yield
+        return
+    old = os.sched_getscheduler(0), os.sched_getparam(0)
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    try:
+        yield
+    finally:
+        os.sched_setscheduler(0, old[0], old[1])

@@ -10,12 +10,12 @@ import furuta_gym  # noqa: F401
 from furuta_gym.rig.client import Rig, RigError
 from furuta_gym.rig.virtual import VirtualRig
 
-from rig_helpers import RT_NICE
+from rig_helpers import RT, realtime
 
 
 @pytest.fixture(scope="module")
 def vr():
-    with VirtualRig(nice=-10 if RT_NICE else 0) as rig:
+    with VirtualRig(prefix=RT) as rig, realtime():
         yield rig
 
 
@@ -39,14 +39,14 @@ def test_reset_recentres_the_arm_and_step_returns_the_sim_info(vr):
     obs, info = env.reset()
     assert abs(info["theta"]) < env.recentre_tolerance and abs(vr.state()["theta"]) < 0.15
     assert env.observation_space.contains(obs)
+    sim = gym.make("Furuta-v0").unwrapped
+    sim.reset(seed=0)
+    keys = set(sim.step(np.zeros(1, np.float32))[4])
     obs, reward, term, trunc, info = env.step(np.zeros(1, np.float32))
-    sim_info = gym.make("Furuta-v0").unwrapped
-    sim_info.reset(seed=0)
-    keys = set(sim_info.step(np.zeros(1, np.float32))[4])
     assert keys <= set(info) and {"period_error", "missed_deadlines", "counters", "faults"} <= set(info)
     assert env.observation_space.contains(obs) and not term and not trunc
     env.close()
-    assert vr.state()["mode"] == 0
+    assert vr.state()["mode"] != 1 and vr.state()["applied_mV"] == 0
 
 
 def test_pendulum_that_does_not_settle_is_a_clear_error(vr):

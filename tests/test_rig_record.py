@@ -18,7 +18,7 @@ from furuta_gym.rig.record import load_excitation, record, resample
 from furuta_gym.rig.virtual import VirtualRig
 from furuta_gym.sysid import experiments
 
-from rig_helpers import RT_NICE
+from rig_helpers import RT
 from test_rig_virtual import read_csv
 
 SEED = FurutaParams()
@@ -64,8 +64,8 @@ def test_real_time_record_logs_the_commands_and_the_counts(tmp_path):
     e = experiments.chirp(3.0, 0.5, 3.0, duration=2.0)
     cmd = e.to_csv(tmp_path / "chirp_command.csv")
     out, tr_path = tmp_path / "chirp.csv", tmp_path / "truth.csv"
-    with VirtualRig(truth=str(tr_path), nice=-10 if RT_NICE else 0) as vr:
-        done = subprocess.run([*RT_NICE, sys.executable, "-m", "furuta_gym.cli", "record", str(cmd), "--rig", vr.spec,
+    with VirtualRig(truth=str(tr_path), prefix=RT) as vr:
+        done = subprocess.run([*RT, sys.executable, "-m", "furuta_gym.cli", "record", str(cmd), "--rig", vr.spec,
                                "--out", str(out), "--yes"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr[-3000:]
     log, tr = read_csv(out), read_csv(tr_path)

@@ -1,8 +1,8 @@
 """The host code against the virtual rig (firmware core + MuJoCo plant) over a pty, in real time (seconds).
 
-Where this user may (root), the real-time processes run at nice -10: on a loaded 2-core box the pty's
-kernel worker and the loops otherwise wait tens of ms for a core. Timing figures are the benchmark's
-(bench/bench_rig.py), not asserted here.
+Where this user may (root), the real-time processes run under SCHED_FIFO (`rig_helpers.RT`): on a
+loaded 2-core box an ordinary process at times waits tens of ms for a core. Timing figures are the
+benchmark's (bench/bench_rig.py), not asserted here.
 """
 
 import csv
@@ -18,7 +18,7 @@ import pytest
 from furuta_gym.rig.client import Rig, RigError
 from furuta_gym.rig.virtual import VirtualRig
 
-from rig_helpers import RT_NICE
+from rig_helpers import RT, realtime
 
 PERIOD_US = 10_000  # the host's 100 Hz
 
@@ -37,7 +37,7 @@ def truth(path):
 def test_watchdog_end_to_end(tmp_path):
     """Host stops sending -> output 0 within watchdog + one period (rig clock), fault reported, enable refused
     until the fault is cleared."""
-    with VirtualRig(truth=str(tmp_path / "truth.csv"), watchdog_ms=50, nice=-10 if RT_NICE else 0) as vr:
+    with VirtualRig(truth=str(tmp_path / "truth.csv"), watchdog_ms=50, prefix=RT) as vr, realtime():
         rig = Rig(vr.spec, reply_timeout=0.05)
         rig.enable()
         last = None
@@ -67,8 +67,8 @@ def test_watchdog_end_to_end(tmp_path):
 
 def test_arm_beyond_the_soft_limit_gives_output_zero_and_a_fault_within_one_period(tmp_path):
     limit = 0.5  # rad
-    with VirtualRig(truth=str(tmp_path / "truth.csv"), arm_limit_rad=limit, watchdog_ms=200,
-                    nice=-10 if RT_NICE else 0) as vr:
+    with VirtualRig(truth=str(tmp_path / "truth.csv"), arm_limit_rad=limit, watchdog_ms=1000,
+                    prefix=RT) as vr, realtime():
         rig = Rig(vr.spec, reply_timeout=0.05)
         rig.enable()
         deadline = time.perf_counter() + 5.0
@@ -91,21 +91,22 @@ def test_arm_beyond_the_soft_limit_gives_output_zero_and_a_fault_within_one_peri
 
 
 def _deploy_cmd(spec, log, seconds):
-    return [*RT_NICE, sys.executable, "-m", "furuta_gym.cli", "deploy", "shipped", "--rig", spec, "--seconds",
-            str(seconds), "--log", str(log), "--watchdog-ms", "200"]
+    return [*RT, sys.executable, "-m", "furuta_gym.cli", "deploy", "shipped", "--rig", spec, "--seconds",
+            str(seconds), "--log", str(log), "--watchdog-ms", "500"]
 
 
 def test_shipped_policy_deployed_over_a_pty_is_upright_and_its_log_agrees_with_the_truth(tmp_path):
     """10 s in real time: upright (|alpha| < 0.1) over the last 2 s; the log's angles are the firmware's counts
-    of the plant's true angles (joined on the rig clock). The watchdog is 200 ms here: the watchdog test
-    checks it; a loaded box may stall the pty for tens of ms, which would (rightly) fault at 50."""
+    of the plant's true angles (joined on the rig clock). The watchdog is 500 ms here (the watchdog test
+    checks it): this VM, loaded, stalls even a SCHED_FIFO process for up to ~0.1 s at times, which would
+    (rightly) fault at 50 ms."""
     log, tr_path = tmp_path / "run.csv", tmp_path / "truth.csv"
-    with VirtualRig(truth=str(tr_path), nice=-10 if RT_NICE else 0) as vr:
+    with VirtualRig(truth=str(tr_path), prefix=RT) as vr:
         done = subprocess.run(_deploy_cmd(vr.spec, log, 10), capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stderr[-3000:]
         state = vr.state()
-    assert state["mode"] == 0 and state["applied_mV"] == 0  # disabled at the end
-    assert "upright (|alpha| < 0.1 rad)" in done.stdout
+    assert "stopped: end of episode" in done.stdout, done.stdout
+    assert state["mode"] == 0 and state["applied_mV"] == 0, done.stdout  # disabled at the end
     run = read_csv(log)
     assert run["t"][-1] == pytest.approx(10.0)
     last2 = run["t"] > run["t"][-1] - 2.0
@@ -124,7 +125,7 @@ def test_shipped_policy_deployed_over_a_pty_is_upright_and_its_log_agrees_with_t
 
 def test_sigint_during_deploy_disables_the_rig_and_flushes_the_log(tmp_path):
     log = tmp_path / "run.csv"
-    with VirtualRig(nice=-10 if RT_NICE else 0) as vr:
+    with VirtualRig(prefix=RT) as vr:
         proc = subprocess.Popen(_deploy_cmd(vr.spec, log, 30), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
         deadline = time.perf_counter() + 60

@@ -68,8 +68,8 @@ class FurutaRealEnv(gym.Env):
     ## Info
     The simulated env's entries (the state ones measured, not true), plus `t_rig_us`, `applied_V`,
     `mode`, `faults`, timing (`period_error` [s] of this sample against its deadline,
-    `missed_deadlines`, `lost_commands` (COMMANDs the rig did not echo)) and `counters` (the host's link
-    counters and the rig's STATE counters).
+    `missed_deadlines`, `lost_commands` (COMMANDs the rig did not echo), both counted since the env was
+    made) and `counters` (the host's link counters and the rig's STATE counters).
 
     ## Arguments
     `gymnasium.make("FurutaReal-v0", rig="serial:/dev/ttyACM0", sim_env="Furuta-v0", **sim_kwargs)`:
@@ -124,7 +124,12 @@ class FurutaRealEnv(gym.Env):
                 raise ValueError("rig=None starts a virtual rig, which needs params as a preset name or YAML path")
             self.virtual_rig = VirtualRig(params=params).start()
             rig = self.virtual_rig.spec
-        self.rig = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+        try:
+            self.rig = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+        except BaseException:
+            if self.virtual_rig is not None:
+                self.virtual_rig.stop()
+            raise
         info = self.rig.info
         assert info is not None
         self.resolution = 2 * np.pi / np.array([info.theta_cpr, info.alpha_cpr], dtype=float)
@@ -236,7 +241,13 @@ class FurutaRealEnv(gym.Env):
             torque = float(np.clip(-kp * theta - kd * theta_dot, -t_max, t_max))
             return self._mV(float(torque_to_action(p, torque, theta_dot)[0]))
 
-        self.rig.enable()
+        try:
+            self.rig.enable()
+        except RigError as exc:
+            if "ARM_LIMIT" in str(exc):
+                raise RigError(f"{self.rig.spec}: the arm is beyond the firmware's soft limit, where the rig cannot "
+                               f"be enabled; turn it back towards the centre by hand") from None
+            raise
         try:
             self._poll_settled("recentring the arm", self.recentre_timeout, near, control)
         finally:
@@ -255,8 +266,6 @@ class FurutaRealEnv(gym.Env):
             self.rig.clear_fault()
         cfg = self.task.task
         hanging = cfg.start == "hanging"
-        if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
-            self._recentre()
         n = max(2, int(round(self.settle_seconds / self.dt)))
 
         def still(h: list[tuple[int, int]]) -> bool:
@@ -269,7 +278,14 @@ class FurutaRealEnv(gym.Env):
 
         what = "waiting for the pendulum to hang still" if hanging else \
             f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
-        state = self._poll_settled(what, self.settle_timeout, still)
+        for _ in range(3):  # recentre, settle; again if the arm drifted off centre meanwhile
+            if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
+                self._recentre()
+            state = self._poll_settled(what, self.settle_timeout, still)
+            if not hanging or abs(self._angles((state.theta_count, state.alpha_count))[0]) < self.recentre_tolerance:
+                break
+        else:
+            raise RigError(f"{self.rig.spec}: the arm does not stay within {self.recentre_tolerance} rad of centre")
         self._counts[0] = state.theta_count, state.alpha_count
         obs = self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
         self._running, self._enabled = True, False

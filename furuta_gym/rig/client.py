@@ -25,6 +25,8 @@ from .transport import Transport, open_transport
 
 #: A partial frame held this long with no new byte is flushed [s] (the firmware's idle flush: 2 ms).
 IDLE_FLUSH = 0.002
+#: The least a configuration request (ENABLE, CLEAR_FAULT, SET_WATCHDOG, ZERO) waits for its reply [s].
+SETUP_TIMEOUT = 0.1
 
 
 class RigError(RuntimeError):
@@ -282,7 +284,8 @@ class Rig:
         return self._state(reply)
 
     def _checked(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> RigState:
-        """A request whose refusal or silence is an error."""
+        """A request whose refusal or silence is an error (not time-critical: waits at least SETUP_TIMEOUT)."""
+        timeout = max(self.reply_timeout, SETUP_TIMEOUT) if timeout is None else timeout
         for _ in range(3):
             reply = self.request(type_, timeout, **fields)
             if reply is not None:

@@ -40,7 +40,7 @@ import sys
 import time
 import tty
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -297,6 +297,10 @@ class RigLoop:
                         return
                     if self.link not in ready and time.perf_counter() < due - spin:
                         continue  # woken early by an operator request: sleep on
+                elif self._ctl is not None:  # running late: still serve the operator
+                    ready, _, _ = select.select([self._ctl], [], [], 0)
+                    if not self._serve_control(ready):
+                        return
                 while (now := time.perf_counter()) < due:
                     pass
                 behind = int((now - due) / tick_wall)  # ticks overdue besides this one
@@ -365,13 +369,14 @@ class VirtualRig:
             env = gymnasium.make("FurutaReal-v0", rig=rig.spec)
             rig.place(0.0, 3.0)   # the operator's hands (not part of the protocol)
 
-    `spec` is the rig spec to connect to; `nice` runs the child at that niceness.
+    `spec` is the rig spec to connect to; `prefix` goes before the child's command line (e.g.
+    ``["chrt", "-f", "10"]`` for a real-time scheduler, ``["nice", "-n", "10"]``).
     """
 
-    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0, nice: int = 0,
-                 **kwargs: Any) -> None:
+    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0,
+                 prefix: Sequence[str] = (), **kwargs: Any) -> None:
         self.config = config if config is not None else VirtualRigConfig(**kwargs)
-        self.start_timeout, self.nice = start_timeout, nice
+        self.start_timeout, self.prefix = start_timeout, list(prefix)
         self.spec: str | None = None
         self._proc: subprocess.Popen | None = None
 
@@ -386,7 +391,7 @@ class VirtualRig:
                             ("--udp", c.udp)):
             if value is not None:
                 argv += [flag, str(value)]
-        return (["nice", "-n", str(self.nice)] if self.nice else []) + argv
+        return self.prefix + argv
 
     def start(self) -> "VirtualRig":
         if not isinstance(self.config.params, (str, os.PathLike)):
