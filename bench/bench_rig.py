@@ -54,16 +54,43 @@ def baseline(seconds: float) -> dict:
 
 
 class Recorder(Transport):
-    """Between the client and the link: records every host frame as intended (seq -> type, fields)."""
+    """Between the client and the link: records every host frame as intended, in order, and checks each
+    STATE the host takes against it (online: SEQs wrap every 65536 frames).
 
-    def __init__(self, inner: Transport) -> None:
-        self.inner, self.spec = inner, inner.spec
-        self.sent: dict[int, tuple[int, dict]] = {}
+    A STATE's echo_seq names the last COMMAND the rig accepted: it must be one that went out intact,
+    and while enabled (and once a COMMAND has come since the last ENABLE) its applied command must be
+    that COMMAND's value, clamped."""
+
+    def __init__(self, inner: Transport, limit_mV: int = 10000) -> None:
+        self.inner, self.spec, self.limit = inner, inner.spec, limit_mV
+        self.latest: dict[int, list] = {}  # seq -> [type, fields, corrupted, index]
+        self.writes = self._last_enable = 0
+        self.corrupted = self.corrupted_commands = self.checked = self.acted_on_corrupted = self.wrong_applied = 0
 
     def write(self, data: bytes) -> None:
         f = P.decode(data)
-        self.sent[f.seq] = (int(f.type), dict(f.fields))
+        self.latest[f.seq] = [int(f.type), dict(f.fields), False, self.writes]
+        if f.type == P.FrameType.ENABLE:
+            self._last_enable = self.writes
+        self.writes += 1
         self.inner.write(data)
+
+    def mark_corrupted(self, original: bytes) -> None:
+        f = P.decode(original)
+        self.latest[f.seq][2] = True
+        self.corrupted += 1
+        self.corrupted_commands += f.type == P.FrameType.COMMAND
+
+    def check(self, state: P.Frame) -> None:
+        sent = self.latest.get(state["echo_seq"])
+        if sent is None or sent[0] != P.FrameType.COMMAND:
+            return  # no COMMAND yet in this window (echo 0 after power-up)
+        self.checked += 1
+        if sent[2]:
+            self.acted_on_corrupted += 1
+        elif state["mode"] == P.Mode.ENABLED and sent[3] > self._last_enable:
+            mV = max(-self.limit, min(self.limit, sent[1]["command_mV"]))
+            self.wrong_applied += state["applied_mV"] != mV
 
     def read(self, timeout: float) -> bytes:
         return self.inner.read(timeout)
@@ -75,17 +102,15 @@ class Recorder(Transport):
 def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
     link: Transport = open_transport(vr.spec)
     vr_place = vr.place
-    corrupted: set[int] = set()
-    if corrupt:
-        link = CorruptingTransport(link, corrupt, seed, on_corrupt=lambda d: corrupted.add(P.decode(d).seq))
     rec = Recorder(link)
+    if corrupt:
+        rec.inner = CorruptingTransport(link, corrupt, seed, on_corrupt=rec.mark_corrupted)
     rig = Rig(rec, reply_timeout=0.005)
-    states: list[tuple[int, int, int]] = []
     note = rig._note
 
     def keep(frame):  # every reply the host takes
         if frame.type == P.FrameType.STATE:
-            states.append((frame["echo_seq"], frame["applied_mV"], frame["mode"]))
+            rec.check(frame)
         note(frame)
 
     rig._note = keep
@@ -127,12 +152,9 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
            "faults": faults, "counters": env.counters(),
            "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1))}
     if corrupt:
-        commands = {s: f["command_mV"] for s, (t, f) in rec.sent.items() if t == P.FrameType.COMMAND}
-        acted_on_corrupted = sum(1 for echo, _, _ in states if echo in corrupted)
-        wrong_applied = sum(1 for echo, mV, mode in states if mode == P.Mode.ENABLED and echo in commands
-                            and mV != max(-10000, min(10000, commands[echo])))
-        out.update(corrupted_frames=len(corrupted), corrupted_commands=len(corrupted & set(commands)),
-                   states_checked=len(states), acted_on_corrupted=acted_on_corrupted, wrong_applied=wrong_applied)
+        out.update(corrupted_frames=rec.corrupted, corrupted_commands=rec.corrupted_commands,
+                   states_checked=rec.checked, acted_on_corrupted=rec.acted_on_corrupted,
+                   wrong_applied=rec.wrong_applied)
     return out
 
 

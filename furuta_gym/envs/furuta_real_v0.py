@@ -73,13 +73,14 @@ class FurutaRealEnv(gym.Env):
 
     ## Arguments
     `gymnasium.make("FurutaReal-v0", rig="serial:/dev/ttyACM0", sim_env="Furuta-v0", **sim_kwargs)`:
-    `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is started,
-    `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments (`sim_kwargs`, a
-    dict, and/or further keywords) fix the observation and episode settings; `watchdog_ms` (50);
-    `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s] (0.005) of a sample's POLL, then
-    `stall_timeout` (0.2) of a second one; `deadline_tolerance` [s] (default a tenth of the period: a sample later than that is
-    a missed deadline); `spin` [s] (0.0005) of busy-waiting before each deadline; `settle_seconds`
-    (0.5), `still_counts` (2), `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
+    `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is
+    started, `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments
+    (`sim_kwargs`, a dict, and/or further keywords) fix the observation and episode settings;
+    `watchdog_ms` (50); `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s]
+    (0.005) after which a sample's POLL is sent again, until `stall_timeout` (0.2); `deadline_tolerance`
+    [s] (default a tenth of the period: a sample later than that is a missed deadline); `spin` [s]
+    (0.0005) of busy-waiting before each deadline; `settle_seconds` (0.5), `still_counts` (2),
+    `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
     `recentre_torque` (0.25), `recentre_timeout` (15 s).
 
     ## Version History
@@ -187,16 +188,18 @@ class FurutaRealEnv(gym.Env):
         return sleep_until(deadline, self.spin, self.rig.absorb)
 
     def _sample(self) -> RigState:
-        """POLL for a STATE; if none comes within reply_timeout, POLL again and wait up to stall_timeout
-        (a lost frame, or a stalled host or link); RigError, with the rig disabled, if none comes."""
-        state = self.rig.poll(self.reply_timeout)
-        if state is None:
-            state = self.rig.poll(self.stall_timeout)
-        if state is None:
-            self._disable()
-            raise RigError(f"{self.rig.spec}: no STATE within {self.reply_timeout * 1e3:g} + "
-                           f"{self.stall_timeout * 1e3:g} ms; rig disabled")
-        return state
+        """POLL for a STATE, again every reply_timeout while none comes (a lost frame either way), for up to
+        stall_timeout; RigError, with the rig disabled, if none comes by then (a stalled rig or link)."""
+        end = time.perf_counter() + self.stall_timeout
+        while True:
+            state = self.rig.poll(self.reply_timeout)
+            if state is not None:
+                return state
+            if time.perf_counter() > end:
+                break
+        self._disable()
+        raise RigError(f"{self.rig.spec}: no STATE within {self.stall_timeout * 1e3:g} ms "
+                       f"(POLLed every {self.reply_timeout * 1e3:g} ms); rig disabled")
 
     def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
         """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""

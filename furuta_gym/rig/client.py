@@ -190,7 +190,9 @@ class Rig:
             left = deadline - time.perf_counter()
             if left <= 0:
                 return None
-            self._feed(self.link.read(left))
+            # while a partial frame is held, wake after IDLE_FLUSH of silence to flush it (it may have
+            # swallowed the reply: a corrupted LEN), instead of at the end of the wait
+            self._feed(self.link.read(min(left, IDLE_FLUSH * 1.5) if self._decoder.pending else left))
         return self._pending.pop(0)
 
     def request(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> P.Frame | None:
