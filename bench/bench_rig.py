@@ -20,10 +20,10 @@
 from __future__ import annotations
 
 import argparse
-from collections import Counter
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np

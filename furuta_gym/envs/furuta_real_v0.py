@@ -14,10 +14,16 @@ import numpy as np
 
 from ..actuator import AmplifierConfig, motor_torque
 from ..rewards import wrap_angle_scalar
-from ..rig.pacing import SPIN, sleep_until
 from ..rig.client import Rig, RigError, RigState, fault_names
+from ..rig.pacing import SPIN, sleep_until
 from ..rig.protocol import FrameType
-from ..task import INFO_FLAG_COLUMNS, INFO_FLAG_START, INFO_VALUE_COLUMNS, INFO_VALUE_START, FurutaTask
+from ..task import (
+    INFO_FLAG_COLUMNS,
+    INFO_FLAG_START,
+    INFO_VALUE_COLUMNS,
+    INFO_VALUE_START,
+    FurutaTask,
+)
 
 #: A step's info entries from `FurutaTask.finish_period_counts` (measured state in place of the true one).
 _INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
@@ -276,7 +282,10 @@ class FurutaRealEnv(gym.Env):
                 return False
             last = np.array(h[-n:])
             _, alpha = self._angles(h[-1])
-            near = abs(wrap_angle_scalar(alpha - np.pi)) < 0.1 if hanging else abs(wrap_angle_scalar(alpha)) < cfg.init_alpha_range
+            if hanging:
+                near = abs(wrap_angle_scalar(alpha - np.pi)) < 0.1
+            else:
+                near = abs(wrap_angle_scalar(alpha)) < cfg.init_alpha_range
             return near and bool(np.all(np.ptp(last, axis=0) <= self.still_counts))
 
         what = "waiting for the pendulum to hang still" if hanging else \

@@ -22,7 +22,6 @@ from typing import Any
 from . import protocol as P
 from .transport import Transport, open_transport
 
-
 #: A partial frame held this long with no new byte is flushed [s] (the firmware's idle flush: 2 ms).
 IDLE_FLUSH = 0.002
 #: The least a configuration request (ENABLE, CLEAR_FAULT, SET_WATCHDOG, ZERO) waits for its reply [s].
@@ -204,7 +203,9 @@ class Rig:
         frames = self.drain()
         acks = min(len(frames), self._unanswered)
         c = self.counters
-        c.replies, c.dropped, c.late = c.replies + acks, c.dropped + self._unanswered - acks, c.late + len(frames) - acks
+        c.replies += acks
+        c.dropped += self._unanswered - acks
+        c.late += len(frames) - acks
         self._unanswered = 0
         for frame in frames:
             self._note(frame)

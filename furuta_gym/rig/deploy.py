@@ -139,7 +139,8 @@ def summarize(rows: list[tuple[float, float, float, float]], dt: float, success_
             "period_p99_ms": float(np.percentile(periods, 99) * 1e3),
             "period_error_p99_ms": float(np.percentile(errors, 99) * 1e3),
             "period_error_max_ms": float(np.max(errors) * 1e3),
-            "missed_deadlines": int(info.get("missed_deadlines", 0)), "lost_commands": int(info.get("lost_commands", 0)),
+            "missed_deadlines": int(info.get("missed_deadlines", 0)),
+            "lost_commands": int(info.get("lost_commands", 0)),
             "faults": faults, "counters": info.get("counters", {}), "log": str(log_path) if log_path else None}
 
 

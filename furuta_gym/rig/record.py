@@ -81,11 +81,13 @@ def resample(t: np.ndarray, voltage: np.ndarray, rate: float) -> np.ndarray:
 
 def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.0, time_scale: float = 1.0,
            before_start: Callable[[], object] | None = None, reply_timeout: float = 0.005,
-           watchdog_ms: int = 100) -> dict[str, Any]:
+           stall_timeout: float = 0.2, watchdog_ms: int = 100) -> dict[str, Any]:
     """Play `excitation` on `rig` (a spec, `Rig` or Transport) and write the log `out`; returns a summary.
 
     before_start: called right before the first command (the operator's step: hold the arm, release
-    the pendulum). The rig is disabled at the end, on any error and on KeyboardInterrupt.
+    the pendulum). A sample whose STATE does not come within reply_timeout [s] is commanded again until
+    stall_timeout [s] (then RigError); its t_rig_us shows when it was taken. The rig is disabled at the
+    end, on any error and on KeyboardInterrupt.
     """
     if not time_scale > 0:
         raise ValueError(f"time_scale must be > 0, got {time_scale!r}")
@@ -117,13 +119,11 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
                 deadline += period
                 if sleep_until(deadline, min(0.0005, period / 4), client.absorb) > 0.1 * period:
                     late += 1
-            state = None
-            for _ in range(2):  # a lost frame: send the command again (new SEQ)
-                state = client.command(int(cmd), reply_timeout)
-                if state is not None:
-                    break
-            if state is None:
-                raise RigError(f"{client.spec}: no STATE for sample {k} (t = {k * dt:.3f} s) in 2 tries")
+            end = time.perf_counter() + stall_timeout
+            while (state := client.command(int(cmd), reply_timeout)) is None:  # lost: send again (new SEQ)
+                if time.perf_counter() > end:
+                    raise RigError(f"{client.spec}: no STATE for sample {k} (t = {k * dt:.3f} s) within "
+                                   f"{stall_timeout * 1e3:g} ms")
             if state.faulted or not state.enabled:
                 raise RigError(f"{client.spec}: the rig stopped at t = {k * dt:.3f} s "
                                f"({'fault ' + str(fault_names(state.faults)) if state.faulted else 'disabled'})")

@@ -30,8 +30,8 @@ operator's hands on the plant.
 from __future__ import annotations
 
 import argparse
-import math
 import json
+import math
 import os
 import select
 import socket
@@ -98,7 +98,13 @@ class Plant:
                  latency: int = 0) -> None:
         import mujoco
 
-        from ..actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
+        from ..actuator import (
+            AmplifierConfig,
+            CommandDelay,
+            MotorConstants,
+            drive,
+            pwm_levels,
+        )
         from ..model import DEFAULT_TIMESTEP, build_model
         from ..params import as_params
 
@@ -386,7 +392,8 @@ class VirtualRig:
         argv = [sys.executable, "-m", "furuta_gym.cli", "virtual-rig", "--control", "--params", str(c.params),
                 "--seed", str(c.seed), "--speed", repr(c.speed), "--init-alpha", repr(c.init_alpha),
                 "--watchdog-ms", str(c.watchdog_ms), "--tick-us", str(c.tick_us), "--deadband", repr(c.deadband),
-                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us), "--corrupt-tx", repr(c.corrupt_tx)]
+                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us),
+                "--corrupt-tx", repr(c.corrupt_tx)]
         for flag, value in (("--arm-limit", c.arm_limit_rad), ("--pwm-bits", c.pwm_bits), ("--truth", c.truth),
                             ("--udp", c.udp)):
             if value is not None:
@@ -498,7 +505,8 @@ def run_cli(args: argparse.Namespace) -> int:
     config = VirtualRigConfig(params=args.params, seed=args.seed, init_alpha=args.init_alpha, speed=args.speed,
                               tick_us=args.tick_us, watchdog_ms=args.watchdog_ms, arm_limit_rad=args.arm_limit,
                               pwm_bits=args.pwm_bits, deadband=args.deadband, latency=args.latency,
-                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx, truth=args.truth, udp=args.udp)
+                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx,
+                              truth=args.truth, udp=args.udp)
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)
     print(f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "
