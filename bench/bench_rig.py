@@ -5,8 +5,8 @@
 1. Baseline, same run: the pacing alone (`pacing.sleep_until` at 100 Hz, no I/O): what this machine's
    scheduler allows.
 2. Host loop: `FurutaReal-v0` running the shipped policy for `--seconds` at 100 Hz on a virtual rig over a
-   pty: deadline error (sample time minus its deadline) p50/p99/max, sample period p50/p99, missed
-   deadlines (a sample > 1 ms late).
+   pty: deadline error (sample time minus its deadline) p50/p99/max, sample period (between the POLLs
+   that take the samples) p50/p99, missed deadlines (a sample > 1 ms late).
 3. Round trip: `Rig.command` at 100 Hz for 2000 samples: COMMAND sent -> its STATE received, p50/p99.
 4. Soak (`--soak-seconds`, 0 to skip): the same deployment with `--corrupt` of the host's frames (one bit
    flipped, `CorruptingTransport`) and of the rig's replies (`--corrupt-tx`). Every STATE the host gets is
@@ -21,14 +21,17 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from collections import Counter
+from pathlib import Path
 
 import numpy as np
 
 from furuta_gym.envs.furuta_real_v0 import FurutaRealEnv
 from furuta_gym.policies import load_policy
 from furuta_gym.rig import protocol as P
-from furuta_gym.rig.client import Rig, fault_names
+from furuta_gym.rig.client import Rig, RigError, fault_names
 from furuta_gym.rig.pacing import sleep_until
 from furuta_gym.rig.transport import CorruptingTransport, Transport, open_transport
 from furuta_gym.rig.virtual import VirtualRig
@@ -50,16 +53,43 @@ def baseline(seconds: float) -> dict:
 
 
 class Recorder(Transport):
-    """Between the client and the link: records every host frame as intended (seq -> type, fields)."""
+    """Between the client and the link: records every host frame as intended, in order, and checks each
+    STATE the host takes against it (online: SEQs wrap every 65536 frames).
 
-    def __init__(self, inner: Transport) -> None:
-        self.inner, self.spec = inner, inner.spec
-        self.sent: dict[int, tuple[int, dict]] = {}
+    A STATE's echo_seq names the last COMMAND the rig accepted: it must be one that went out intact,
+    and while enabled (and once a COMMAND has come since the last ENABLE) its applied command must be
+    that COMMAND's value, clamped."""
+
+    def __init__(self, inner: Transport, limit_mV: int = 10000) -> None:
+        self.inner, self.spec, self.limit = inner, inner.spec, limit_mV
+        self.latest: dict[int, list] = {}  # seq -> [type, fields, corrupted, index]
+        self.writes = self._last_enable = 0
+        self.corrupted = self.corrupted_commands = self.checked = self.acted_on_corrupted = self.wrong_applied = 0
 
     def write(self, data: bytes) -> None:
         f = P.decode(data)
-        self.sent[f.seq] = (int(f.type), dict(f.fields))
+        self.latest[f.seq] = [int(f.type), dict(f.fields), False, self.writes]
+        if f.type == P.FrameType.ENABLE:
+            self._last_enable = self.writes
+        self.writes += 1
         self.inner.write(data)
+
+    def mark_corrupted(self, original: bytes) -> None:
+        f = P.decode(original)
+        self.latest[f.seq][2] = True
+        self.corrupted += 1
+        self.corrupted_commands += f.type == P.FrameType.COMMAND
+
+    def check(self, state: P.Frame) -> None:
+        sent = self.latest.get(state["echo_seq"])
+        if sent is None or sent[0] != P.FrameType.COMMAND:
+            return  # no COMMAND yet in this window (echo 0 after power-up)
+        self.checked += 1
+        if sent[2]:
+            self.acted_on_corrupted += 1
+        elif state["mode"] == P.Mode.ENABLED and sent[3] > self._last_enable:
+            mV = max(-self.limit, min(self.limit, sent[1]["command_mV"]))
+            self.wrong_applied += state["applied_mV"] != mV
 
     def read(self, timeout: float) -> bytes:
         return self.inner.read(timeout)
@@ -68,19 +98,18 @@ class Recorder(Transport):
         self.inner.close()
 
 
-def run_policy(spec: str, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
-    link: Transport = open_transport(spec)
-    corrupted: set[int] = set()
-    if corrupt:
-        link = CorruptingTransport(link, corrupt, seed, on_corrupt=lambda d: corrupted.add(P.decode(d).seq))
+def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
+    link: Transport = open_transport(vr.spec)
+    vr_place = vr.place
     rec = Recorder(link)
+    if corrupt:
+        rec.inner = CorruptingTransport(link, corrupt, seed, on_corrupt=rec.mark_corrupted)
     rig = Rig(rec, reply_timeout=0.005)
-    states: list[tuple[int, int, int]] = []
     note = rig._note
 
     def keep(frame):  # every reply the host takes
         if frame.type == P.FrameType.STATE:
-            states.append((frame["echo_seq"], frame["applied_mV"], frame["mode"]))
+            rec.check(frame)
         note(frame)
 
     rig._note = keep
@@ -95,33 +124,36 @@ def run_policy(spec: str, seconds: float, corrupt: float = 0.0, seed: int = 0, w
     info: dict = {}
     end = time.perf_counter() + seconds
     while time.perf_counter() < end:  # episodes until the time is up (a fault ends one; reset clears it)
-        obs, _ = env.reset()
-        policy.reset()
-        while True:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            errors.append(info["period_error"])
-            t_samples.append(time.perf_counter())
-            alpha.append(info["alpha"])
-            if term or trunc or time.perf_counter() > end:
-                break
-        stops.append(info.get("stop_reason") or ("end" if trunc else "running" if not term else "terminated"))
+        if stops:  # a fault dropped the pendulum: it would swing for minutes (no active damping in reset yet),
+            vr_place(0.0, np.pi)  # so the operator stops it by hand (a virtual rig aid, not the protocol)
+        try:
+            obs, _ = env.reset()
+            policy.reset()
+            while True:
+                obs, _, term, trunc, info = env.step(policy(obs))
+                errors.append(info["period_error"])
+                t_samples.append(env._deadline + info["period_error"])  # when this sample was taken
+                alpha.append(info["alpha"])
+                if term or trunc or time.perf_counter() > end:
+                    break
+            stops.append(info.get("stop_reason") or ("end" if trunc else "running" if not term else "terminated"))
+        except RigError as exc:  # a stalled link (the rig is disabled): counted, and the soak goes on
+            stops.append(f"RigError: {exc}")
         t_samples.append(np.nan)  # no period across a reset
     faults = sorted({name for f, _ in rig.faults_seen for name in fault_names(f)})
     env.close()
     periods = np.diff(np.array(t_samples))
     periods = periods[np.isfinite(periods)]
-    out = {"steps": len(errors), "episodes": len(stops), "stops": stops,
+    out = {"steps": len(errors), "episodes": len(stops), "stops": dict(Counter(stops)),
            "error_p50_ms": pct(errors, 50), "error_p99_ms": pct(errors, 99), "error_max_ms": max(errors) * 1e3,
            "period_p50_ms": pct(periods, 50), "period_p99_ms": pct(periods, 99),
-           "missed_deadlines": info["missed_deadlines"], "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)), "faults": faults, "counters": info["counters"],
+           "missed_deadlines": env.missed_deadlines, "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
+           "faults": faults, "counters": env.counters(),
            "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1))}
     if corrupt:
-        commands = {s: f["command_mV"] for s, (t, f) in rec.sent.items() if t == P.FrameType.COMMAND}
-        acted_on_corrupted = sum(1 for echo, _, _ in states if echo in corrupted)
-        wrong_applied = sum(1 for echo, mV, mode in states if mode == P.Mode.ENABLED and echo in commands
-                            and mV != max(-10000, min(10000, commands[echo])))
-        out.update(corrupted_frames=len(corrupted), corrupted_commands=len(corrupted & set(commands)),
-                   states_checked=len(states), acted_on_corrupted=acted_on_corrupted, wrong_applied=wrong_applied)
+        out.update(corrupted_frames=rec.corrupted, corrupted_commands=rec.corrupted_commands,
+                   states_checked=rec.checked, acted_on_corrupted=rec.acted_on_corrupted,
+                   wrong_applied=rec.wrong_applied)
     return out
 
 
@@ -129,7 +161,7 @@ def round_trip(spec: str, n: int = 2000) -> dict:
     rig = Rig(spec, reply_timeout=0.05)
     rig.enable()
     rtt, deadline = [], time.perf_counter()
-    for _ in range(n):
+    for k in range(n):
         deadline += PERIOD
         sleep_until(deadline, wait=rig.absorb)
         t = time.perf_counter()
@@ -153,15 +185,16 @@ def main() -> None:
     load = os.getloadavg()
     print(f"# bench_rig: {os.cpu_count()} CPUs, load {load[0]:.1f} at start, nice {args.nice}")
     print("baseline (pacing only, 10 s):", baseline(10.0))
-    with VirtualRig(nice=0) as vr:  # inherits this process's niceness
-        print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr.spec, args.seconds))
-    with VirtualRig() as vr:
-        print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
+    if args.seconds > 0:
+        with VirtualRig() as vr:  # inherits this process's niceness and scheduling policy
+            print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr, args.seconds))
+        with VirtualRig() as vr:
+            print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
     if args.soak_seconds > 0:
         with VirtualRig(corrupt_tx=args.corrupt, seed=1) as vr:
             print(f"soak ({args.soak_seconds:g} s, {args.corrupt:.0%} of frames corrupted both ways, watchdog "
                   f"{args.soak_watchdog_ms} ms):",
-                  run_policy(vr.spec, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms))
+                  run_policy(vr, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms))
     print(f"load {os.getloadavg()[0]:.1f} at the end")
 
 

@@ -24,6 +24,8 @@ from .transport import Transport, open_transport
 
 #: A partial frame held this long with no new byte is flushed [s] (the firmware's idle flush: 2 ms).
 IDLE_FLUSH = 0.002
+#: The least a configuration request (ENABLE, CLEAR_FAULT, SET_WATCHDOG, ZERO) waits for its reply [s].
+SETUP_TIMEOUT = 0.1
 
 
 class RigError(RuntimeError):
@@ -187,7 +189,9 @@ class Rig:
             left = deadline - time.perf_counter()
             if left <= 0:
                 return None
-            self._feed(self.link.read(left))
+            # while a partial frame is held, wake after IDLE_FLUSH of silence to flush it (it may have
+            # swallowed the reply: a corrupted LEN), instead of at the end of the wait
+            self._feed(self.link.read(min(left, IDLE_FLUSH * 1.5) if self._decoder.pending else left))
         return self._pending.pop(0)
 
     def request(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> P.Frame | None:
@@ -199,7 +203,9 @@ class Rig:
         frames = self.drain()
         acks = min(len(frames), self._unanswered)
         c = self.counters
-        c.replies, c.dropped, c.late = c.replies + acks, c.dropped + self._unanswered - acks, c.late + len(frames) - acks
+        c.replies += acks
+        c.dropped += self._unanswered - acks
+        c.late += len(frames) - acks
         self._unanswered = 0
         for frame in frames:
             self._note(frame)
@@ -281,7 +287,8 @@ class Rig:
         return self._state(reply)
 
     def _checked(self, type_: P.FrameType, timeout: float | None = None, **fields: int) -> RigState:
-        """A request whose refusal or silence is an error."""
+        """A request whose refusal or silence is an error (not time-critical: waits at least SETUP_TIMEOUT)."""
+        timeout = max(self.reply_timeout, SETUP_TIMEOUT) if timeout is None else timeout
         for _ in range(3):
             reply = self.request(type_, timeout, **fields)
             if reply is not None:
