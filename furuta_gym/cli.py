@@ -7,7 +7,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    from . import evaluate, export, train
+    from . import evaluate, export, sweep, train
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
@@ -16,6 +16,7 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.add_parser(sub)
     export.add_parser(sub)
     sysid_cli.add_parser(sub)
+    sweep.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

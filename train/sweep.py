@@ -1,0 +1,7 @@
+"""The README's sweep command, `python train/sweep.py CONFIG.yaml [options]`: see `furuta_gym.sweep` (also `furuta-gym sweep`)."""
+import sys
+
+from furuta_gym.sweep import main
+
+if __name__ == "__main__":
+    sys.exit(main())
