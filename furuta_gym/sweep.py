@@ -48,7 +48,9 @@ import shutil
 import socket
 import sys
 import time
+import tempfile
 import traceback
+import uuid
 from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass, field
 from importlib import resources
@@ -75,6 +77,8 @@ TRAIN_RESERVED = ("algo", "env", "seed", "hyperparams", "env_kwargs", "train_env
                   "resume", "no_benchmark", "benchmark_episodes", "no_progress")
 #: `furuta-gym evaluate` options a sweep sets itself (not in `benchmark:`).
 BENCHMARK_RESERVED = ("policy", "env", "out")
+#: A file in OUT with the sweep's random token (see `trial_folder`).
+TOKEN_FILE = ".sweep-token"
 DEFAULT_TRAIN = {"eval_freq": 0, "save_freq": 0}
 DEFAULT_BENCHMARK = {"episodes": 100, "nominal_episodes": 10, "seed": 0, "no_video": True, "no_plots": True}
 #: Weight of the time to upright [s] in Optuna's objective, success - W * time (below one episode in 10^5).
@@ -400,7 +404,7 @@ def run_trial(spec: dict[str, Any], run: Path, ship_files: bool = False) -> dict
     if run.exists():
         shutil.rmtree(run)
     run.mkdir(parents=True)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     result: dict[str, Any] = {"status": "done", "error": None}
     with open(run / "log.txt", "w") as log, redirect_stdout(log), redirect_stderr(log):
         try:
@@ -410,7 +414,8 @@ def run_trial(spec: dict[str, Any], run: Path, ship_files: bool = False) -> dict
         except (Exception, SystemExit) as exc:  # argparse exits on a bad value
             traceback.print_exc()
             result.update(status="failed", error=f"{type(exc).__name__}: {exc}")
-    result.update(wall_s=round(time.perf_counter() - t0, 2), host=socket.gethostname())
+    result.update(wall_s=round(time.perf_counter() - t0, 2), cpu_s=round(time.process_time() - cpu0, 2),
+                  host=socket.gethostname())
     (run / ("result.json" if result["status"] == "done" else "error.json")).write_text(json.dumps(result, indent=1))
     if ship_files:
         result["files"] = pack_files(run)
@@ -431,10 +436,26 @@ def unpack_files(files: dict[str, bytes], run: Path) -> None:
         path.write_bytes(data)
 
 
-def _ray_trial(spec: dict[str, Any], run_dir: str, driver_node: str) -> dict[str, Any]:
-    import ray
+def trial_folder(run_dir: str | Path, token: str) -> tuple[Path, bool]:
+    """Where a worker runs a trial and whether it ships the files back: OUT/trials/<id> when the worker
+    sees OUT (its `.sweep-token` holds `token`: the driver's machine or a shared file system), else
+    OUT's path on the worker if it can be made, else a temporary folder; both ship."""
+    run = Path(run_dir)
+    try:
+        if (run.parent.parent / TOKEN_FILE).read_text() == token:
+            return run, False
+    except OSError:
+        pass
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+        return run, True
+    except OSError:
+        return Path(tempfile.mkdtemp(prefix="furuta-gym-trial-")) / run.name, True
 
-    return run_trial(spec, Path(run_dir), ship_files=ray.get_runtime_context().get_node_id() != driver_node)
+
+def _ray_trial(spec: dict[str, Any], run_dir: str, token: str) -> dict[str, Any]:
+    run, ship = trial_folder(run_dir, token)
+    return run_trial(spec, run, ship_files=ship)
 
 
 # --------------------------------------------------------------------------- the driver
@@ -488,6 +509,8 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
         raise ValueError(f"{out} already holds a sweep's finished trials: pass --resume to continue it, or another --out")
     trials_dir.mkdir(parents=True, exist_ok=True)
     dump_yaml(config.source, out / "sweep.yaml")
+    token = uuid.uuid4().hex  # tells a worker whether it sees OUT (else its files come back through Ray)
+    (out / TOKEN_FILE).write_text(token)
     started = connect(address, num_cpus)
     import ray
 
@@ -501,7 +524,6 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
         capacity = max_concurrent or max(1, int(cpus // cpus_per_trial))
         search = OptunaSearch(config, capacity) if config.search == "optuna" else PlannedSearch(config)
         remote = ray.remote(num_cpus=cpus_per_trial, max_retries=0)(_ray_trial)
-        driver_node = ray.get_runtime_context().get_node_id()
         log(f"sweep {config.name}: {search.total} trials, {capacity} at a time on {cpus:g} CPUs "
             f"({address or 'local Ray'}), out {out}")
 
@@ -532,7 +554,7 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
                     finish(trial, json.loads(marker.read_text()), resumed=True)
                 else:
                     rows[trial.id] = _row(trial, trials_dir / trial.id, {"status": "running"})
-                    pending[remote.remote(trial.spec, str(trials_dir / trial.id), driver_node)] = trial
+                    pending[remote.remote(trial.spec, str((trials_dir / trial.id).resolve()), token)] = trial
             progress()
             if not pending:
                 break

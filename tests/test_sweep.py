@@ -209,3 +209,14 @@ def test_failing_trial_is_reported_and_the_other_completes(local_ray, tmp_path):
     assert "failed: ValueError" in (tmp_path / "out" / "sweep.md").read_text()
     assert result["best"]["trial"] == good["trial"]
     assert math.isfinite(good["wall_s"])
+
+
+def test_trial_folder_ships_files_only_when_the_worker_cannot_see_out(tmp_path):
+    (tmp_path / "out" / "trials").mkdir(parents=True)
+    (tmp_path / "out" / sweep.TOKEN_FILE).write_text("abc")
+    run = tmp_path / "out" / "trials" / "t1"
+    assert sweep.trial_folder(run, "abc") == (run, False)        # the same machine or a shared file system
+    assert sweep.trial_folder(run, "other") == (run, True)       # OUT's path exists there, but it is another OUT
+    (tmp_path / "file").write_text("")
+    elsewhere, ship = sweep.trial_folder(tmp_path / "file" / "trials" / "t1", "abc")  # cannot be made
+    assert ship and elsewhere.name == "t1" and elsewhere.parent.is_dir()
