@@ -241,7 +241,7 @@ class Trial:
         """Deterministic from the spec: a readable label of the settings and a digest of everything."""
         digest = hashlib.sha1(json.dumps(self.spec, sort_keys=True, default=str).encode()).hexdigest()[:8]
         label = "_".join(f"{k.split('.')[-1]}{_short(v)}" for k, v in self.settings.items())
-        label = re.sub(r"[^A-Za-z0-9.=+-]+", "", label)[:60]
+        label = re.sub(r"[^A-Za-z0-9._=+-]+", "", label)[:60]
         return f"{label}-{digest}" if label else digest
 
 
@@ -623,8 +623,12 @@ def _command(args: argparse.Namespace) -> int:
         raise ValueError("--num-cpus sizes a local Ray instance; a cluster (--address) has its own")
     config = load_config(args.config)
     out = Path(args.out) if args.out else Path("sweeps") / config.name
-    summary = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus, cpus_per_trial=args.cpus_per_trial,
-                        max_concurrent=args.max_concurrent, resume=args.resume)
+    try:
+        summary = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
+                            cpus_per_trial=args.cpus_per_trial, max_concurrent=args.max_concurrent, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"sweep interrupted; finished trials are kept: continue with --resume --out {out}", file=sys.stderr)
+        return 130
     return 0 if summary["done"] else 1
 
 
