@@ -8,6 +8,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     from . import evaluate, export, sweep, train
+    from .rig import deploy as rig_deploy, firmware_cli, record as rig_record, virtual as rig_virtual
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")
@@ -16,6 +17,10 @@ def main(argv: list[str] | None = None) -> int:
     evaluate.add_parser(sub)
     export.add_parser(sub)
     sysid_cli.add_parser(sub)
+    firmware_cli.add_parser(sub)
+    rig_virtual.add_parser(sub)
+    rig_deploy.add_parser(sub)
+    rig_record.add_parser(sub)
     sweep.add_parser(sub)
     args = parser.parse_args(argv)
     try:

@@ -13,20 +13,12 @@ import shutil
 from pathlib import Path
 from typing import Any, Sequence
 
+from .stats import wilson_interval
+
 #: Sub-folders of a trial's run folder left out of OUT/best/ (large and not needed to use the policy).
 BEST_SKIP = ("checkpoints", "tb", "best", "eval")
 #: Per-trial metric columns, after the swept settings.
 METRIC_COLUMNS = ("episodes", "successes", "success", "success_lo", "success_hi", "time_to_upright_s", "wall_s")
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a success rate (k of n); (0, 1) for n = 0."""
-    if n <= 0:
-        return 0.0, 1.0
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def benchmark_metrics(results_json: Path) -> dict[str, Any]:
@@ -40,7 +32,7 @@ def benchmark_metrics(results_json: Path) -> dict[str, Any]:
     n = int(summary["episodes"])
     rate = summary["success_rate"]
     successes = int(round((rate or 0.0) * n))
-    interval = summary.get("success_rate_ci95") or wilson_interval(successes, n)
+    interval = summary.get("success_ci95") or (wilson_interval(successes, n) if n else (0.0, 1.0))
     return {"episodes": n, "successes": successes, "success": rate,
             "success_lo": float(interval[0]), "success_hi": float(interval[1]),
             "time_to_upright_s": summary.get("time_to_upright_median_s")}

@@ -37,7 +37,7 @@ HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
 NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec")
 
 
-def algorithms() -> dict[str, type]:
+def algorithms() -> dict[str, Any]:
     """The SB3 classes of `ALGOS` by name (imports SB3 and torch)."""
     return {algo: algorithm_class(algo) for algo in ALGOS}
 
@@ -125,7 +125,7 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--eval-freq", type=int, default=20000, help="env steps between evaluations (0: off)")
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--save-freq", type=int, default=20000, help="env steps between checkpoints (0: off)")
-    p.add_argument("--benchmark-episodes", type=int, default=100, help="randomized episodes of the final benchmark")
+    p.add_argument("--benchmark-episodes", type=int, default=500, help="randomized episodes of the final benchmark")
     p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--device", default="cpu")
@@ -187,7 +187,7 @@ def train(args: argparse.Namespace) -> Path:
                      tensorboard_log=str(run / "tb"), **kwargs)
         remaining = n_timesteps
 
-    callbacks = []
+    callbacks: list[Any] = []
     if args.save_freq:
         callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run / "checkpoints"),
                                             save_replay_buffer=args.algo != "ppo", save_vecnormalize=normalize))

@@ -28,14 +28,6 @@ def write_config(tmp_path: Path, name: str, **extra) -> Path:
 
 
 # --------------------------------------------------------------------------- no Ray
-def test_wilson_interval_known_values():
-    lo, hi = sweep_report.wilson_interval(5, 10)
-    assert (round(lo, 4), round(hi, 4)) == (0.2366, 0.7634)
-    lo, hi = sweep_report.wilson_interval(0, 3)
-    assert lo == 0.0 and round(hi, 4) == 0.5615
-    assert sweep_report.wilson_interval(0, 0) == (0.0, 1.0)
-
-
 def test_best_is_highest_success_then_fastest_upright():
     rows = [{"trial": "a", "status": "done", "success": 0.8, "time_to_upright_s": 2.0},
             {"trial": "b", "status": "failed", "success": None, "time_to_upright_s": None},
