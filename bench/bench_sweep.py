@@ -60,8 +60,12 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
 
     args.out.mkdir(parents=True, exist_ok=True)
-    base = {"env": "Furuta-v0", "algo": "sac", "hyperparams": {"n_timesteps": args.timesteps},
-            "benchmark": {"episodes": args.episodes, "nominal_episodes": 2}}
+    base = {
+        "env": "Furuta-v0",
+        "algo": "sac",
+        "hyperparams": {"n_timesteps": args.timesteps},
+        "benchmark": {"episodes": args.episodes, "nominal_episodes": 2},
+    }
     one, two = args.out / "one.yaml", args.out / "two.yaml"
     one.write_text(yaml.safe_dump({**base, "name": "one", "axes": {"seed": [0]}}))
     two.write_text(yaml.safe_dump({**base, "name": "two", "axes": {"seed": [0, 1]}}))
@@ -71,20 +75,42 @@ def main(argv: list[str] | None = None) -> None:
     for r in range(args.repeats):
         load0 = os.getloadavg()[0]
         alone = timed([[sys.executable, "-c", ALONE, str(one), str(args.out / f"alone{r}"), "0"]], env)
-        plain = timed([[sys.executable, "-c", ALONE, str(two), str(args.out / f"plain{r}"), str(i)] for i in (0, 1)], env)
-        swept = timed([[sys.executable, "-m", "furuta_gym.sweep", str(two), "--out", str(args.out / f"sweep{r}"),
-                        "--num-cpus", "2"]], env)
+        plain = timed(
+            [[sys.executable, "-c", ALONE, str(two), str(args.out / f"plain{r}"), str(i)] for i in (0, 1)], env
+        )
+        swept = timed(
+            [
+                [
+                    sys.executable,
+                    "-m",
+                    "furuta_gym.sweep",
+                    str(two),
+                    "--out",
+                    str(args.out / f"sweep{r}"),
+                    "--num-cpus",
+                    "2",
+                ]
+            ],
+            env,
+        )
         rows.append((alone, plain, swept))
-        print(f"repeat {r} (load average {load0:.1f} -> {os.getloadavg()[0]:.1f}): trial wall / CPU seconds: "
-              f"alone {trial_seconds(args.out / f'alone{r}')}; plain {trial_seconds(args.out / f'plain{r}')}; "
-              f"Ray {trial_seconds(args.out / f'sweep{r}' / 'trials')}", flush=True)
-    print(f"\n| run ({args.timesteps} steps + {args.episodes} + 2 episodes each) | wall clock [s] | ratio to one alone "
-          "| ratio to 2 plain |\n|---|---|---|---|")
+        print(
+            f"repeat {r} (load average {load0:.1f} -> {os.getloadavg()[0]:.1f}): trial wall / CPU seconds: "
+            f"alone {trial_seconds(args.out / f'alone{r}')}; plain {trial_seconds(args.out / f'plain{r}')}; "
+            f"Ray {trial_seconds(args.out / f'sweep{r}' / 'trials')}",
+            flush=True,
+        )
+    print(
+        f"\n| run ({args.timesteps} steps + {args.episodes} + 2 episodes each) | wall clock [s] | ratio to one alone "
+        "| ratio to 2 plain |\n|---|---|---|---|"
+    )
     for alone, plain, swept in rows:
         print(f"| 1 trial alone, no Ray | {alone:.1f} | 1.000 | |")
         print(f"| 2 trials at once, 2 plain processes | {plain:.1f} | {plain / alone:.3f} | 1.000 |")
-        print(f"| 2 trials at once, `furuta-gym sweep` on local Ray (2 CPUs) | {swept:.1f} | {swept / alone:.3f} "
-              f"| {swept / plain:.3f} |")
+        print(
+            f"| 2 trials at once, `furuta-gym sweep` on local Ray (2 CPUs) | {swept:.1f} | {swept / alone:.3f} "
+            f"| {swept / plain:.3f} |"
+        )
 
 
 if __name__ == "__main__":

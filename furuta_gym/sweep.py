@@ -47,15 +47,15 @@ import re
 import shutil
 import socket
 import sys
-import time
 import tempfile
+import time
 import traceback
 import uuid
 from contextlib import redirect_stderr, redirect_stdout
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 import yaml
@@ -66,15 +66,40 @@ from .yamlio import dump_yaml, load_yaml
 #: Folder of the sweep configurations shipped with the package (`furuta-gym sweep seeds`).
 SWEEPS_DIR = Path(str(resources.files("furuta_gym") / "sweeps"))
 #: The keys of a sweep configuration.
-CONFIG_KEYS = ("name", "env", "algo", "seed", "hyperparams", "env_kwargs", "train_env_kwargs", "train", "benchmark",
-               "axes", "search", "num_samples", "search_seed")
+CONFIG_KEYS = (
+    "name",
+    "env",
+    "algo",
+    "seed",
+    "hyperparams",
+    "env_kwargs",
+    "train_env_kwargs",
+    "train",
+    "benchmark",
+    "axes",
+    "search",
+    "num_samples",
+    "search_seed",
+)
 #: The settings an axis may set (the first part of its dotted path).
 AXIS_ROOTS = ("seed", "algo", "env", "hyperparams", "env_kwargs", "train_env_kwargs", "train")
 SEARCHES = ("grid", "random", "optuna")
 DISTRIBUTIONS = ("uniform", "loguniform", "int", "choice")
 #: `furuta-gym train` options a sweep sets itself (not in `train:`).
-TRAIN_RESERVED = ("algo", "env", "seed", "hyperparams", "env_kwargs", "train_env_kwargs", "log_folder", "run_name",
-                  "resume", "no_benchmark", "benchmark_episodes", "no_progress")
+TRAIN_RESERVED = (
+    "algo",
+    "env",
+    "seed",
+    "hyperparams",
+    "env_kwargs",
+    "train_env_kwargs",
+    "log_folder",
+    "run_name",
+    "resume",
+    "no_benchmark",
+    "benchmark_episodes",
+    "no_progress",
+)
 #: `furuta-gym evaluate` options a sweep sets itself (not in `benchmark:`).
 BENCHMARK_RESERVED = ("policy", "env", "out")
 #: A file in OUT with the sweep's random token (see `trial_folder`).
@@ -91,9 +116,9 @@ class SweepConfig:
     """A parsed, validated sweep configuration (see the module docstring)."""
 
     name: str
-    base: dict[str, Any]            # env, algo, seed, hyperparams, env_kwargs, train_env_kwargs, train
+    base: dict[str, Any]  # env, algo, seed, hyperparams, env_kwargs, train_env_kwargs, train
     benchmark: dict[str, Any]
-    axes: dict[str, Any]            # dotted path -> list (grid) or {distribution: args}
+    axes: dict[str, Any]  # dotted path -> list (grid) or {distribution: args}
     search: str = "grid"
     num_samples: int = 1
     search_seed: int = 0
@@ -140,8 +165,9 @@ def _benchmark_parser() -> argparse.ArgumentParser:
     return add_arguments(argparse.ArgumentParser())
 
 
-def options_argv(options: dict[str, Any], parser: argparse.ArgumentParser, what: str,
-                 reserved: tuple[str, ...]) -> list[str]:
+def options_argv(
+    options: dict[str, Any], parser: argparse.ArgumentParser, what: str, reserved: tuple[str, ...]
+) -> list[str]:
     """Command-line arguments of `{option_name: value}` for `parser` (flags for True, omitted for False)."""
     actions = _option_actions(parser)
     argv: list[str] = []
@@ -164,24 +190,35 @@ def options_argv(options: dict[str, Any], parser: argparse.ArgumentParser, what:
 
 def _check_axis(path: str, spec: Any) -> None:
     root = path.split(".")[0]
-    if root not in AXIS_ROOTS or (root in ("seed", "algo", "env") and path != root) or \
-            (root not in ("seed", "algo", "env") and "." not in path):
-        raise ValueError(f"axis {path!r}: must be one of seed, algo, env or a dotted path under "
-                         "hyperparams., env_kwargs., train_env_kwargs., train.")
+    if (
+        root not in AXIS_ROOTS
+        or (root in ("seed", "algo", "env") and path != root)
+        or (root not in ("seed", "algo", "env") and "." not in path)
+    ):
+        raise ValueError(
+            f"axis {path!r}: must be one of seed, algo, env or a dotted path under "
+            "hyperparams., env_kwargs., train_env_kwargs., train."
+        )
     if isinstance(spec, list):
         if not spec:
             raise ValueError(f"axis {path!r}: empty list of values")
         return
     if not (isinstance(spec, dict) and len(spec) == 1 and next(iter(spec)) in DISTRIBUTIONS):
-        raise ValueError(f"axis {path!r}: give a list of values or one of {{{', '.join(f'{d}: ...' for d in DISTRIBUTIONS)}}}, "
-                         f"got {spec!r}")
+        raise ValueError(
+            f"axis {path!r}: give a list of values or one of {{{', '.join(f'{d}: ...' for d in DISTRIBUTIONS)}}}, "
+            f"got {spec!r}"
+        )
     kind, args = next(iter(spec.items()))
     if kind == "choice":
         if not isinstance(args, list) or not args:
             raise ValueError(f"axis {path!r}: choice needs a non-empty list, got {args!r}")
         return
-    if not (isinstance(args, list) and len(args) == 2 and all(isinstance(a, (int, float)) for a in args)
-            and args[0] < args[1]):
+    if not (
+        isinstance(args, list)
+        and len(args) == 2
+        and all(isinstance(a, (int, float)) for a in args)
+        and args[0] < args[1]
+    ):
         raise ValueError(f"axis {path!r}: {kind} needs [low, high] with low < high, got {args!r}")
     if kind == "loguniform" and args[0] <= 0:
         raise ValueError(f"axis {path!r}: loguniform needs low > 0, got {args!r}")
@@ -209,17 +246,33 @@ def parse_config(data: dict[str, Any], name: str = "sweep") -> SweepConfig:
     for path, spec in axes.items():
         _check_axis(path, spec)
     if search == "grid" and any(isinstance(v, dict) for v in axes.values()):
-        raise ValueError("sweep config: sampled axes ({}) need search: random or optuna".format(
-            ", ".join(k for k, v in axes.items() if isinstance(v, dict))))
-    base = {"env": data.get("env", "Furuta-v0"), "algo": data.get("algo", "sac"), "seed": data.get("seed", 0),
-            "hyperparams": dict(data.get("hyperparams") or {}), "env_kwargs": dict(data.get("env_kwargs") or {}),
-            "train_env_kwargs": dict(data.get("train_env_kwargs") or {}),
-            "train": {**DEFAULT_TRAIN, **(data.get("train") or {})}}
+        raise ValueError(
+            "sweep config: sampled axes ({}) need search: random or optuna".format(
+                ", ".join(k for k, v in axes.items() if isinstance(v, dict))
+            )
+        )
+    base = {
+        "env": data.get("env", "Furuta-v0"),
+        "algo": data.get("algo", "sac"),
+        "seed": data.get("seed", 0),
+        "hyperparams": dict(data.get("hyperparams") or {}),
+        "env_kwargs": dict(data.get("env_kwargs") or {}),
+        "train_env_kwargs": dict(data.get("train_env_kwargs") or {}),
+        "train": {**DEFAULT_TRAIN, **(data.get("train") or {})},
+    }
     benchmark = {**DEFAULT_BENCHMARK, **(data.get("benchmark") or {})}
     options_argv(base["train"], _train_parser(), "train", TRAIN_RESERVED)  # unknown options fail here, not in trials
     options_argv(benchmark, _benchmark_parser(), "benchmark", BENCHMARK_RESERVED)
-    return SweepConfig(name=str(data.get("name") or name), base=base, benchmark=benchmark, axes=axes, search=search,
-                       num_samples=num_samples, search_seed=int(data.get("search_seed", 0)), source=data)
+    return SweepConfig(
+        name=str(data.get("name") or name),
+        base=base,
+        benchmark=benchmark,
+        axes=axes,
+        search=search,
+        num_samples=num_samples,
+        search_seed=int(data.get("search_seed", 0)),
+        source=data,
+    )
 
 
 def load_config(source: str | Path) -> SweepConfig:
@@ -246,7 +299,13 @@ class Trial:
 
 
 def _short(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, float) else json.dumps(value) if isinstance(value, (list, dict)) else str(value)
+    return (
+        f"{value:.4g}"
+        if isinstance(value, float)
+        else json.dumps(value)
+        if isinstance(value, (list, dict))
+        else str(value)
+    )
 
 
 def _set_path(spec: dict[str, Any], path: str, value: Any) -> None:
@@ -322,7 +381,9 @@ class OptunaSearch:
             raise ValueError("search: optuna needs optuna: pip install 'furuta-gym[sweep]'") from None
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         self.optuna, self.config, self.batch, self.total = optuna, config, max(1, batch), config.num_samples
-        self.study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=config.search_seed))
+        self.study = optuna.create_study(
+            direction="maximize", sampler=optuna.samplers.TPESampler(seed=config.search_seed)
+        )
         self.distributions = {k: self._distribution(v) for k, v in config.axes.items()}
         self._asked: list[tuple[Trial, Any]] = []
         self._told = 0
@@ -343,8 +404,12 @@ class OptunaSearch:
         if n >= self.total or (n % self.batch == 0 and self._told < n):
             return None
         ot = self.study.ask(self.distributions)
-        settings = {k: json.loads(v) if isinstance(self.distributions[k], self.optuna.distributions.CategoricalDistribution)
-                    else v for k, v in ot.params.items()}
+        settings = {
+            k: json.loads(v)
+            if isinstance(self.distributions[k], self.optuna.distributions.CategoricalDistribution)
+            else v
+            for k, v in ot.params.items()
+        }
         trial = make_trial(self.config, {k: settings[k] for k in self.config.axes})
         self._asked.append((trial, ot))
         return trial
@@ -367,8 +432,10 @@ def _merged(base: Any, override: Any) -> Any:
 
 
 def _kv(mapping: dict[str, Any]) -> list[str]:
-    return [f"{k}={yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix('...').strip()}"
-            for k, v in mapping.items()]
+    return [
+        f"{k}={yaml.safe_dump(v, default_flow_style=True, width=10**6).strip().removesuffix('...').strip()}"
+        for k, v in mapping.items()
+    ]
 
 
 def train_argv(spec: dict[str, Any], run: Path) -> list[str]:
@@ -377,10 +444,25 @@ def train_argv(spec: dict[str, Any], run: Path) -> list[str]:
 
     table = load_hyperparams(spec["algo"], spec["env"])
     hyperparams = {k: _merged(table.get(k), v) for k, v in spec["hyperparams"].items()}  # nested dicts merge
-    argv = ["--algo", str(spec["algo"]), "--env", str(spec["env"]), "--seed", str(int(spec["seed"])),
-            "--log-folder", str(run.parent), "--run-name", run.name, "--no-progress", "--no-benchmark"]
-    for flag, mapping in (("--hyperparams", hyperparams), ("--env-kwargs", spec["env_kwargs"]),
-                          ("--train-env-kwargs", spec["train_env_kwargs"])):
+    argv = [
+        "--algo",
+        str(spec["algo"]),
+        "--env",
+        str(spec["env"]),
+        "--seed",
+        str(int(spec["seed"])),
+        "--log-folder",
+        str(run.parent),
+        "--run-name",
+        run.name,
+        "--no-progress",
+        "--no-benchmark",
+    ]
+    for flag, mapping in (
+        ("--hyperparams", hyperparams),
+        ("--env-kwargs", spec["env_kwargs"]),
+        ("--train-env-kwargs", spec["train_env_kwargs"]),
+    ):
         if mapping:
             argv += [flag, *_kv(mapping)]
     return argv + options_argv(spec["train"], _train_parser(), "train", TRAIN_RESERVED)
@@ -388,8 +470,14 @@ def train_argv(spec: dict[str, Any], run: Path) -> list[str]:
 
 def benchmark_argv(spec: dict[str, Any], run: Path) -> list[str]:
     """`furuta-gym evaluate` arguments of the trial's benchmark (report in run/benchmark)."""
-    return [str(run / "model.zip"), "--env", str(spec["env"]), "--out", str(run / "benchmark"),
-            *options_argv(spec["benchmark"], _benchmark_parser(), "benchmark", BENCHMARK_RESERVED)]
+    return [
+        str(run / "model.zip"),
+        "--env",
+        str(spec["env"]),
+        "--out",
+        str(run / "benchmark"),
+        *options_argv(spec["benchmark"], _benchmark_parser(), "benchmark", BENCHMARK_RESERVED),
+    ]
 
 
 def run_trial(spec: dict[str, Any], run: Path, ship_files: bool = False) -> dict[str, Any]:
@@ -414,8 +502,9 @@ def run_trial(spec: dict[str, Any], run: Path, ship_files: bool = False) -> dict
         except (Exception, SystemExit) as exc:  # argparse exits on a bad value
             traceback.print_exc()
             result.update(status="failed", error=f"{type(exc).__name__}: {exc}")
-    result.update(wall_s=round(time.perf_counter() - t0, 2), cpu_s=round(time.process_time() - cpu0, 2),
-                  host=socket.gethostname())
+    result.update(
+        wall_s=round(time.perf_counter() - t0, 2), cpu_s=round(time.process_time() - cpu0, 2), host=socket.gethostname()
+    )
     (run / ("result.json" if result["status"] == "done" else "error.json")).write_text(json.dumps(result, indent=1))
     if ship_files:
         result["files"] = pack_files(run)
@@ -424,8 +513,11 @@ def run_trial(spec: dict[str, Any], run: Path, ship_files: bool = False) -> dict
 
 def pack_files(run: Path) -> dict[str, bytes]:
     """The run folder's files but checkpoints and logs (sweep_report.BEST_SKIP), by relative path."""
-    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*"))
-            if p.is_file() and p.relative_to(run).parts[0] not in sweep_report.BEST_SKIP}
+    return {
+        str(p.relative_to(run)): p.read_bytes()
+        for p in sorted(run.rglob("*"))
+        if p.is_file() and p.relative_to(run).parts[0] not in sweep_report.BEST_SKIP
+    }
 
 
 def unpack_files(files: dict[str, bytes], run: Path) -> None:
@@ -483,8 +575,15 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
 
 def _row(trial: Trial, run: Path, result: dict[str, Any], resumed: bool = False) -> dict[str, Any]:
     keep = ("status", "error", "wall_s", "host", *sweep_report.METRIC_COLUMNS)
-    return {"trial": trial.id, "settings": trial.settings, **trial.settings, "seed": trial.spec["seed"],
-            **{k: result.get(k) for k in keep}, "resumed": resumed, "run": str(run)}
+    return {
+        "trial": trial.id,
+        "settings": trial.settings,
+        **trial.settings,
+        "seed": trial.spec["seed"],
+        **{k: result.get(k) for k in keep},
+        "resumed": resumed,
+        "run": str(run),
+    }
 
 
 def _best_text(rows: list[dict[str, Any]]) -> str:
@@ -492,13 +591,23 @@ def _best_text(rows: list[dict[str, Any]]) -> str:
     if best is None:
         return "best: -"
     ttu = "-" if best["time_to_upright_s"] is None else f"{best['time_to_upright_s']:.2f} s"
-    return (f"best: {best['trial']} {best['successes']}/{best['episodes']} = {100 * best['success']:.0f} % "
-            f"[{100 * best['success_lo']:.0f}, {100 * best['success_hi']:.0f}], upright {ttu}")
+    return (
+        f"best: {best['trial']} {best['successes']}/{best['episodes']} = {100 * best['success']:.0f} % "
+        f"[{100 * best['success_lo']:.0f}, {100 * best['success_hi']:.0f}], upright {ttu}"
+    )
 
 
-def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num_cpus: int | None = None,
-              cpus_per_trial: float = 1.0, max_concurrent: int | None = None, resume: bool = False,
-              log=print) -> dict[str, Any]:
+def run_sweep(
+    config: SweepConfig,
+    out: Path,
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    cpus_per_trial: float = 1.0,
+    max_concurrent: int | None = None,
+    resume: bool = False,
+    log=print,
+) -> dict[str, Any]:
     """Run every trial of `config` on Ray into `out`; write sweep.csv/.md/.png and best/; return a summary.
 
     Uses an existing Ray connection if there is one (and leaves it open), else `connect(address, num_cpus)`.
@@ -506,7 +615,9 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
     out = Path(out)
     trials_dir = out / "trials"
     if not resume and any(trials_dir.glob("*/result.json")):
-        raise ValueError(f"{out} already holds a sweep's finished trials: pass --resume to continue it, or another --out")
+        raise ValueError(
+            f"{out} already holds a sweep's finished trials: pass --resume to continue it, or another --out"
+        )
     trials_dir.mkdir(parents=True, exist_ok=True)
     dump_yaml(config.source, out / "sweep.yaml")
     token = uuid.uuid4().hex  # tells a worker whether it sees OUT (else its files come back through Ray)
@@ -524,13 +635,17 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
         capacity = max_concurrent or max(1, int(cpus // cpus_per_trial))
         search = OptunaSearch(config, capacity) if config.search == "optuna" else PlannedSearch(config)
         remote = ray.remote(num_cpus=cpus_per_trial, max_retries=0)(_ray_trial)
-        log(f"sweep {config.name}: {search.total} trials, {capacity} at a time on {cpus:g} CPUs "
-            f"({address or 'local Ray'}), out {out}")
+        log(
+            f"sweep {config.name}: {search.total} trials, {capacity} at a time on {cpus:g} CPUs "
+            f"({address or 'local Ray'}), out {out}"
+        )
 
         def progress() -> None:
             left = search.total - counts["done"] - counts["failed"] - len(pending)
-            log(f"[{time.perf_counter() - t0:6.0f} s] {counts['done']}/{search.total} done ({counts['resumed']} resumed), "
-                f"{len(pending)} running, {counts['failed']} failed, {left} queued; {_best_text(list(rows.values()))}")
+            log(
+                f"[{time.perf_counter() - t0:6.0f} s] {counts['done']}/{search.total} done ({counts['resumed']} resumed), "
+                f"{len(pending)} running, {counts['failed']} failed, {left} queued; {_best_text(list(rows.values()))}"
+            )
 
         def finish(trial: Trial, result: dict[str, Any], resumed: bool = False) -> None:
             row = _row(trial, trials_dir / trial.id, result, resumed)
@@ -563,7 +678,10 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
             try:
                 result = ray.get(ready[0])
             except Exception as exc:  # the worker died (killed, out of memory): the trial failed, the sweep goes on
-                result = {"status": "failed", "error": f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"}
+                result = {
+                    "status": "failed",
+                    "error": f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
+                }
             if "files" in result:
                 unpack_files(result.pop("files"), trials_dir / trial.id)
             finish(trial, result)
@@ -576,21 +694,28 @@ def run_sweep(config: SweepConfig, out: Path, *, address: str | None = None, num
     return {**summary, **counts}
 
 
-def write_results(rows: list[dict[str, Any]], config: SweepConfig, out: Path, wall: float,
-                  address: str | None, log=print) -> dict[str, Any]:
+def write_results(
+    rows: list[dict[str, Any]], config: SweepConfig, out: Path, wall: float, address: str | None, log=print
+) -> dict[str, Any]:
     """sweep.csv, sweep.md, sweep.png and best/ of the rows so far."""
     axes = list(config.axes) or ["seed"]
     sweep_report.write_csv(rows, axes, out / "sweep.csv")
-    notes = [f"{config.search} search, {len(rows)} trials, wall clock {wall:.0f} s on {address or 'local Ray'}; "
-             f"benchmark: {config.benchmark['episodes']} randomized episodes (seed {config.benchmark['seed']}), "
-             "success = randomized success rate, tie-break: median time to upright."]
+    notes = [
+        f"{config.search} search, {len(rows)} trials, wall clock {wall:.0f} s on {address or 'local Ray'}; "
+        f"benchmark: {config.benchmark['episodes']} randomized episodes (seed {config.benchmark['seed']}), "
+        "success = randomized success rate, tie-break: median time to upright."
+    ]
     (out / "sweep.md").write_text(sweep_report.markdown(rows, axes, config.name, notes))
     plot = sweep_report.plot(rows, axes, out / "sweep.png", config.log_axes)
     best = sweep_report.best_row(rows)
     if best is not None:
         sweep_report.copy_best(best, out)
-    log(f"wrote {out / 'sweep.csv'}, {out / 'sweep.md'}" + (f", {plot}" if plot else "")
-        + (f", {out / 'best'} ({best['trial']})" if best else "") + f"; {_best_text(rows)}")
+    log(
+        f"wrote {out / 'sweep.csv'}, {out / 'sweep.md'}"
+        + (f", {plot}" if plot else "")
+        + (f", {out / 'best'} ({best['trial']})" if best else "")
+        + f"; {_best_text(rows)}"
+    )
     return {"rows": rows, "best": best, "out": out, "wall_s": wall}
 
 
@@ -599,19 +724,31 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("config", help="sweep YAML, or a shipped sweep's name (furuta_gym/sweeps/NAME.yaml)")
     p.add_argument("--out", default=None, help="output folder (default sweeps/<config name>)")
     p.add_argument("--resume", action="store_true", help="continue a sweep in OUT: skip its finished trials")
-    p.add_argument("--address", default=None, help="Ray cluster: auto (on a cluster node) or ray://HOST:10001; "
-                   "default: a local Ray instance")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster: auto (on a cluster node) or ray://HOST:10001; default: a local Ray instance",
+    )
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default: all)")
     p.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs reserved per trial (default 1)")
-    p.add_argument("--max-concurrent", type=int, default=None,
-                   help="trials at a time (default: the cluster's CPUs / --cpus-per-trial; Optuna's batch size)")
+    p.add_argument(
+        "--max-concurrent",
+        type=int,
+        default=None,
+        help="trials at a time (default: the cluster's CPUs / --cpus-per-trial; Optuna's batch size)",
+    )
     return p
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register `furuta-gym sweep`."""
-    p = add_arguments(subparsers.add_parser("sweep", help="seed and hyper-parameter sweeps on Ray",
-                                            description="Seed and hyper-parameter sweeps on Ray."))
+    p = add_arguments(
+        subparsers.add_parser(
+            "sweep",
+            help="seed and hyper-parameter sweeps on Ray",
+            description="Seed and hyper-parameter sweeps on Ray.",
+        )
+    )
     p.set_defaults(func=_command)
     return p
 
@@ -624,8 +761,15 @@ def _command(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     out = Path(args.out) if args.out else Path("sweeps") / config.name
     try:
-        summary = run_sweep(config, out, address=args.address, num_cpus=args.num_cpus,
-                            cpus_per_trial=args.cpus_per_trial, max_concurrent=args.max_concurrent, resume=args.resume)
+        summary = run_sweep(
+            config,
+            out,
+            address=args.address,
+            num_cpus=args.num_cpus,
+            cpus_per_trial=args.cpus_per_trial,
+            max_concurrent=args.max_concurrent,
+            resume=args.resume,
+        )
     except KeyboardInterrupt:
         print(f"sweep interrupted; finished trials are kept: continue with --resume --out {out}", file=sys.stderr)
         return 130
@@ -633,7 +777,9 @@ def _command(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = add_arguments(argparse.ArgumentParser(prog="python train/sweep.py", description="Seed and hyper-parameter sweeps on Ray."))
+    parser = add_arguments(
+        argparse.ArgumentParser(prog="python train/sweep.py", description="Seed and hyper-parameter sweeps on Ray.")
+    )
     return _command(parser.parse_args(argv))
 
 

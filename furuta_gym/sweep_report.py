@@ -33,9 +33,14 @@ def benchmark_metrics(results_json: Path) -> dict[str, Any]:
     rate = summary["success_rate"]
     successes = int(round((rate or 0.0) * n))
     interval = summary.get("success_ci95") or (wilson_interval(successes, n) if n else (0.0, 1.0))
-    return {"episodes": n, "successes": successes, "success": rate,
-            "success_lo": float(interval[0]), "success_hi": float(interval[1]),
-            "time_to_upright_s": summary.get("time_to_upright_median_s")}
+    return {
+        "episodes": n,
+        "successes": successes,
+        "success": rate,
+        "success_lo": float(interval[0]),
+        "success_hi": float(interval[1]),
+        "time_to_upright_s": summary.get("time_to_upright_median_s"),
+    }
 
 
 def rank_key(row: dict[str, Any]) -> tuple[float, float]:
@@ -83,10 +88,15 @@ def _pct(x: float | None) -> str:
 def markdown(rows: Sequence[dict[str, Any]], axes: Sequence[str], title: str, notes: Sequence[str] = ()) -> str:
     """sweep.md: the trial table (success with its 95 % Wilson interval) and the best trial."""
     swept = [a for a in axes if a != "seed"]
-    lines = [f"# Sweep: {title}", "", *notes, "" if notes else None,
-             "| trial | " + " | ".join(swept + ["seed"]) + " | success (95 % Wilson) | time to upright [s] | wall [s] | status |",
-             "|---|" + "---|" * (len(swept) + 5)]
-    lines = [line for line in lines if line is not None]
+    lines = [
+        f"# Sweep: {title}",
+        "",
+        *[line for note in notes for line in (note, "")],
+        "| trial | "
+        + " | ".join(swept + ["seed"])
+        + " | success (95 % Wilson) | time to upright [s] | wall [s] | status |",
+        "|---|" + "---|" * (len(swept) + 5),
+    ]
     for r in rows:
         if r["status"] == "done":
             success = f"{r['successes']}/{r['episodes']} = {_pct(r['success'])} [{_pct(r['success_lo'])}, {_pct(r['success_hi'])}]"
@@ -94,11 +104,16 @@ def markdown(rows: Sequence[dict[str, Any]], axes: Sequence[str], title: str, no
         else:
             success, ttu = "-", "-"
         wall = "-" if r.get("wall_s") is None else f"{r['wall_s']:.0f}"
-        status = r["status"] + (" (resumed)" if r.get("resumed") else "") + (f": {r['error']}" if r.get("error") else "")
+        status = (
+            r["status"] + (" (resumed)" if r.get("resumed") else "") + (f": {r['error']}" if r.get("error") else "")
+        )
         cells = [_cell(r["settings"].get(a)) for a in swept] + [_cell(r["seed"])]
         lines.append(f"| {r['trial']} | " + " | ".join(cells) + f" | {success} | {ttu} | {wall} | {status} |")
     best = best_row(rows)
-    lines += ["", f"Best: {best['trial']} ({best['run']}), copied to best/." if best else "Best: none (no trial finished)."]
+    lines += [
+        "",
+        f"Best: {best['trial']} ({best['run']}), copied to best/." if best else "Best: none (no trial finished).",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -15,10 +15,19 @@ import yaml
 
 from furuta_gym import cli, sweep, sweep_report
 
-TINY = {"env": "FurutaBalance-v0", "algo": "sac",
-        "hyperparams": {"n_timesteps": 600, "learning_starts": 100, "gradient_steps": 1, "train_freq": 1,
-                        "batch_size": 64, "policy_kwargs": {"net_arch": [32, 32]}},
-        "benchmark": {"episodes": 3, "nominal_episodes": 0}}
+TINY = {
+    "env": "FurutaBalance-v0",
+    "algo": "sac",
+    "hyperparams": {
+        "n_timesteps": 600,
+        "learning_starts": 100,
+        "gradient_steps": 1,
+        "train_freq": 1,
+        "batch_size": 64,
+        "policy_kwargs": {"net_arch": [32, 32]},
+    },
+    "benchmark": {"episodes": 3, "nominal_episodes": 0},
+}
 
 
 def write_config(tmp_path: Path, name: str, **extra) -> Path:
@@ -29,29 +38,34 @@ def write_config(tmp_path: Path, name: str, **extra) -> Path:
 
 # --------------------------------------------------------------------------- no Ray
 def test_best_is_highest_success_then_fastest_upright():
-    rows = [{"trial": "a", "status": "done", "success": 0.8, "time_to_upright_s": 2.0},
-            {"trial": "b", "status": "failed", "success": None, "time_to_upright_s": None},
-            {"trial": "c", "status": "done", "success": 0.8, "time_to_upright_s": 1.5},
-            {"trial": "d", "status": "done", "success": 0.6, "time_to_upright_s": 0.5}]
+    rows = [
+        {"trial": "a", "status": "done", "success": 0.8, "time_to_upright_s": 2.0},
+        {"trial": "b", "status": "failed", "success": None, "time_to_upright_s": None},
+        {"trial": "c", "status": "done", "success": 0.8, "time_to_upright_s": 1.5},
+        {"trial": "d", "status": "done", "success": 0.6, "time_to_upright_s": 0.5},
+    ]
     assert sweep_report.best_row(rows)["trial"] == "c"
     assert sweep_report.best_row(rows[1:2]) is None
 
 
-@pytest.mark.parametrize("bad, message", [
-    ({"axis": [1]}, "unknown key"),
-    ({"axes": {"learning_rate": [1e-3]}}, "dotted path"),
-    ({"axes": {"seed.x": [1]}}, "dotted path"),
-    ({"axes": {"hyperparams.gamma": []}}, "empty list"),
-    ({"axes": {"hyperparams.gamma": {"normal": [0, 1]}}}, "uniform"),
-    ({"axes": {"hyperparams.gamma": {"uniform": [0.99, 0.9]}}, "search": "random"}, "low < high"),
-    ({"axes": {"hyperparams.learning_rate": {"loguniform": [0, 1]}}, "search": "random"}, "low > 0"),
-    ({"axes": {"hyperparams.gamma": {"uniform": [0.9, 0.99]}}}, "need search: random or optuna"),
-    ({"search": "bayes"}, "search must be"),
-    ({"num_samples": 0}, "num_samples"),
-    ({"train": {"log_folder": "x"}}, "not an option a sweep can set"),
-    ({"train": {"eval_freqq": 10}}, "not an option a sweep can set"),
-    ({"benchmark": {"no_video": "yes"}}, "is a flag"),
-])
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        ({"axis": [1]}, "unknown key"),
+        ({"axes": {"learning_rate": [1e-3]}}, "dotted path"),
+        ({"axes": {"seed.x": [1]}}, "dotted path"),
+        ({"axes": {"hyperparams.gamma": []}}, "empty list"),
+        ({"axes": {"hyperparams.gamma": {"normal": [0, 1]}}}, "uniform"),
+        ({"axes": {"hyperparams.gamma": {"uniform": [0.99, 0.9]}}, "search": "random"}, "low < high"),
+        ({"axes": {"hyperparams.learning_rate": {"loguniform": [0, 1]}}, "search": "random"}, "low > 0"),
+        ({"axes": {"hyperparams.gamma": {"uniform": [0.9, 0.99]}}}, "need search: random or optuna"),
+        ({"search": "bayes"}, "search must be"),
+        ({"num_samples": 0}, "num_samples"),
+        ({"train": {"log_folder": "x"}}, "not an option a sweep can set"),
+        ({"train": {"eval_freqq": 10}}, "not an option a sweep can set"),
+        ({"benchmark": {"no_video": "yes"}}, "is a flag"),
+    ],
+)
 def test_bad_config_is_a_value_error_naming_the_key(bad, message):
     with pytest.raises(ValueError, match=message):
         sweep.parse_config({**TINY, **bad})
@@ -64,9 +78,19 @@ def test_unknown_config_name_lists_the_shipped_sweeps():
 
 
 def test_grid_and_random_trials_are_deterministic_and_ids_follow_settings():
-    config = sweep.parse_config({**TINY, "search": "random", "num_samples": 3, "search_seed": 7,
-                                 "axes": {"seed": [0, 1], "hyperparams.learning_rate": {"loguniform": [1e-4, 1e-2]},
-                                          "hyperparams.policy_kwargs.net_arch": {"choice": [[32, 32], [64, 64]]}}})
+    config = sweep.parse_config(
+        {
+            **TINY,
+            "search": "random",
+            "num_samples": 3,
+            "search_seed": 7,
+            "axes": {
+                "seed": [0, 1],
+                "hyperparams.learning_rate": {"loguniform": [1e-4, 1e-2]},
+                "hyperparams.policy_kwargs.net_arch": {"choice": [[32, 32], [64, 64]]},
+            },
+        }
+    )
     trials = sweep.PlannedSearch(config).trials
     again = sweep.PlannedSearch(config).trials
     assert len(trials) == 6 and [t.id for t in trials] == [t.id for t in again]
@@ -83,8 +107,14 @@ def test_grid_and_random_trials_are_deterministic_and_ids_follow_settings():
 
 
 def test_train_arguments_of_a_trial(tmp_path):
-    config = sweep.parse_config({**TINY, "env_kwargs": {"latency": 1}, "train": {"eval_freq": 500},
-                                 "axes": {"hyperparams.policy_kwargs.net_arch": [[16, 16]], "seed": [3]}})
+    config = sweep.parse_config(
+        {
+            **TINY,
+            "env_kwargs": {"latency": 1},
+            "train": {"eval_freq": 500},
+            "axes": {"hyperparams.policy_kwargs.net_arch": [[16, 16]], "seed": [3]},
+        }
+    )
     trial = sweep.PlannedSearch(config).trials[0]
     from furuta_gym import train
 
@@ -103,8 +133,14 @@ def _row(success: float, ttu: float | None = 1.0) -> dict:
 
 def test_optuna_asks_in_batches_and_replays():
     pytest.importorskip("optuna")
-    config = sweep.parse_config({**TINY, "search": "optuna", "num_samples": 5,
-                                 "axes": {"seed": [0, 1], "hyperparams.gamma": {"uniform": [0.9, 0.999]}}})
+    config = sweep.parse_config(
+        {
+            **TINY,
+            "search": "optuna",
+            "num_samples": 5,
+            "axes": {"seed": [0, 1], "hyperparams.gamma": {"uniform": [0.9, 0.999]}},
+        }
+    )
 
     def drive(search):
         asked = []
@@ -116,7 +152,9 @@ def test_optuna_asks_in_batches_and_replays():
                 return asked
             assert len(batch) <= 2  # no more than a batch before it is told
             for t in batch:
-                search.tell(t, _row(t.spec["hyperparams"]["gamma"] - 0.9) if t.settings["seed"] else {"status": "failed"})
+                search.tell(
+                    t, _row(t.spec["hyperparams"]["gamma"] - 0.9) if t.settings["seed"] else {"status": "failed"}
+                )
             asked += [t.id for t in batch]
 
     first = drive(sweep.OptunaSearch(config, batch=2))
@@ -207,8 +245,8 @@ def test_trial_folder_ships_files_only_when_the_worker_cannot_see_out(tmp_path):
     (tmp_path / "out" / "trials").mkdir(parents=True)
     (tmp_path / "out" / sweep.TOKEN_FILE).write_text("abc")
     run = tmp_path / "out" / "trials" / "t1"
-    assert sweep.trial_folder(run, "abc") == (run, False)        # the same machine or a shared file system
-    assert sweep.trial_folder(run, "other") == (run, True)       # OUT's path exists there, but it is another OUT
+    assert sweep.trial_folder(run, "abc") == (run, False)  # the same machine or a shared file system
+    assert sweep.trial_folder(run, "other") == (run, True)  # OUT's path exists there, but it is another OUT
     (tmp_path / "file").write_text("")
     elsewhere, ship = sweep.trial_folder(tmp_path / "file" / "trials" / "t1", "abc")  # cannot be made
     assert ship and elsewhere.name == "t1" and elsewhere.parent.is_dir()

@@ -1,4 +1,5 @@
 """The README's sweep command, `python train/sweep.py CONFIG.yaml [options]`: see `furuta_gym.sweep` (also `furuta-gym sweep`)."""
+
 import sys
 
 from furuta_gym.sweep import main
