@@ -7,7 +7,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    from . import evaluate, export, train
+    from . import evaluate, export, sweep, train
     from .rig import deploy as rig_deploy, firmware_cli, record as rig_record, virtual as rig_virtual
     from .sysid import cli as sysid_cli
 
@@ -21,6 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     rig_virtual.add_parser(sub)
     rig_deploy.add_parser(sub)
     rig_record.add_parser(sub)
+    sweep.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
