@@ -1,7 +1,7 @@
 """Policy evaluation benchmark: the same seeded set of rigs for every policy.
 
     python -m furuta_gym.evaluate POLICY [--env Furuta-v0] [--episodes 500] [--nominal-episodes 100]
-                                         [--seed 0] [--out DIR] [--no-video] [--no-balance]
+                                         [--seed 0] [--out DIR] [--no-video] [--no-balance] [--no-reference]
                                          [--simulator batched|single] [--batch-size 250]
                                          [--vecnormalize STATS.pkl] [--algo ppo|sac|tqc|crossq]
                                          [--onnx-actions normalized|volts] [--video-format mp4|gif]
@@ -419,6 +419,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help=f"rigs stepped together on the batched simulator (default {DEFAULT_BATCH})")
     parser.add_argument("--no-balance", action="store_true",
                         help="skip the balance env and its LQR reference (run only --env)")
+    parser.add_argument("--no-reference", action="store_true",
+                        help="skip the LQR reference (deterministic: the same for every policy at a seed)")
     parser.add_argument("--out", default="benchmark", help="output directory (default ./benchmark)")
     parser.add_argument("--no-video", action="store_true", help="skip the video")
     parser.add_argument("--video-format", default=None, choices=("mp4", "gif"),
@@ -487,7 +489,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report["balance"] = {"policy": desc, "env": balance_env, "summary": b["summary"],
                                  "failed": _failed(b["episodes"])}
         ref_name, ref_env = REFERENCE
-        if (balance_env is not None or args.env == ref_env) and desc != {"kind": "controller", "name": ref_name}:
+        if (not args.no_reference and (balance_env is not None or args.env == ref_env)
+                and desc != {"kind": "controller", "name": ref_name}):
             probe = gym.make(ref_env)
             ref_policy, ref_desc = load_policy(ref_name, probe)
             probe.close()
