@@ -127,3 +127,19 @@ def test_counts_entry_point_is_the_simulated_estimator_on_the_same_readings():
         np.testing.assert_allclose(o_real, o_sim, atol=1e-5)  # float32 observations
         np.testing.assert_allclose(real.encoders.velocity, sim.encoders.velocity, atol=1e-9)
         np.testing.assert_array_equal(f_real[:, 2:], f_sim[:, 2:])
+
+
+def test_run_log_is_on_disk_every_flush_rows_before_close(tmp_path):
+    """deploy and record logs reach the file every FLUSH_ROWS rows, so a hard kill loses at most that many."""
+    from furuta_gym.rig.runlog import FLUSH_ROWS, RunLog
+
+    path = tmp_path / "run.csv"
+    log = RunLog(path, ("action",), {"source": "test"}, flush_every=FLUSH_ROWS)
+    n = 3 * FLUSH_ROWS + 7
+    for k in range(n):
+        log.row(k * 0.01, 0.5, 0.0, 3.0, 0.1)
+    on_disk = [line for line in path.read_text().splitlines() if line and not line.startswith("#")]
+    assert len(on_disk) == 1 + 3 * FLUSH_ROWS  # header + every whole FLUSH_ROWS block, before close()
+    log.close()
+    rows = np.loadtxt(path, delimiter=",", comments="#", skiprows=2)
+    assert rows.shape == (n, 5) and np.allclose(rows[-1], [(n - 1) * 0.01, 0.5, 0.0, 3.0, 0.1])

@@ -63,7 +63,7 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
     """Run `policy_spec` on `rig` for one episode of `seconds`; returns the summary (see `format_summary`)."""
     from ..envs.furuta_real_v0 import FurutaRealEnv
     from ..policies import load_policy
-    from .runlog import RunLog
+    from .runlog import FLUSH_ROWS, RunLog
 
     env = FurutaRealEnv(rig, sim_env, {**(sim_kwargs or {}), "episode_seconds": float(seconds)},
                         watchdog_ms=watchdog_ms)
@@ -79,7 +79,8 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
         policy.reset()
         if log_path is not None:
             log = RunLog(log_path, EXTRA, {"source": "furuta-gym deploy", "policy": policy_spec, "rig": env.rig.spec,
-                                           "sim_env": sim_env, "sim_kwargs": json.dumps(sim_kwargs or {})})
+                                           "sim_env": sim_env, "sim_kwargs": json.dumps(sim_kwargs or {})},
+                         flush_every=FLUSH_ROWS)
         obs, info = env.reset()
         gc.collect()
         gc.freeze()  # no collection pauses over the setup's objects during the run

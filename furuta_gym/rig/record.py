@@ -23,7 +23,7 @@ import numpy as np
 
 from .client import Rig, RigError, fault_names
 from .pacing import sleep_until
-from .runlog import RunLog
+from .runlog import FLUSH_ROWS, RunLog
 
 EXTRA = ("t_rig_us", "applied_V", "mode")
 
@@ -103,7 +103,8 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
     dt = 1.0 / rate
     period = dt / time_scale
     lost = late = 0
-    log = RunLog(out, EXTRA, {**meta, "source": "furuta-gym record", "rig": client.spec, "rate_hz": rate})
+    log = RunLog(out, EXTRA, {**meta, "source": "furuta-gym record", "rig": client.spec, "rate_hz": rate},
+                 flush_every=FLUSH_ROWS)
     try:
         client.disable()
         state = client.poll()

@@ -10,6 +10,9 @@ import numpy as np
 
 from ..sysid.logs import REQUIRED
 
+#: Rows between writes of `deploy` and `record` logs: 1 s at 100 Hz, so a hard kill loses at most that much.
+FLUSH_ROWS = 100
+
 
 class RunLog:
     """A CSV log: the header is written at once, rows are kept in memory and written by `close()` (or every
