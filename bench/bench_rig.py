@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
@@ -161,7 +159,7 @@ def round_trip(spec: str, n: int = 2000) -> dict:
     rig = Rig(spec, reply_timeout=0.05)
     rig.enable()
     rtt, deadline = [], time.perf_counter()
-    for k in range(n):
+    for _ in range(n):
         deadline += PERIOD
         sleep_until(deadline, wait=rig.absorb)
         t = time.perf_counter()

@@ -5,12 +5,11 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from rig_helpers import RT, realtime
 
 import furuta_gym  # noqa: F401
 from furuta_gym.rig.client import Rig, RigError
 from furuta_gym.rig.virtual import VirtualRig
-
-from rig_helpers import RT, realtime
 
 
 @pytest.fixture(scope="module")

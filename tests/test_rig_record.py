@@ -11,15 +11,14 @@ import sys
 
 import numpy as np
 import pytest
+from rig_helpers import RT
+from test_rig_virtual import read_csv
 
 from furuta_gym import FurutaParams
 from furuta_gym.cli import main as cli
 from furuta_gym.rig.record import load_excitation, record, resample
 from furuta_gym.rig.virtual import VirtualRig
 from furuta_gym.sysid import experiments
-
-from rig_helpers import RT
-from test_rig_virtual import read_csv
 
 SEED = FurutaParams()
 #: the rig to identify; the fit never sees it (it gets the logs and the seed rig as base)

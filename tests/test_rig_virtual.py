@@ -14,11 +14,10 @@ import time
 
 import numpy as np
 import pytest
+from rig_helpers import RT, realtime
 
 from furuta_gym.rig.client import Rig, RigError
 from furuta_gym.rig.virtual import VirtualRig
-
-from rig_helpers import RT, realtime
 
 PERIOD_US = 10_000  # the host's 100 Hz
 

@@ -24,6 +24,7 @@ from ..task import (
     INFO_VALUE_START,
     FurutaTask,
 )
+from .base import FurutaEnv
 
 #: A step's info entries from `FurutaTask.finish_period_counts` (measured state in place of the true one).
 _INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
@@ -104,6 +105,8 @@ class FurutaRealEnv(gym.Env):
         kwargs = {**(sim_kwargs or {}), **more_sim_kwargs}
         sim = gym.make(sim_env, **kwargs).unwrapped
         try:
+            if not isinstance(sim, FurutaEnv):
+                raise ValueError(f"sim_env {sim_env!r} is not a furuta-gym simulated env (got {type(sim).__name__})")
             t = sim.task
             self.sim_env_id, self.sim_kwargs = sim_env, kwargs
             self.nominal_params = sim.nominal_params
@@ -154,7 +157,13 @@ class FurutaRealEnv(gym.Env):
     # ------------------------------------------------------------------ safety
     def _install_safety(self) -> None:
         ref = weakref.ref(self)
-        self._atexit = lambda: (env := ref()) is not None and env._emergency_disable()
+
+        def _atexit() -> None:
+            env = ref()
+            if env is not None:
+                env._emergency_disable()
+
+        self._atexit = _atexit
         atexit.register(self._atexit)
         self._old_handlers: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 from . import protocol as P
 from .transport import Transport, open_transport
@@ -94,7 +94,8 @@ class LinkCounters:
 
 def fault_names(bits: int) -> list[str]:
     """Names of the set fault bits ("watchdog", "arm_limit", ...)."""
-    return [f.name.lower() for f in P.Fault if bits & f]
+    # cast: typeshed types Flag.name as str | None (composite values), but iterating the class gives only named members
+    return [cast(str, f.name).lower() for f in P.Fault if bits & f]
 
 
 @dataclass
@@ -314,10 +315,10 @@ class Rig:
         """Disable the output (always accepted); True once a STATE confirms it. Never raises on a link error."""
         for _ in range(tries):
             try:
-                state = self.request(P.FrameType.DISABLE)
+                state = self._state(self.request(P.FrameType.DISABLE))
             except (OSError, ValueError):
                 continue
-            if state is not None and state.type == P.FrameType.STATE and not self.last_state.enabled:
+            if state is not None and not state.enabled:
                 return True
         return False
 

@@ -15,7 +15,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -69,11 +69,16 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
                         watchdog_ms=watchdog_ms)
     log = None
     rows: list[tuple[float, float, float, float]] = []  # (t_host, alpha, period_error, t_rig_us)
-    stop_reason, info, faults = None, {}, set()
+    stop_reason: str | None = None
+    info: dict[str, Any] = {}
+    faults: set[str] = set()
     try:
         policy, desc = load_policy(policy_spec, env, **policy_kwargs)
         _quiet_torch()
-        obs0 = np.zeros(env.observation_space.shape, np.float32)
+        shape = env.observation_space.shape
+        if shape is None:
+            raise ValueError(f"{sim_env}: the observation space has no shape; deploy needs a Box observation")
+        obs0 = np.zeros(shape, np.float32)
         for _ in range(20):  # warm up (first calls allocate, compile, page in) before the rig is enabled
             policy(obs0)
         policy.reset()
@@ -120,7 +125,10 @@ def _log_row(log: Any, t: float, voltage: float, info: dict[str, Any], action: f
             info["mode"], "|".join(info["faults"]), info.get("reward", 0.0), int(abs(_wrap(info["alpha"])) < 0.1))
 
 
-def _wrap(a: float) -> float:
+_Angle = TypeVar("_Angle", float, np.ndarray)
+
+
+def _wrap(a: _Angle) -> _Angle:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 

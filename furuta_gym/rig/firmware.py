@@ -143,11 +143,11 @@ def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> P
         shutil.copy2(CORE_DIR / name, out / name)
     header = out / "board_config.h"
     text = header.read_text()
-    for f in fields(config):
-        text, n = re.subn(rf"^(#define CFG_{f.name.upper()} )-?\d+(u?)\b", rf"\g<1>{getattr(config, f.name)}\g<2>",
+    for fld in fields(config):
+        text, n = re.subn(rf"^(#define CFG_{fld.name.upper()} )-?\d+(u?)\b", rf"\g<1>{getattr(config, fld.name)}\g<2>",
                           text, flags=re.M)
         if n != 1:
-            raise FirmwareBuildError(f"board_config.h has no single CFG_{f.name.upper()} line")
+            raise FirmwareBuildError(f"board_config.h has no single CFG_{fld.name.upper()} line")
     header.write_text(text)
     return out
 

@@ -105,7 +105,7 @@ def log_warnings(logs: Sequence[Log], base: FurutaParams) -> list[str]:
             out.append(f"{log.name}: the command sits at its largest value +-{vmax:.3g} V in {len(sat)} segment(s), "
                        f"{100 * n / len(log):.1f} % of samples (the controller saturated; the longest is "
                        f"{max(b - a for a, b in sat) * log.dt:.3g} s from t = {log.t[max(sat, key=lambda r: r[1] - r[0])[0]]:.3g} s)")
-        cprs = {encoder_cpr(log.theta), encoder_cpr(log.alpha)} - {None}
+        cprs = {c for c in (encoder_cpr(log.theta), encoder_cpr(log.alpha)) if c is not None}
         for c in sorted(cprs):
             if abs(c - base.encoder_cpr) > 0.01 * base.encoder_cpr:
                 out.append(f"{log.name}: angles are quantized to {c} counts/rev, the base rig's encoder_cpr is "

@@ -178,7 +178,8 @@ def least_squares_fit(logs: Sequence[Log], base: FurutaParams | str, cutoff: flo
     """
     base = as_params(base)
     br = beta(base)
-    theta_blocks, alpha_blocks = [], []
+    theta_blocks: list[tuple[str, np.ndarray, np.ndarray]] = []
+    alpha_blocks: list[tuple[str, np.ndarray, np.ndarray]] = []
     for log in logs:
         for eq, Y, y in regressor(prepare(log, base, cutoff), br, cutoff):
             (theta_blocks if eq == "theta" else alpha_blocks).append((log.name, Y, y))
@@ -259,7 +260,7 @@ def _rollout_angles(params: FurutaParams, segs: Sequence[_Segment], dt: float, a
 
     The true pendulum angle is the logged one plus `alpha_offset` [rad]."""
     nsub = int(round(dt / timestep))
-    out = [None] * len(segs)
+    out: dict[int, np.ndarray] = {}  # segment index -> its angles; every segment is held or not
     for held in (False, True):
         idx = [i for i, sg in enumerate(segs) if sg.held == held]
         if not idx:
@@ -282,7 +283,7 @@ def _rollout_angles(params: FurutaParams, segs: Sequence[_Segment], dt: float, a
         for j, i in enumerate(idx):
             q = state[j, nsub - 1::nsub, 1:3][: L - 1] - [0.0, alpha_offset]
             out[i] = np.vstack([segs[i].x0[[0, 2]], q])
-    return out
+    return [out[i] for i in range(len(segs))]
 
 
 def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Estimate, segment: float = 2.0,
@@ -430,6 +431,8 @@ def _estimate(logs: Sequence[Log], base: FurutaParams, method: str, cutoff: floa
         k, k_std = est.info["torque_scale"], est.info["torque_scale_std"]
         source = "known" if known.scale is not None else ("fitted" if est.info["torque_scale_fitted"] else "base")
         return ls, est, k, (k_std if source == "fitted" else None), source
+    if ls is None:  # cannot happen: outside pem a failed least squares fit re-raised above
+        raise RuntimeError("least squares fit missing outside --method pem")
     est = output_error_fit(logs, base, ls, segment, max_segments, max_nfev, cutoff) if refine else ls
     if known.scale is not None:
         return ls, est, 1.0, None, "known"

@@ -26,7 +26,7 @@ friction regimes), not only noise, but not a bias common to every window.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -86,7 +86,7 @@ def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff
     if L < 5:
         raise ValueError(f"horizon {horizon!r} s is under 5 samples of {dt:g} s")
     step = L if stride is None else max(1, int(round(stride / dt)))
-    rows = {k: [] for k in ("log_index", "start", "u", "theta", "alpha", "held", "x0")}
+    rows: dict[str, list[Any]] = {k: [] for k in ("log_index", "start", "u", "theta", "alpha", "held", "x0")}
     for i, (log, hl) in enumerate(zip(logs, held)):
         _, thd, _ = derivatives(log.theta, dt, cutoff)
         al_raw = np.unwrap(log.alpha)
@@ -322,11 +322,11 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     floor = np.concatenate([0.05 * zref[:4], [0.01 * tau, 0.01 * tau, 1e-3 * base.C4, 1e-3 * base.C4]])
     scale = np.concatenate([np.maximum(np.abs(zs[:8]), floor), [q, 1.0]])
     lo_all = np.array([0.0, 1e-6 * zref[1], 1e-6 * zref[2], 1e-6 * zref[3], 0, 0, 0, 0, -np.inf, 1e-3]) / scale
-    free = [j for j in range(10) if not ((j < 4 and _CONSTANTS[j] in known)
-                                         or (j == 9 and (torque_scale is not None or not known)))]
-    if "C1" in known and 0 in free:
-        free.remove(0)
-    free = np.array(free)
+    free_j = [j for j in range(10) if not ((j < 4 and _CONSTANTS[j] in known)
+                                           or (j == 9 and (torque_scale is not None or not known)))]
+    if "C1" in known and 0 in free_j:
+        free_j.remove(0)
+    free = np.array(free_j)
     lo, hi = lo_all[free], np.full(len(free), np.inf)
     zfull0 = zs / scale
 

@@ -33,7 +33,7 @@ def rig_model(params: FurutaParams, arm_held: bool = False, timestep: float = DE
     return m
 
 
-def simulate(params: FurutaParams | str, voltage: np.ndarray, dt: float, x0: Sequence[float],
+def simulate(params: FurutaParams | str, voltage: np.ndarray, dt: float, x0: Sequence[float] | np.ndarray,
              arm_held: bool = False, timestep: float = DEFAULT_TIMESTEP) -> np.ndarray:
     """True states x = [theta, theta_dot, alpha, alpha_dot] at each sample, shape (n, 4).
 
