@@ -117,13 +117,15 @@ def test_one_cli_gathers_the_verbs(capsys):
 
     assert cli.main(["train", "--hyperparams", "learning_rate", "--no-benchmark"]) == 2
     assert "must look like key=value" in capsys.readouterr().err
-    for verb in ("train", "evaluate", "export", "sysid"):
+    for verb in ("train", "evaluate", "export", "sysid", "sweep", "firmware", "virtual-rig", "deploy", "record"):
         with pytest.raises(SystemExit) as exit_:
             cli.main([verb, "--help"])
         assert exit_.value.code == 0 and f"furuta-gym {verb}" in capsys.readouterr().out
     # the default hyper-parameters ship inside the package (a wheel install has them without a clone)
     assert HYPERPARAMS_DIR.parent == Path(furuta_gym.__file__).parent
-    assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == ["ppo", "sac", "tqc"]
+    from furuta_gym.policies import ALGOS
+
+    assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == sorted(ALGOS)  # one file per algorithm
 
 
 def _ppo_with_saturating_actions(tmp_path):
