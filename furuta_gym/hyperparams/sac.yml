@@ -29,6 +29,8 @@ Furuta-v0: &furuta_v0
     optimizer_kwargs: {fused: true}
 
 # Furuta-v1 (previous command observed, precise and small_change reward factors): Furuta-v0's settings.
+# Measured (seed 0, the default benchmark): 81.0 % [77.3, 84.2] of 500 randomized, 100 % of 100 nominal;
+# smooth, tight balance, but the arm drifts to its limit (README, issue 14 table).
 Furuta-v1: *furuta_v0
 
 FurutaBalance-v0:
