@@ -17,7 +17,13 @@ from ..rewards import wrap_angle
 from ..rig.client import Rig, RigError, RigState, fault_names
 from ..rig.pacing import SPIN, sleep_until
 from ..rig.protocol import FrameType
-from ..task import INFO_FLAG_COLUMNS, INFO_FLAG_START, INFO_VALUE_COLUMNS, INFO_VALUE_START, FurutaTask
+from ..task import (
+    INFO_FLAG_COLUMNS,
+    INFO_FLAG_START,
+    INFO_VALUE_COLUMNS,
+    INFO_VALUE_START,
+    FurutaTask,
+)
 
 #: A step's info entries from `FurutaTask.finish_period_counts` (measured state in place of the true one).
 _INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
@@ -68,18 +74,19 @@ class FurutaRealEnv(gym.Env):
     ## Info
     The simulated env's entries (the state ones measured, not true), plus `t_rig_us`, `applied_V`,
     `mode`, `faults`, timing (`period_error` [s] of this sample against its deadline,
-    `missed_deadlines`, `lost_commands` (COMMANDs the rig did not echo)) and `counters` (the host's link
-    counters and the rig's STATE counters).
+    `missed_deadlines`, `lost_commands` (COMMANDs the rig did not echo), both counted since the env was
+    made) and `counters` (the host's link counters and the rig's STATE counters).
 
     ## Arguments
     `gymnasium.make("FurutaReal-v0", rig="serial:/dev/ttyACM0", sim_env="Furuta-v0", **sim_kwargs)`:
-    `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is started,
-    `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments (`sim_kwargs`, a
-    dict, and/or further keywords) fix the observation and episode settings; `watchdog_ms` (50);
-    `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s] (0.005) of a sample's POLL, then
-    `stall_timeout` (0.2) of a second one; `deadline_tolerance` [s] (default a tenth of the period: a sample later than that is
-    a missed deadline); `spin` [s] (0.0005) of busy-waiting before each deadline; `settle_seconds`
-    (0.5), `still_counts` (2), `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
+    `rig` a rig spec, a `Rig` or a `Transport` (None: a virtual rig of the sim env's `params` is
+    started, `furuta_gym.rig.virtual`, and stopped by `close()`); `sim_env` and its keyword arguments
+    (`sim_kwargs`, a dict, and/or further keywords) fix the observation and episode settings;
+    `watchdog_ms` (50); `arm_limit` [rad] (default the task's `theta_limit`); `reply_timeout` [s]
+    (0.005) after which a sample's POLL is sent again, until `stall_timeout` (0.2); `deadline_tolerance`
+    [s] (default a tenth of the period: a sample later than that is a missed deadline); `spin` [s]
+    (0.0005) of busy-waiting before each deadline; `settle_seconds` (0.5), `still_counts` (2),
+    `settle_timeout` (60), `recentre_tolerance` (0.1 rad),
     `recentre_torque` (0.25), `recentre_timeout` (15 s).
 
     ## Version History
@@ -124,7 +131,12 @@ class FurutaRealEnv(gym.Env):
                 raise ValueError("rig=None starts a virtual rig, which needs params as a preset name or YAML path")
             self.virtual_rig = VirtualRig(params=params).start()
             rig = self.virtual_rig.spec
-        self.rig = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+        try:
+            self.rig = rig if isinstance(rig, Rig) else Rig(rig, reply_timeout=reply_timeout)
+        except BaseException:
+            if self.virtual_rig is not None:
+                self.virtual_rig.stop()
+            raise
         info = self.rig.info
         assert info is not None
         self.resolution = 2 * np.pi / np.array([info.theta_cpr, info.alpha_cpr], dtype=float)
@@ -182,16 +194,18 @@ class FurutaRealEnv(gym.Env):
         return sleep_until(deadline, self.spin, self.rig.absorb)
 
     def _sample(self) -> RigState:
-        """POLL for a STATE; if none comes within reply_timeout, POLL again and wait up to stall_timeout
-        (a lost frame, or a stalled host or link); RigError, with the rig disabled, if none comes."""
-        state = self.rig.poll(self.reply_timeout)
-        if state is None:
-            state = self.rig.poll(self.stall_timeout)
-        if state is None:
-            self._disable()
-            raise RigError(f"{self.rig.spec}: no STATE within {self.reply_timeout * 1e3:g} + "
-                           f"{self.stall_timeout * 1e3:g} ms; rig disabled")
-        return state
+        """POLL for a STATE, again every reply_timeout while none comes (a lost frame either way), for up to
+        stall_timeout; RigError, with the rig disabled, if none comes by then (a stalled rig or link)."""
+        end = time.perf_counter() + self.stall_timeout
+        while True:
+            state = self.rig.poll(self.reply_timeout)
+            if state is not None:
+                return state
+            if time.perf_counter() > end:
+                break
+        self._disable()
+        raise RigError(f"{self.rig.spec}: no STATE within {self.stall_timeout * 1e3:g} ms "
+                       f"(POLLed every {self.reply_timeout * 1e3:g} ms); rig disabled")
 
     def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
         """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""
@@ -236,7 +250,13 @@ class FurutaRealEnv(gym.Env):
             torque = float(np.clip(-kp * theta - kd * theta_dot, -t_max, t_max))
             return self._mV(float(torque_to_action(p, torque, theta_dot)[0]))
 
-        self.rig.enable()
+        try:
+            self.rig.enable()
+        except RigError as exc:
+            if "ARM_LIMIT" in str(exc):
+                raise RigError(f"{self.rig.spec}: the arm is beyond the firmware's soft limit, where the rig cannot "
+                               f"be enabled; turn it back towards the centre by hand") from None
+            raise
         try:
             self._poll_settled("recentring the arm", self.recentre_timeout, near, control)
         finally:
@@ -255,8 +275,6 @@ class FurutaRealEnv(gym.Env):
             self.rig.clear_fault()
         cfg = self.task.task
         hanging = cfg.start == "hanging"
-        if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
-            self._recentre()
         n = max(2, int(round(self.settle_seconds / self.dt)))
 
         def still(h: list[tuple[int, int]]) -> bool:
@@ -264,12 +282,22 @@ class FurutaRealEnv(gym.Env):
                 return False
             last = np.array(h[-n:])
             _, alpha = self._angles(h[-1])
-            near = abs(wrap_angle(alpha - np.pi)) < 0.1 if hanging else abs(wrap_angle(alpha)) < cfg.init_alpha_range
+            if hanging:
+                near = abs(wrap_angle(alpha - np.pi)) < 0.1
+            else:
+                near = abs(wrap_angle(alpha)) < cfg.init_alpha_range
             return near and bool(np.all(np.ptp(last, axis=0) <= self.still_counts))
 
         what = "waiting for the pendulum to hang still" if hanging else \
             f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
-        state = self._poll_settled(what, self.settle_timeout, still)
+        for _ in range(3):  # recentre, settle; again if the arm drifted off centre meanwhile
+            if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
+                self._recentre()
+            state = self._poll_settled(what, self.settle_timeout, still)
+            if not hanging or abs(self._angles((state.theta_count, state.alpha_count))[0]) < self.recentre_tolerance:
+                break
+        else:
+            raise RigError(f"{self.rig.spec}: the arm does not stay within {self.recentre_tolerance} rad of centre")
         self._counts[0] = state.theta_count, state.alpha_count
         obs = self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
         self._running, self._enabled = True, False

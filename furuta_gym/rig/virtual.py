@@ -40,7 +40,7 @@ import sys
 import time
 import tty
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -98,7 +98,13 @@ class Plant:
                  latency: int = 0) -> None:
         import mujoco
 
-        from ..actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
+        from ..actuator import (
+            AmplifierConfig,
+            CommandDelay,
+            MotorConstants,
+            drive,
+            pwm_levels,
+        )
         from ..model import DEFAULT_TIMESTEP, build_model
         from ..params import as_params
 
@@ -297,6 +303,10 @@ class RigLoop:
                         return
                     if self.link not in ready and time.perf_counter() < due - spin:
                         continue  # woken early by an operator request: sleep on
+                elif self._ctl is not None:  # running late: still serve the operator
+                    ready, _, _ = select.select([self._ctl], [], [], 0)
+                    if not self._serve_control(ready):
+                        return
                 while (now := time.perf_counter()) < due:
                     pass
                 behind = int((now - due) / tick_wall)  # ticks overdue besides this one
@@ -365,13 +375,14 @@ class VirtualRig:
             env = gymnasium.make("FurutaReal-v0", rig=rig.spec)
             rig.place(0.0, 3.0)   # the operator's hands (not part of the protocol)
 
-    `spec` is the rig spec to connect to; `nice` runs the child at that niceness.
+    `spec` is the rig spec to connect to; `prefix` goes before the child's command line (e.g.
+    ``["chrt", "-f", "10"]`` for a real-time scheduler, ``["nice", "-n", "10"]``).
     """
 
-    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0, nice: int = 0,
-                 **kwargs: Any) -> None:
+    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0,
+                 prefix: Sequence[str] = (), **kwargs: Any) -> None:
         self.config = config if config is not None else VirtualRigConfig(**kwargs)
-        self.start_timeout, self.nice = start_timeout, nice
+        self.start_timeout, self.prefix = start_timeout, list(prefix)
         self.spec: str | None = None
         self._proc: subprocess.Popen | None = None
 
@@ -381,12 +392,13 @@ class VirtualRig:
         argv = [sys.executable, "-m", "furuta_gym.cli", "virtual-rig", "--control", "--params", str(c.params),
                 "--seed", str(c.seed), "--speed", repr(c.speed), "--init-alpha", repr(c.init_alpha),
                 "--watchdog-ms", str(c.watchdog_ms), "--tick-us", str(c.tick_us), "--deadband", repr(c.deadband),
-                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us), "--corrupt-tx", repr(c.corrupt_tx)]
+                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us),
+                "--corrupt-tx", repr(c.corrupt_tx)]
         for flag, value in (("--arm-limit", c.arm_limit_rad), ("--pwm-bits", c.pwm_bits), ("--truth", c.truth),
                             ("--udp", c.udp)):
             if value is not None:
                 argv += [flag, str(value)]
-        return (["nice", "-n", str(self.nice)] if self.nice else []) + argv
+        return self.prefix + argv
 
     def start(self) -> "VirtualRig":
         if not isinstance(self.config.params, (str, os.PathLike)):
@@ -493,7 +505,8 @@ def run_cli(args: argparse.Namespace) -> int:
     config = VirtualRigConfig(params=args.params, seed=args.seed, init_alpha=args.init_alpha, speed=args.speed,
                               tick_us=args.tick_us, watchdog_ms=args.watchdog_ms, arm_limit_rad=args.arm_limit,
                               pwm_bits=args.pwm_bits, deadband=args.deadband, latency=args.latency,
-                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx, truth=args.truth, udp=args.udp)
+                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx,
+                              truth=args.truth, udp=args.udp)
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)
     print(f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "
