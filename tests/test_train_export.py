@@ -12,7 +12,7 @@ import yaml
 
 import furuta_gym  # noqa: F401
 from furuta_gym.export import export_onnx
-from furuta_gym.policies import sb3_algorithm
+from furuta_gym.policies import ALGOS, sb3_algorithm
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = {
@@ -123,7 +123,7 @@ def test_one_cli_gathers_the_verbs(capsys):
         assert exit_.value.code == 0 and f"furuta-gym {verb}" in capsys.readouterr().out
     # the default hyper-parameters ship inside the package (a wheel install has them without a clone)
     assert HYPERPARAMS_DIR.parent == Path(furuta_gym.__file__).parent
-    assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == ["ppo", "sac", "tqc"]
+    assert sorted(p.stem for p in HYPERPARAMS_DIR.glob("*.yml")) == sorted(ALGOS)  # one file per algorithm
 
 
 def _ppo_with_saturating_actions(tmp_path):
