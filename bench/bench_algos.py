@@ -17,7 +17,6 @@ import statistics
 import time
 from typing import Any
 
-import numpy as np
 import torch
 
 from furuta_gym.policies import algorithm_class
@@ -50,7 +49,7 @@ def main() -> None:
     models = [(label, *build(algo, overrides)) for label, algo, overrides in SETTINGS]
     times: dict[str, list[float]] = {label: [] for label, _, _ in models}
     for _ in range(args.repeats):
-        for label, model, hp in models:
+        for label, model, _hp in models:
             t0 = time.perf_counter()
             model.train(gradient_steps=args.steps, batch_size=model.batch_size)
             times[label].append((time.perf_counter() - t0) / args.steps * 1e3)
@@ -58,7 +57,7 @@ def main() -> None:
     print("| learner | ms per gradient step (median of %d) | vs default SAC | gradient steps of a run | implied training [min] |"
           % args.repeats)
     print("|---|---|---|---|---|")
-    for label, model, hp in models:
+    for label, _model, hp in models:
         ms = statistics.median(times[label])
         grad = int(hp["n_timesteps"] * hp["gradient_steps"] / hp["train_freq"])
         print(f"| {label} | {ms:.2f} (range {min(times[label]):.2f}-{max(times[label]):.2f}) | {ms / base:.2f}x | "

@@ -8,7 +8,10 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     from . import evaluate, export, sweep, train
-    from .rig import deploy as rig_deploy, firmware_cli, record as rig_record, virtual as rig_virtual
+    from .rig import deploy as rig_deploy
+    from .rig import firmware_cli
+    from .rig import record as rig_record
+    from .rig import virtual as rig_virtual
     from .sysid import cli as sysid_cli
 
     parser = argparse.ArgumentParser(prog="furuta-gym", description="Furuta pendulum rig simulator tools.")

@@ -54,7 +54,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Sequence, cast
 
 import gymnasium as gym
 import numpy as np
@@ -65,7 +65,7 @@ from .params import FurutaParams
 from .policies import ALGOS, Policy, PolicyBatch, load_policy
 from .rewards import wrap_angle
 from .stats import command_smoothness, format_rate, wilson_interval
-from .vector import make_vec
+from .vector import FurutaVecEnv, make_vec
 
 #: Parameter perturbations recorded per episode (rig value / nominal value).
 PERTURBED = ("m2", "l2", "K_T", "B_theta", "Tf_theta", "Tf_alpha")
@@ -185,7 +185,8 @@ def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str
     for start in range(0, len(seeds), batch_size):
         chunk = list(seeds[start:start + batch_size])
         n = len(chunk)
-        venv = make_vec(env_id, n, randomization=randomization, **(env_kwargs or {}))
+        venv = make_vec(env_id, n, api="sb3", randomization=randomization, **(env_kwargs or {}))
+        assert isinstance(venv, FurutaVecEnv)  # api="sb3"
         obs, _ = venv.as_gymnasium().reset(seed=chunk)
         rigs = list(venv.params)
         batch = PolicyBatch(policy, n)
@@ -195,7 +196,8 @@ def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str
         end = np.zeros(n, dtype=int)  # steps of each recorded episode (0: still running)
         final = {key: np.zeros(n, dtype=bool) for key in ("is_success", "out_of_limit", "fallen")}
         for t in range(steps):
-            obs, _, dones, _ = venv.step(batch(obs))
+            step_obs, _, dones, _ = venv.step(batch(obs))
+            obs = cast(np.ndarray, step_obs)  # a Box observation space: one array
             for key in TRACE_KEYS:
                 columns[key][t] = venv.step_info[key]
             ended = dones & (end == 0)

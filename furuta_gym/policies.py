@@ -70,6 +70,7 @@ class PolicyBatch:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if self._batch is not None:
             return np.asarray(self._batch(obs), dtype=np.float32).reshape(self.n, 1)
+        assert self.copies is not None  # no act_batch: one copy per rig
         return np.array([np.asarray(p(o), dtype=np.float32).reshape(1) for p, o in zip(self.copies, obs)])
 
 
