@@ -34,8 +34,9 @@ SETTINGS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 def build(algo: str, overrides: dict[str, Any], seed: int = 0) -> tuple[Any, dict[str, Any]]:
     hp = load_hyperparams(algo, "Furuta-v0", {**overrides, "learning_starts": 2000})
     venv = make_vec_env("Furuta-v0", 1, "dummy", seed, hp["env_kwargs"])
-    model = algorithm_class(algo)(hp.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=0,
-                                  **algo_kwargs(hp))
+    model = algorithm_class(algo)(
+        hp.get("policy", "MlpPolicy"), venv, seed=seed, device="cpu", verbose=0, **algo_kwargs(hp)
+    )
     model.learn(2000)  # random actions below learning_starts: fills the buffer, no gradient step
     return model, hp
 
@@ -54,14 +55,18 @@ def main() -> None:
             model.train(gradient_steps=args.steps, batch_size=model.batch_size)
             times[label].append((time.perf_counter() - t0) / args.steps * 1e3)
     base = statistics.median(times[models[0][0]])
-    print("| learner | ms per gradient step (median of %d) | vs default SAC | gradient steps of a run | implied training [min] |"
-          % args.repeats)
+    print(
+        "| learner | ms per gradient step (median of %d) | vs default SAC | gradient steps of a run | implied training [min] |"
+        % args.repeats
+    )
     print("|---|---|---|---|---|")
     for label, _model, hp in models:
         ms = statistics.median(times[label])
         grad = int(hp["n_timesteps"] * hp["gradient_steps"] / hp["train_freq"])
-        print(f"| {label} | {ms:.2f} (range {min(times[label]):.2f}-{max(times[label]):.2f}) | {ms / base:.2f}x | "
-              f"{grad:,} | {grad * ms / 6e4:.1f} |")
+        print(
+            f"| {label} | {ms:.2f} (range {min(times[label]):.2f}-{max(times[label]):.2f}) | {ms / base:.2f}x | "
+            f"{grad:,} | {grad * ms / 6e4:.1f} |"
+        )
 
 
 if __name__ == "__main__":

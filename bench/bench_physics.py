@@ -22,8 +22,15 @@ from furuta_gym import FurutaParams, build_model
 from furuta_gym import dynamics as dyn
 
 COUNT = 2 * np.pi / FurutaParams.encoder_cpr  # one encoder count [rad]
-CANDIDATES = [("RK4", 0.0005), ("RK4", 0.001), ("RK4", 0.002), ("implicitfast", 0.0005),
-              ("implicitfast", 0.001), ("Euler", 0.001), ("Euler", 0.002)]
+CANDIDATES = [
+    ("RK4", 0.0005),
+    ("RK4", 0.001),
+    ("RK4", 0.002),
+    ("implicitfast", 0.0005),
+    ("implicitfast", 0.001),
+    ("Euler", 0.001),
+    ("Euler", 0.002),
+]
 
 
 def set_state(d: mujoco.MjData, x: np.ndarray) -> None:
@@ -74,13 +81,17 @@ def main() -> None:
     for seed in range(args.seeds):
         torques = np.random.default_rng(seed).uniform(-1, 1, 300) * p.torque_max
         cases.append((torques, dyn.reference_trajectory(p, np.array([0.0, 0.0, np.pi - 0.05, 0.0]), torques, 0.01)))
-    print("| integrator | timestep | worst angle error per seed (counts) | energy drift 10 s | us / physics step | us / 10 ms period |")
+    print(
+        "| integrator | timestep | worst angle error per seed (counts) | energy drift 10 s | us / physics step | us / 10 ms period |"
+    )
     print("|---|---|---|---|---|---|")
     for integ, dt in CANDIDATES:
         errs = [trajectory_error(p, integ, dt, t, r) for t, r in cases]
         cost = step_cost(integ, dt)
-        print(f"| {integ} | {dt * 1e3:g} ms | {' / '.join(f'{e:.2f}' for e in errs)} | {energy_drift(p, integ, dt):.1e} "
-              f"| {cost * 1e6:.2f} | {cost * 1e6 * round(0.01 / dt):.0f} |")
+        print(
+            f"| {integ} | {dt * 1e3:g} ms | {' / '.join(f'{e:.2f}' for e in errs)} | {energy_drift(p, integ, dt):.1e} "
+            f"| {cost * 1e6:.2f} | {cost * 1e6 * round(0.01 / dt):.0f} |"
+        )
 
     m = build_model(p)
     d = mujoco.MjData(m)

@@ -46,8 +46,12 @@ def baseline(seconds: float) -> dict:
     for _ in range(int(seconds / PERIOD)):
         deadline += PERIOD
         errors.append(sleep_until(deadline))
-    return {"error_p50_ms": pct(errors, 50), "error_p99_ms": pct(errors, 99), "error_max_ms": max(errors) * 1e3,
-            "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3))}
+    return {
+        "error_p50_ms": pct(errors, 50),
+        "error_p99_ms": pct(errors, 99),
+        "error_max_ms": max(errors) * 1e3,
+        "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
+    }
 
 
 class Recorder(Transport):
@@ -142,16 +146,29 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
     env.close()
     periods = np.diff(np.array(t_samples))
     periods = periods[np.isfinite(periods)]
-    out = {"steps": len(errors), "episodes": len(stops), "stops": dict(Counter(stops)),
-           "error_p50_ms": pct(errors, 50), "error_p99_ms": pct(errors, 99), "error_max_ms": max(errors) * 1e3,
-           "period_p50_ms": pct(periods, 50), "period_p99_ms": pct(periods, 99),
-           "missed_deadlines": env.missed_deadlines, "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
-           "faults": faults, "counters": env.counters(),
-           "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1))}
+    out = {
+        "steps": len(errors),
+        "episodes": len(stops),
+        "stops": dict(Counter(stops)),
+        "error_p50_ms": pct(errors, 50),
+        "error_p99_ms": pct(errors, 99),
+        "error_max_ms": max(errors) * 1e3,
+        "period_p50_ms": pct(periods, 50),
+        "period_p99_ms": pct(periods, 99),
+        "missed_deadlines": env.missed_deadlines,
+        "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
+        "faults": faults,
+        "counters": env.counters(),
+        "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1)),
+    }
     if corrupt:
-        out.update(corrupted_frames=rec.corrupted, corrupted_commands=rec.corrupted_commands,
-                   states_checked=rec.checked, acted_on_corrupted=rec.acted_on_corrupted,
-                   wrong_applied=rec.wrong_applied)
+        out.update(
+            corrupted_frames=rec.corrupted,
+            corrupted_commands=rec.corrupted_commands,
+            states_checked=rec.checked,
+            acted_on_corrupted=rec.acted_on_corrupted,
+            wrong_applied=rec.wrong_applied,
+        )
     return out
 
 
@@ -190,9 +207,11 @@ def main() -> None:
             print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
     if args.soak_seconds > 0:
         with VirtualRig(corrupt_tx=args.corrupt, seed=1) as vr:
-            print(f"soak ({args.soak_seconds:g} s, {args.corrupt:.0%} of frames corrupted both ways, watchdog "
-                  f"{args.soak_watchdog_ms} ms):",
-                  run_policy(vr, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms))
+            print(
+                f"soak ({args.soak_seconds:g} s, {args.corrupt:.0%} of frames corrupted both ways, watchdog "
+                f"{args.soak_watchdog_ms} ms):",
+                run_policy(vr, args.soak_seconds, args.corrupt, seed=2, watchdog_ms=args.soak_watchdog_ms),
+            )
     print(f"load {os.getloadavg()[0]:.1f} at the end")
 
 

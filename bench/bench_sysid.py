@@ -60,8 +60,10 @@ def main() -> int:
             except ValueError as exc:
                 row.append(f"fails: {str(exc)[:22]}")
         print(f"{name:6s} " + " ".join(f"{x:>29s}" for x in row))
-    print("\nprediction error (0.25 s windows), C1..C4: error %, 95 % half-width %, truth inside, spread over "
-          "4/8/20 Hz %, held-out k-step fit % (theta/alpha) at 0.1, 0.25, 0.5 s, time:")
+    print(
+        "\nprediction error (0.25 s windows), C1..C4: error %, 95 % half-width %, truth inside, spread over "
+        "4/8/20 Hz %, held-out k-step fit % (theta/alpha) at 0.1, 0.25, 0.5 s, time:"
+    )
     for name, (rig, base) in rigs.items():
         t0 = time.perf_counter()
         r = fit.identify(logs_of[name], base, sensitivity=(4.0, 20.0))
@@ -75,17 +77,21 @@ def main() -> int:
         held = closedloop.balance_log(rig, 6.0, seed=99, name="held-out")
         ks = pem.kstep_fit(r.estimate.info["relative_values"], r.base, held)
         kstxt = "  ".join(f"{h:g}s {q['theta']:.1f}/{q['alpha']:.1f}" for h, q in ks.items())
-        print(f"{name:6s} err {pct(e)} | +-{pct(half)} | {inside} | spread {100 * spread.max():.2f} | {kstxt} | "
-              f"{secs:.0f} s (3 fits)")
+        print(
+            f"{name:6s} err {pct(e)} | +-{pct(half)} | {inside} | spread {100 * spread.max():.2f} | {kstxt} | "
+            f"{secs:.0f} s (3 fits)"
+        )
     print("\nknown parts:")
     qube = rigs["qube"][0]
     strong = qube.replace(K_T=1.2 * qube.K_T)
     logs = [closedloop.balance_log(strong, args.duration, seed=s, name=f"s{s}", design=qube) for s in args.seeds]
     r = fit.identify(logs, "qube-servo-2", known={"m2": 0.024, "l2": 0.129, "l21": 0.0645}, quality=False)
     k, sd = r.torque_scale, r.torque_scale_std
-    print(f"qube, K_T 20 % above the base's, --known m2 l2 l21: torque scale {k:.4f} +- {1.96 * sd:.4f} "
-          f"(true 1.2000, error {100 * (k / 1.2 - 1):+.2f} %), K_T K_A/R {torque_per_volt(r.params):.5g} vs "
-          f"{torque_per_volt(strong):.5g} N m/V; C1..C4 error % {pct(errs(r.estimate.values, strong))}")
+    print(
+        f"qube, K_T 20 % above the base's, --known m2 l2 l21: torque scale {k:.4f} +- {1.96 * sd:.4f} "
+        f"(true 1.2000, error {100 * (k / 1.2 - 1):+.2f} %), K_T K_A/R {torque_per_volt(r.params):.5g} vs "
+        f"{torque_per_volt(strong):.5g} N m/V; C1..C4 error % {pct(errs(r.estimate.values, strong))}"
+    )
     for name in ("seed", "heavy"):
         rig, base = rigs[name]
         known = {"m2": rig.m2, "l2": rig.l2, "l21": rig.l21, "K_T": as_params(base).K_T}

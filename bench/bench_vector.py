@@ -83,8 +83,13 @@ def subproc(n: int, timestep: float, seconds: float, randomization: str | None) 
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    venv = make_vec_env("Furuta-v0", n, seed=0, vec_env_cls=SubprocVecEnv,
-                        env_kwargs=dict(timestep=timestep, randomization=randomization, **EPISODE))
+    venv = make_vec_env(
+        "Furuta-v0",
+        n,
+        seed=0,
+        vec_env_cls=SubprocVecEnv,
+        env_kwargs=dict(timestep=timestep, randomization=randomization, **EPISODE),
+    )
     venv.reset()
     actions = np.zeros((n, 1), np.float32)
     try:
@@ -106,18 +111,27 @@ def main() -> None:
     for timestep in (0.0005, 0.002):
         fs = round(0.01 / timestep)
         print(f"### RK4, timestep {timestep * 1e3:g} ms ({fs} substeps per env-step)\n")
-        print(f"single env (gym.make, randomization default): {single(timestep, s, 'default'):,.0f} env-steps/s; "
-              f"none: {single(timestep, s, None):,.0f}")
+        print(
+            f"single env (gym.make, randomization default): {single(timestep, s, 'default'):,.0f} env-steps/s; "
+            f"none: {single(timestep, s, None):,.0f}"
+        )
         for n in args.subproc:
-            print(f"SubprocVecEnv of {n} single envs (default randomization): "
-                  f"{subproc(n, timestep, s, 'default'):,.0f} env-steps/s")
+            print(
+                f"SubprocVecEnv of {n} single envs (default randomization): "
+                f"{subproc(n, timestep, s, 'default'):,.0f} env-steps/s"
+            )
         print()
-        print("| num_envs | bare mujoco.batch | batched, no randomization | batched, default randomization "
-              "| % of bare (randomized) |")
+        print(
+            "| num_envs | bare mujoco.batch | batched, no randomization | batched, default randomization "
+            "| % of bare (randomized) |"
+        )
         print("|---:|---:|---:|---:|---:|")
         for n in args.sizes:
-            steppers = [bare_stepper(n, timestep, th), batched_stepper(n, timestep, th, None),
-                        batched_stepper(n, timestep, th, "default")]
+            steppers = [
+                bare_stepper(n, timestep, th),
+                batched_stepper(n, timestep, th, None),
+                batched_stepper(n, timestep, th, "default"),
+            ]
             b, plain, rand = interleaved(steppers, n, s, args.rounds)
             print(f"| {n} | {b:,.0f} | {plain:,.0f} | {rand:,.0f} | {100 * rand / b:.0f} % |", flush=True)
         print()

@@ -7,9 +7,13 @@ from .params import FurutaParams, as_params
 
 __version__ = "0.1.0"
 
-ENV_IDS = {"Furuta-v0": "furuta_gym.envs:FurutaSwingUpEnv", "FurutaBalance-v0": "furuta_gym.envs:FurutaBalanceEnv",
-           "FurutaReal-v0": "furuta_gym.envs:FurutaRealEnv",
-           "Furuta-v1": "furuta_gym.envs:FurutaSwingUpV1Env", "FurutaBalance-v1": "furuta_gym.envs:FurutaBalanceV1Env"}
+ENV_IDS = {
+    "Furuta-v0": "furuta_gym.envs:FurutaSwingUpEnv",
+    "FurutaBalance-v0": "furuta_gym.envs:FurutaBalanceEnv",
+    "FurutaReal-v0": "furuta_gym.envs:FurutaRealEnv",
+    "Furuta-v1": "furuta_gym.envs:FurutaSwingUpV1Env",
+    "FurutaBalance-v1": "furuta_gym.envs:FurutaBalanceV1Env",
+}
 for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:
         register(id=_env_id, entry_point=_entry_point)

@@ -79,8 +79,11 @@ class MotorConstants:
     @classmethod
     def from_params(cls, params: FurutaParams | Sequence[FurutaParams]) -> "MotorConstants":
         rigs = [params] if isinstance(params, FurutaParams) else list(params)
-        return cls(np.array([[*(float(getattr(p, f)) for f in _MOTOR_FIELDS[:-1]), float(p.drive == "voltage")]
-                             for p in rigs]).reshape(len(rigs), len(_MOTOR_FIELDS)))
+        return cls(
+            np.array(
+                [[*(float(getattr(p, f)) for f in _MOTOR_FIELDS[:-1]), float(p.drive == "voltage")] for p in rigs]
+            ).reshape(len(rigs), len(_MOTOR_FIELDS))
+        )
 
 
 def _column(j: int) -> property:
@@ -99,6 +102,7 @@ def _voltage_mode(p: Any) -> Any:
 # Each formula is written once, here, as a compiled ufunc: the environments' per-period kernel
 # (`drive`, below) calls them on scalars, the array functions further down on arrays.
 
+
 @ufunc("float64(float64, float64, int64, float64)")
 def amplifier_input_ufunc(a: float, V_cmd_max: float, levels: int, deadband: float) -> float:
     """V_in [V] for a clipped action a; `levels` PWM levels per polarity (0: continuous), deadband [V]."""
@@ -110,8 +114,9 @@ def amplifier_input_ufunc(a: float, V_cmd_max: float, levels: int, deadband: flo
 
 
 @ufunc("float64(float64, float64, float64, float64, float64, float64, float64, boolean)")
-def motor_current_ufunc(V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float,
-                        V_supply: float, voltage_mode: bool) -> float:
+def motor_current_ufunc(
+    V_in: float, theta_dot: float, K_T: float, K_A: float, R: float, i_max: float, V_supply: float, voltage_mode: bool
+) -> float:
     """Motor current [A]; see `motor_current`."""
     emf = K_T * theta_dot
     i = (K_A * V_in - emf) / R if voltage_mode else K_A * V_in
@@ -125,8 +130,17 @@ def pwm_levels(pwm_bits: int | None) -> int:
 
 
 @kernel
-def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband: np.ndarray, levels: int,
-          queue: np.ndarray, head: np.ndarray, latency: np.ndarray, out: np.ndarray) -> bool:
+def drive(
+    action: np.ndarray,
+    theta_dot: np.ndarray,
+    motor: np.ndarray,
+    deadband: np.ndarray,
+    levels: int,
+    queue: np.ndarray,
+    head: np.ndarray,
+    latency: np.ndarray,
+    out: np.ndarray,
+) -> bool:
     """One control period of the actuator chain for n rigs, in place.
 
     action (n,) raw actions; theta_dot (n,) arm speeds [rad/s]; motor (n, 7) `MotorConstants.table`;
@@ -146,8 +160,9 @@ def drive(action: np.ndarray, theta_dot: np.ndarray, motor: np.ndarray, deadband
         m = motor[k]
         queue[k, h] = amplifier_input_ufunc(a, m[_V_CMD_MAX], levels, deadband[k])
         V_in = queue[k, (h - latency[k]) % size]
-        i = motor_current_ufunc(V_in, theta_dot[k], m[_K_T], m[_K_A], m[_R], m[_I_MAX], m[_V_SUPPLY],
-                                 m[_VOLTAGE_MODE] != 0.0)
+        i = motor_current_ufunc(
+            V_in, theta_dot[k], m[_K_T], m[_K_A], m[_R], m[_I_MAX], m[_V_SUPPLY], m[_VOLTAGE_MODE] != 0.0
+        )
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = a, V_in, i, m[_K_T] * i
     return True
 
@@ -185,8 +200,16 @@ def motor_current(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -
     is limited first by what the supply can drive through the winding against the back-EMF,
     |i R + K_T theta_dot| <= V_supply, then by the amplifier's current limit |i| <= i_max.
     """
-    return motor_current_ufunc(np.asarray(V_in, dtype=float), np.asarray(theta_dot, dtype=float), p.K_T, p.K_A, p.R,
-                               p.i_max, p.V_supply, _voltage_mode(p))
+    return motor_current_ufunc(
+        np.asarray(V_in, dtype=float),
+        np.asarray(theta_dot, dtype=float),
+        p.K_T,
+        p.K_A,
+        p.R,
+        p.i_max,
+        p.V_supply,
+        _voltage_mode(p),
+    )
 
 
 def motor_torque(V_in: Any, theta_dot: Any, p: FurutaParams | MotorConstants) -> tuple[np.ndarray, np.ndarray]:

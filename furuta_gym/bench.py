@@ -94,7 +94,7 @@ def paired_seconds(env: MujocoEnv, steps: int, chunk: int = 250) -> tuple[float,
     _timed_steps(env, actions[:chunk])  # warm-up, not counted
     pairs = []
     for c in range(0, steps - chunk + 1, chunk):
-        t_env, segments = _timed_steps(env, actions[c:c + chunk])
+        t_env, segments = _timed_steps(env, actions[c : c + chunk])
         pairs.append((t_env / chunk, bare_seconds(env.model, env.frame_skip, segments) / chunk))
     t_env, t_bare = np.array(pairs).T
     return float(np.median(t_env)), float(np.median(t_bare)), float(np.median(t_env - t_bare))
@@ -119,12 +119,15 @@ def step_parts_seconds(env: Any, calls: int = 20000) -> list[tuple[str, float]]:
     qpos, qvel, theta_dot, rngs = data.qpos[None], data.qvel[None], data.qvel[:1], (env.np_random,)
     act = task.actuate(a, theta_dot)
     _, values, flags = task.finish_period(qpos, qvel, act, rngs)
-    parts = [("actuator: `FurutaTask.actuate` (one kernel call)", lambda: task.actuate(a, theta_dot)),
-             ("encoders, observation, reward, rules: `FurutaTask.finish_period` (one kernel call)",
-              lambda: task.finish_period(qpos, qvel, act, rngs)),
-             (f"the {len(env._get_rew(values, flags)[3])}-entry info dict: `_get_rew`",
-              lambda: env._get_rew(values, flags)),
-             ("calling MuJoCo: `mj_step(model, data, nstep=0)`", lambda: mujoco.mj_step(env.model, data, 0))]
+    parts = [
+        ("actuator: `FurutaTask.actuate` (one kernel call)", lambda: task.actuate(a, theta_dot)),
+        (
+            "encoders, observation, reward, rules: `FurutaTask.finish_period` (one kernel call)",
+            lambda: task.finish_period(qpos, qvel, act, rngs),
+        ),
+        (f"the {len(env._get_rew(values, flags)[3])}-entry info dict: `_get_rew`", lambda: env._get_rew(values, flags)),
+        ("calling MuJoCo: `mj_step(model, data, nstep=0)`", lambda: mujoco.mj_step(env.model, data, 0)),
+    ]
     return [(label, min(timeit.repeat(fn, number=calls, repeat=5)) / calls) for label, fn in parts]
 
 
@@ -134,16 +137,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timing runs per reset figure")
     args = parser.parse_args(argv)
     rows = []
-    configs: list[tuple[str, str, dict[str, Any]]] = [("Furuta-v0", "Furuta-v0", {}),
-                                  ("Furuta-v0, default randomization", "Furuta-v0", {"randomization": "default"}),
-                                  ("Furuta-v0, timestep=2 ms", "Furuta-v0", {"timestep": 0.002}),
-                                  ("InvertedPendulum-v5", "InvertedPendulum-v5", {}),
-                                  ("InvertedDoublePendulum-v5", "InvertedDoublePendulum-v5", {})]
+    configs: list[tuple[str, str, dict[str, Any]]] = [
+        ("Furuta-v0", "Furuta-v0", {}),
+        ("Furuta-v0, default randomization", "Furuta-v0", {"randomization": "default"}),
+        ("Furuta-v0, timestep=2 ms", "Furuta-v0", {"timestep": 0.002}),
+        ("InvertedPendulum-v5", "InvertedPendulum-v5", {}),
+        ("InvertedDoublePendulum-v5", "InvertedDoublePendulum-v5", {}),
+    ]
     for label, env_id, kwargs in configs:
         env: Any = gym.make(env_id, **kwargs).unwrapped
         t_env, t_bare, t_over = paired_seconds(env, args.steps)
         rows.append((label, env.frame_skip, 1 / t_env, 1 / t_bare, t_bare / t_env, t_over * 1e6))
-    print("| env | physics steps / env step | env.step() steps/s | bare-engine limit steps/s | env / bare | overhead per step (us) |")
+    print(
+        "| env | physics steps / env step | env.step() steps/s | bare-engine limit steps/s | env / bare | overhead per step (us) |"
+    )
     print("|---|---|---|---|---|---|")
     for label, fs, env_rate, bare_rate, ratio, overhead in rows:
         print(f"| {label} | {fs} | {env_rate:,.0f} | {bare_rate:,.0f} | {ratio:.0%} | {overhead:.1f} |")

@@ -21,8 +21,13 @@ from numba import njit, vectorize
 from numba.core import caching
 
 #: The modules that define compiled kernels (each kernel may call any of the others).
-KERNEL_MODULES = ("furuta_gym.actuator", "furuta_gym.sensors", "furuta_gym.rewards", "furuta_gym.task",
-                  "furuta_gym.compiled")
+KERNEL_MODULES = (
+    "furuta_gym.actuator",
+    "furuta_gym.sensors",
+    "furuta_gym.rewards",
+    "furuta_gym.task",
+    "furuta_gym.compiled",
+)
 _PACKAGE = Path(__file__).resolve().parent
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -73,8 +78,10 @@ if _KernelModulesLocator not in _CacheImpl._locator_classes:
 
 def _check_module(fn: Callable[..., Any]) -> None:
     if fn.__module__ not in KERNEL_MODULES:
-        raise ValueError(f"kernel {fn.__qualname__} is in {fn.__module__}, not in KERNEL_MODULES: add the module "
-                         "there so that an edit to it invalidates the cache of every kernel that calls it")
+        raise ValueError(
+            f"kernel {fn.__qualname__} is in {fn.__module__}, not in KERNEL_MODULES: add the module "
+            "there so that an edit to it invalidates the cache of every kernel that calls it"
+        )
 
 
 def kernel(fn: F) -> F:

@@ -62,8 +62,9 @@ class AngleTracker:
     def __call__(self, obs: Observation) -> np.ndarray:
         o = np.asarray(obs, dtype=float).reshape(-1)
         if o.shape != (len(self.columns),):
-            raise ValueError(f"expected a {self.observation!r} observation of {len(self.columns)} values, "
-                             f"got shape {o.shape}")
+            raise ValueError(
+                f"expected a {self.observation!r} observation of {len(self.columns)} values, got shape {o.shape}"
+            )
         c = dict(zip(self.columns, o))
         if self.observation == "trig":
             theta_raw, alpha = np.arctan2(c["sin_theta"], c["cos_theta"]), np.arctan2(c["sin_alpha"], c["cos_alpha"])
@@ -110,9 +111,14 @@ class LQRBalance:
     saturate the motor (None: no bound).
     """
 
-    def __init__(self, params: FurutaParams | str | None = None, dt: float = 0.01,
-                 weights: LQRWeights = LQRWeights(), observation: str = "trig",
-                 theta_clip: float | None = 1.0) -> None:
+    def __init__(
+        self,
+        params: FurutaParams | str | None = None,
+        dt: float = 0.01,
+        weights: LQRWeights = LQRWeights(),
+        observation: str = "trig",
+        theta_clip: float | None = 1.0,
+    ) -> None:
         if not dt > 0:
             raise ValueError(f"dt must be > 0 s, got {dt!r}")
         self.params = as_params(params)
@@ -171,9 +177,14 @@ class EnergySwingUp:
     E < E_ref and out above it. `mode` is "pump" or "catch" (the `LQRBalance` torque).
     """
 
-    def __init__(self, params: FurutaParams | str | None = None, dt: float = 0.01,
-                 gains: SwingUpGains = SwingUpGains(), weights: LQRWeights = LQRWeights(),
-                 observation: str = "trig") -> None:
+    def __init__(
+        self,
+        params: FurutaParams | str | None = None,
+        dt: float = 0.01,
+        gains: SwingUpGains = SwingUpGains(),
+        weights: LQRWeights = LQRWeights(),
+        observation: str = "trig",
+    ) -> None:
         self.params = as_params(params)
         self.dt = dt
         self.gains = gains
@@ -229,8 +240,9 @@ class EnergySwingUp:
 CONTROLLERS = {"lqr": LQRBalance, "energy": EnergySwingUp}
 
 
-def make_controller(name: str, params: FurutaParams | str | None = None, dt: float = 0.01,
-                    observation: str = "trig") -> LQRBalance | EnergySwingUp:
+def make_controller(
+    name: str, params: FurutaParams | str | None = None, dt: float = 0.01, observation: str = "trig"
+) -> LQRBalance | EnergySwingUp:
     """A built-in controller by name ("lqr", "energy")."""
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; built-in controllers: {sorted(CONTROLLERS)}")

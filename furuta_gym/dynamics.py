@@ -51,8 +51,9 @@ def bias(p: FurutaParams, alpha: float, theta_dot: float, alpha_dot: float) -> n
 
 def friction(p: FurutaParams, theta_dot: float, alpha_dot: float, sign: SignFn = np.sign) -> np.ndarray:
     """Viscous + Coulomb joint friction torques [N m] (negative: they oppose motion)."""
-    return -np.array([p.B_theta * theta_dot + p.Tf_theta * sign(theta_dot),
-                      p.B_alpha * alpha_dot + p.Tf_alpha * sign(alpha_dot)])
+    return -np.array(
+        [p.B_theta * theta_dot + p.Tf_theta * sign(theta_dot), p.B_alpha * alpha_dot + p.Tf_alpha * sign(alpha_dot)]
+    )
 
 
 def accelerations(p: FurutaParams, x: np.ndarray, torque: float, sign: SignFn = np.sign) -> np.ndarray:
@@ -82,8 +83,9 @@ def rk4_step(p: FurutaParams, x: np.ndarray, torque: float, dt: float, sign: Sig
     return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def reference_trajectory(p: FurutaParams, x0: np.ndarray, torques: np.ndarray, hold: float,
-                         dt: float = 1e-4, sign_eps: float = 3e-4) -> np.ndarray:
+def reference_trajectory(
+    p: FurutaParams, x0: np.ndarray, torques: np.ndarray, hold: float, dt: float = 1e-4, sign_eps: float = 3e-4
+) -> np.ndarray:
     """States after each of `torques` [N m], each held `hold` s, by fine RK4 of the nonlinear EOM.
 
     Coulomb friction uses tanh(v / sign_eps) [rad/s]; returns an array (len(torques), 4).
@@ -134,20 +136,23 @@ def linearize(p: FurutaParams) -> tuple[np.ndarray, np.ndarray]:
     """
     C1, C2, C3, C4 = p.C1, p.C2, p.C3, p.C4
     d = C1 * C3 - C2**2
-    A = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [0.0, -p.B_theta * C3 / d, -C2 * C4 / d, p.B_alpha * C2 / d],
-        [0.0, 0.0, 0.0, 1.0],
-        [0.0, p.B_theta * C2 / d, C1 * C4 / d, -p.B_alpha * C1 / d],
-    ])
+    A = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, -p.B_theta * C3 / d, -C2 * C4 / d, p.B_alpha * C2 / d],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, p.B_theta * C2 / d, C1 * C4 / d, -p.B_alpha * C1 / d],
+        ]
+    )
     B = np.array([[0.0], [C3 / d], [0.0], [-C2 / d]])
     return A, B
 
 
 def _tf_denominator(p: FurutaParams) -> np.ndarray:
     C1, C2, C3, C4 = p.C1, p.C2, p.C3, p.C4
-    return np.array([C1 * C3 - C2**2, p.B_alpha * C1 + p.B_theta * C3,
-                     p.B_alpha * p.B_theta - C1 * C4, -p.B_theta * C4, 0.0])
+    return np.array(
+        [C1 * C3 - C2**2, p.B_alpha * C1 + p.B_theta * C3, p.B_alpha * p.B_theta - C1 * C4, -p.B_theta * C4, 0.0]
+    )
 
 
 def transfer_theta(p: FurutaParams) -> tuple[np.ndarray, np.ndarray]:

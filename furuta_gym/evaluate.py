@@ -108,8 +108,17 @@ class Episode:
 TRACE_KEYS = ("alpha", "theta", "voltage", "torque", "theta_dot", "current")
 
 
-def episode_record(set_name: str, seed: int, trace: dict[str, np.ndarray], flags: dict[str, bool], rig: FurutaParams,
-                   nominal: FurutaParams, dt: float, success_alpha: float, keep_trace: bool = False) -> Episode:
+def episode_record(
+    set_name: str,
+    seed: int,
+    trace: dict[str, np.ndarray],
+    flags: dict[str, bool],
+    rig: FurutaParams,
+    nominal: FurutaParams,
+    dt: float,
+    success_alpha: float,
+    keep_trace: bool = False,
+) -> Episode:
     """An episode's metrics from its per-step TRACE_KEYS arrays and final `is_success`, `out_of_limit`, `fallen`.
 
     The single env and the batched simulator both end here, so their records agree wherever their traces do.
@@ -134,22 +143,40 @@ def episode_record(set_name: str, seed: int, trace: dict[str, np.ndarray], flags
     balancing = a[run_start:] if success else np.array([])
     smooth = command_smoothness(volt[run_start:], dt) if success else None
     ep = Episode(
-        set=set_name, seed=seed, success=success, failure=failure, steps=k,
+        set=set_name,
+        seed=seed,
+        success=success,
+        failure=failure,
+        steps=k,
         time_to_upright=round(run_start * dt, 6) if success else None,
         rms_alpha_deg=float(np.degrees(np.sqrt(np.mean(balancing**2)))) if len(balancing) else None,
-        command_change_rms_V=smooth[0] if smooth else None, command_hf_share=smooth[1] if smooth else None,
-        arm_excursion=float(np.max(np.abs(theta))), mean_abs_voltage=float(np.mean(np.abs(volt))),
+        command_change_rms_V=smooth[0] if smooth else None,
+        command_hf_share=smooth[1] if smooth else None,
+        arm_excursion=float(np.max(np.abs(theta))),
+        mean_abs_voltage=float(np.mean(np.abs(volt))),
         energy_mech_J=float(np.sum(np.abs(torque * theta_dot)) * dt),
         energy_elec_J=float(np.sum(np.abs(current * (current * rig.R + rig.K_T * theta_dot))) * dt),
-        perturbation={name: getattr(rig, name) / getattr(nominal, name) for name in PERTURBED})
+        perturbation={name: getattr(rig, name) / getattr(nominal, name) for name in PERTURBED},
+    )
     if keep_trace:
-        ep.trace = {"t": (np.arange(1, k + 1) * dt).tolist(), "alpha": alpha.tolist(), "theta": theta.tolist(),
-                    "voltage": volt.tolist()}
+        ep.trace = {
+            "t": (np.arange(1, k + 1) * dt).tolist(),
+            "alpha": alpha.tolist(),
+            "theta": theta.tolist(),
+            "voltage": volt.tolist(),
+        }
     return ep
 
 
-def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_trace: bool = False,
-                frames: list[np.ndarray] | None = None, frame_every: int = 5) -> Episode:
+def run_episode(
+    env: gym.Env,
+    policy: Policy,
+    seed: int,
+    set_name: str,
+    keep_trace: bool = False,
+    frames: list[np.ndarray] | None = None,
+    frame_every: int = 5,
+) -> Episode:
     """Run one episode on a single env from `env.reset(seed=seed)`; append rendered frames to `frames` if given."""
     u: Any = env.unwrapped  # a FurutaEnv
     obs, info = env.reset(seed=seed)
@@ -166,13 +193,29 @@ def run_episode(env: gym.Env, policy: Policy, seed: int, set_name: str, keep_tra
             columns[key].append(info[key])
         if terminated or truncated:
             break
-    return episode_record(set_name, seed, {key: np.array(v) for key, v in columns.items()}, info, rig,
-                          u.nominal_params, u.dt, u.task.task.success_alpha, keep_trace)
+    return episode_record(
+        set_name,
+        seed,
+        {key: np.array(v) for key, v in columns.items()},
+        info,
+        rig,
+        u.nominal_params,
+        u.dt,
+        u.task.task.success_alpha,
+        keep_trace,
+    )
 
 
-def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str, randomization: str | None,
-                env_kwargs: dict[str, Any] | None = None, batch_size: int = DEFAULT_BATCH, traces: int = 0
-                ) -> list[Episode]:
+def run_batched(
+    policy: Policy,
+    env_id: str,
+    seeds: Sequence[int],
+    set_name: str,
+    randomization: str | None,
+    env_kwargs: dict[str, Any] | None = None,
+    batch_size: int = DEFAULT_BATCH,
+    traces: int = 0,
+) -> list[Episode]:
     """The episodes `reset(seed=s)` for s in `seeds` on the batched simulator (`make_vec`), `batch_size` at a time.
 
     Each chunk of seeds starts together (env i of the chunk reset with its own seed, as the single env
@@ -183,7 +226,7 @@ def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str
         raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
     episodes: list[Episode] = []
     for start in range(0, len(seeds), batch_size):
-        chunk = list(seeds[start:start + batch_size])
+        chunk = list(seeds[start : start + batch_size])
         n = len(chunk)
         venv = make_vec(env_id, n, api="sb3", randomization=randomization, **(env_kwargs or {}))
         assert isinstance(venv, FurutaVecEnv)  # api="sb3"
@@ -207,13 +250,23 @@ def run_batched(policy: Policy, env_id: str, seeds: Sequence[int], set_name: str
             if end.all():
                 break
         if not end.all():
-            raise RuntimeError(f"episodes of seeds {[s for s, e in zip(chunk, end) if not e]} did not end "
-                               f"within {steps} steps")
+            raise RuntimeError(
+                f"episodes of seeds {[s for s, e in zip(chunk, end) if not e]} did not end within {steps} steps"
+            )
         for i, s in enumerate(chunk):
-            episodes.append(episode_record(
-                set_name, s, {key: columns[key][:end[i], i] for key in TRACE_KEYS},
-                {key: bool(v[i]) for key, v in final.items()}, rigs[i], venv.nominal_params, venv.control_period,
-                venv.task.task.success_alpha, keep_trace=start + i < traces))
+            episodes.append(
+                episode_record(
+                    set_name,
+                    s,
+                    {key: columns[key][: end[i], i] for key in TRACE_KEYS},
+                    {key: bool(v[i]) for key, v in final.items()},
+                    rigs[i],
+                    venv.nominal_params,
+                    venv.control_period,
+                    venv.task.task.success_alpha,
+                    keep_trace=start + i < traces,
+                )
+            )
         venv.close()
     return episodes
 
@@ -243,14 +296,24 @@ def summarize(episodes: Sequence[Episode]) -> dict[str, Any]:
         "mean_abs_voltage_V": _stat(col("mean_abs_voltage"), np.mean),
         "energy_mech_J_mean": _stat(col("energy_mech_J"), np.mean),
         "energy_elec_J_mean": _stat(col("energy_elec_J"), np.mean),
-        "failures": {cause: sum(e.failure == cause for e in episodes) for cause in ("arm_limit", "never_upright", "fell")},
+        "failures": {
+            cause: sum(e.failure == cause for e in episodes) for cause in ("arm_limit", "never_upright", "fell")
+        },
     }
 
 
-def benchmark(policy: Policy, env_id: str = "Furuta-v0", episodes: int = DEFAULT_EPISODES,
-              nominal_episodes: int = DEFAULT_NOMINAL, seed: int = 0, randomization: str = "default",
-              env_kwargs: dict[str, Any] | None = None, traces: int = 2, simulator: str = "batched",
-              batch_size: int = DEFAULT_BATCH) -> dict[str, Any]:
+def benchmark(
+    policy: Policy,
+    env_id: str = "Furuta-v0",
+    episodes: int = DEFAULT_EPISODES,
+    nominal_episodes: int = DEFAULT_NOMINAL,
+    seed: int = 0,
+    randomization: str = "default",
+    env_kwargs: dict[str, Any] | None = None,
+    traces: int = 2,
+    simulator: str = "batched",
+    batch_size: int = DEFAULT_BATCH,
+) -> dict[str, Any]:
     """Run the randomized and nominal sets; return {"summary": {set: metrics}, "episodes": [...]}.
 
     simulator: "batched" (`make_vec`, default) or "single" (one `gym.make` env, episode after episode).
@@ -261,7 +324,10 @@ def benchmark(policy: Policy, env_id: str = "Furuta-v0", episodes: int = DEFAULT
     if simulator not in ("batched", "single"):
         raise ValueError(f"simulator must be 'batched' or 'single', got {simulator!r}")
     results: dict[str, list[Episode]] = {}
-    for set_name, n, rand, stream in (("randomized", episodes, randomization, 0), ("nominal", nominal_episodes, None, 1)):
+    for set_name, n, rand, stream in (
+        ("randomized", episodes, randomization, 0),
+        ("nominal", nominal_episodes, None, 1),
+    ):
         seeds = episode_seeds(seed, n, stream)
         if simulator == "batched":
             results[set_name] = run_batched(policy, env_id, seeds, set_name, rand, env_kwargs, batch_size, traces)
@@ -269,29 +335,38 @@ def benchmark(policy: Policy, env_id: str = "Furuta-v0", episodes: int = DEFAULT
         env = gym.make(env_id, randomization=rand, **(env_kwargs or {}))
         results[set_name] = [run_episode(env, policy, s, set_name, keep_trace=i < traces) for i, s in enumerate(seeds)]
         env.close()
-    return {"summary": {name: summarize(eps) for name, eps in results.items()},
-            "episodes": [e for eps in results.values() for e in eps]}
+    return {
+        "summary": {name: summarize(eps) for name, eps in results.items()},
+        "episodes": [e for eps in results.values() for e in eps],
+    }
 
 
 # --------------------------------------------------------------------------- reports
-_ROWS = (("time_to_upright_median_s", "median time to upright [s]", "{:.2f}"),
-         ("time_to_upright_mean_s", "mean time to upright [s]", "{:.2f}"),
-         ("rms_alpha_deg_mean", "RMS alpha while balancing [deg]", "{:.3f}"),
-         ("command_change_rms_V_mean", "command change RMS while balancing [V/period]", "{:.3f}"),
-         ("command_hf_share_mean", "command power above 10 Hz while balancing", "{:.1%}"),
-         ("arm_excursion_max_rad", "max arm excursion [rad]", "{:.2f}"),
-         ("arm_excursion_median_rad", "median arm excursion [rad]", "{:.2f}"),
-         ("mean_abs_voltage_V", "mean abs command [V]", "{:.2f}"),
-         ("energy_mech_J_mean", "mechanical energy, int abs(T theta_dot) [J]", "{:.3f}"),
-         ("energy_elec_J_mean", "electrical energy, int abs(i (iR + K_T theta_dot)) [J]", "{:.3f}"))
+_ROWS = (
+    ("time_to_upright_median_s", "median time to upright [s]", "{:.2f}"),
+    ("time_to_upright_mean_s", "mean time to upright [s]", "{:.2f}"),
+    ("rms_alpha_deg_mean", "RMS alpha while balancing [deg]", "{:.3f}"),
+    ("command_change_rms_V_mean", "command change RMS while balancing [V/period]", "{:.3f}"),
+    ("command_hf_share_mean", "command power above 10 Hz while balancing", "{:.1%}"),
+    ("arm_excursion_max_rad", "max arm excursion [rad]", "{:.2f}"),
+    ("arm_excursion_median_rad", "median arm excursion [rad]", "{:.2f}"),
+    ("mean_abs_voltage_V", "mean abs command [V]", "{:.2f}"),
+    ("energy_mech_J_mean", "mechanical energy, int abs(T theta_dot) [J]", "{:.3f}"),
+    ("energy_elec_J_mean", "electrical energy, int abs(i (iR + K_T theta_dot)) [J]", "{:.3f}"),
+)
 
 
 def _table(title: str, summary: dict[str, dict[str, Any]]) -> list[str]:
     sets = list(summary)
-    lines = [f"## {title}", "", "| metric | " + " | ".join(f"{s} (n={summary[s]['episodes']})" for s in sets) + " |",
-             "|---|" + "---|" * len(sets),
-             "| success rate [95 % Wilson interval] | "
-             + " | ".join(format_rate(summary[s]["successes"], summary[s]["episodes"]) for s in sets) + " |"]
+    lines = [
+        f"## {title}",
+        "",
+        "| metric | " + " | ".join(f"{s} (n={summary[s]['episodes']})" for s in sets) + " |",
+        "|---|" + "---|" * len(sets),
+        "| success rate [95 % Wilson interval] | "
+        + " | ".join(format_rate(summary[s]["successes"], summary[s]["episodes"]) for s in sets)
+        + " |",
+    ]
     for key, label, fmt in _ROWS:
         cells = [fmt.format(v) if (v := summary[s][key]) is not None else "-" for s in sets]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
@@ -303,12 +378,16 @@ def _table(title: str, summary: dict[str, dict[str, Any]]) -> list[str]:
 def markdown(report: dict[str, Any]) -> str:
     """The report as Markdown: one table per part (the policy on its env, on the balance env, the LQR reference)."""
     name = report["policy"].get("name") or report["policy"].get("path")
-    lines = [f"# Benchmark: {name} on {report['env']}", "",
-             f"seed {report['seed']}, randomization `{report['randomization']}`, {report.get('simulator', 'single')} "
-             f"simulator (batch {report.get('batch_size', '-')}); success rates with their 95 % Wilson interval; "
-             "command smoothness over the balancing segment (the final upright run of a successful episode): "
-             "RMS of the step-to-step change of V_in, and the share of its power above 10 Hz (Welch, Hann "
-             "window of 128 samples at the control rate, mean removed).", ""]
+    lines = [
+        f"# Benchmark: {name} on {report['env']}",
+        "",
+        f"seed {report['seed']}, randomization `{report['randomization']}`, {report.get('simulator', 'single')} "
+        f"simulator (batch {report.get('batch_size', '-')}); success rates with their 95 % Wilson interval; "
+        "command smoothness over the balancing segment (the final upright run of a successful episode): "
+        "RMS of the step-to-step change of V_in, and the share of its power above 10 Hz (Welch, Hann "
+        "window of 128 samples at the control rate, mean removed).",
+        "",
+    ]
     lines += _table(f"{name} on {report['env']}", report["summary"])
     for part in ("balance", "reference"):
         if part in report:
@@ -317,8 +396,11 @@ def markdown(report: dict[str, Any]) -> str:
             lines += _table(f"{label} on {r['env']}" + (" (reference)" if part == "reference" else ""), r["summary"])
     if "balance" in report and "reference" in report:
         b, ref = report["balance"]["summary"]["randomized"], report["reference"]["summary"]["randomized"]
-        keys = (("rms_alpha_deg_mean", "RMS alpha"), ("command_change_rms_V_mean", "command change RMS"),
-                ("command_hf_share_mean", "power above 10 Hz"))
+        keys = (
+            ("rms_alpha_deg_mean", "RMS alpha"),
+            ("command_change_rms_V_mean", "command change RMS"),
+            ("command_hf_share_mean", "power above 10 Hz"),
+        )
         ratios = [f"{label} {b[k] / ref[k]:.2f}x" for k, label in keys if b[k] is not None and ref[k]]
         if ratios:
             lines += [f"Balance, policy / reference on the same randomized rigs: {', '.join(ratios)}.", ""]
@@ -378,8 +460,15 @@ def plot(episodes: Sequence[Episode], out: Path) -> list[Path]:
     return paths
 
 
-def video(policy: Policy, env_id: str, seed: int, out: Path, env_kwargs: dict[str, Any] | None = None,
-          fps: int = 20, fmt: str | None = None) -> Path:
+def video(
+    policy: Policy,
+    env_id: str,
+    seed: int,
+    out: Path,
+    env_kwargs: dict[str, Any] | None = None,
+    fps: int = 20,
+    fmt: str | None = None,
+) -> Path:
     """episode.mp4 (or episode.gif) of the first nominal-set episode (MUJOCO_GL=egl for headless rendering).
 
     fmt: "mp4" (H.264 through `imageio-ffmpeg`, whose wheel ships the ffmpeg binary), "gif", or None:
@@ -409,24 +498,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The benchmark's command-line options (shared by `python -m furuta_gym.evaluate` and `furuta-gym evaluate`)."""
     parser.add_argument("policy", help="SB3 .zip, .onnx, built-in controller (lqr, energy) or module:factory")
     parser.add_argument("--env", default="Furuta-v0", help="environment id (default Furuta-v0)")
-    parser.add_argument("--episodes", type=int, default=DEFAULT_EPISODES,
-                        help=f"randomized episodes (default {DEFAULT_EPISODES})")
-    parser.add_argument("--nominal-episodes", type=int, default=DEFAULT_NOMINAL,
-                        help=f"nominal-rig episodes (default {DEFAULT_NOMINAL})")
+    parser.add_argument(
+        "--episodes", type=int, default=DEFAULT_EPISODES, help=f"randomized episodes (default {DEFAULT_EPISODES})"
+    )
+    parser.add_argument(
+        "--nominal-episodes",
+        type=int,
+        default=DEFAULT_NOMINAL,
+        help=f"nominal-rig episodes (default {DEFAULT_NOMINAL})",
+    )
     parser.add_argument("--seed", type=int, default=0, help="base seed of the benchmark set (default 0)")
     parser.add_argument("--randomization", default="default", help="randomization of the randomized set")
-    parser.add_argument("--simulator", default="batched", choices=("batched", "single"),
-                        help="batched (make_vec, default) or single env, episode after episode")
-    parser.add_argument("--batch-size", type=int, default=DEFAULT_BATCH,
-                        help=f"rigs stepped together on the batched simulator (default {DEFAULT_BATCH})")
-    parser.add_argument("--no-balance", action="store_true",
-                        help="skip the balance env and its LQR reference (run only --env)")
-    parser.add_argument("--no-reference", action="store_true",
-                        help="skip the LQR reference (deterministic: the same for every policy at a seed)")
+    parser.add_argument(
+        "--simulator",
+        default="batched",
+        choices=("batched", "single"),
+        help="batched (make_vec, default) or single env, episode after episode",
+    )
+    parser.add_argument(
+        "--batch-size",
+        type=int,
+        default=DEFAULT_BATCH,
+        help=f"rigs stepped together on the batched simulator (default {DEFAULT_BATCH})",
+    )
+    parser.add_argument(
+        "--no-balance", action="store_true", help="skip the balance env and its LQR reference (run only --env)"
+    )
+    parser.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="skip the LQR reference (deterministic: the same for every policy at a seed)",
+    )
     parser.add_argument("--out", default="benchmark", help="output directory (default ./benchmark)")
     parser.add_argument("--no-video", action="store_true", help="skip the video")
-    parser.add_argument("--video-format", default=None, choices=("mp4", "gif"),
-                        help="default: mp4 with imageio-ffmpeg installed, else gif")
+    parser.add_argument(
+        "--video-format",
+        default=None,
+        choices=("mp4", "gif"),
+        help="default: mp4 with imageio-ffmpeg installed, else gif",
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the matplotlib figures")
     parser.add_argument("--vecnormalize", default=None, help="VecNormalize stats .pkl for an SB3 zip")
     parser.add_argument("--algo", default=None, choices=tuple(ALGOS), help="SB3 algorithm (default: from the zip)")
@@ -436,8 +546,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register `furuta-gym evaluate`."""
-    p = add_arguments(subparsers.add_parser("evaluate", help="run the policy evaluation benchmark",
-                                            description=__doc__.split("\n")[0]))
+    p = add_arguments(
+        subparsers.add_parser(
+            "evaluate", help="run the policy evaluation benchmark", description=__doc__.split("\n")[0]
+        )
+    )
     p.set_defaults(func=_command)
     return p
 
@@ -475,30 +588,55 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     probe = gym.make(args.env)
     policy, desc = load_policy(args.policy, probe, args.algo, args.vecnormalize, args.onnx_actions)
     probe.close()
-    opts = dict(episodes=args.episodes, nominal_episodes=args.nominal_episodes, seed=args.seed,
-                randomization=args.randomization, simulator=args.simulator, batch_size=args.batch_size)
+    opts = dict(
+        episodes=args.episodes,
+        nominal_episodes=args.nominal_episodes,
+        seed=args.seed,
+        randomization=args.randomization,
+        simulator=args.simulator,
+        batch_size=args.batch_size,
+    )
     result = benchmark(policy, args.env, **opts)
     report: dict[str, Any] = {
-        "policy": desc, "env": args.env, "seed": args.seed, "randomization": args.randomization,
-        "simulator": args.simulator, "batch_size": args.batch_size,
-        "episode_seeds": {"randomized": episode_seeds(args.seed, args.episodes, 0),
-                          "nominal": episode_seeds(args.seed, args.nominal_episodes, 1)},
-        "summary": result["summary"], "episodes": _episodes_json(result["episodes"])}
+        "policy": desc,
+        "env": args.env,
+        "seed": args.seed,
+        "randomization": args.randomization,
+        "simulator": args.simulator,
+        "batch_size": args.batch_size,
+        "episode_seeds": {
+            "randomized": episode_seeds(args.seed, args.episodes, 0),
+            "nominal": episode_seeds(args.seed, args.nominal_episodes, 1),
+        },
+        "summary": result["summary"],
+        "episodes": _episodes_json(result["episodes"]),
+    }
     if not args.no_balance:
         balance_env = BALANCE_ENV.get(args.env)
         if balance_env is not None:
             b = benchmark(policy, balance_env, traces=0, **opts)
-            report["balance"] = {"policy": desc, "env": balance_env, "summary": b["summary"],
-                                 "failed": _failed(b["episodes"])}
+            report["balance"] = {
+                "policy": desc,
+                "env": balance_env,
+                "summary": b["summary"],
+                "failed": _failed(b["episodes"]),
+            }
         ref_name, ref_env = REFERENCE
-        if (not args.no_reference and (balance_env is not None or args.env == ref_env)
-                and desc != {"kind": "controller", "name": ref_name}):
+        if (
+            not args.no_reference
+            and (balance_env is not None or args.env == ref_env)
+            and desc != {"kind": "controller", "name": ref_name}
+        ):
             probe = gym.make(ref_env)
             ref_policy, ref_desc = load_policy(ref_name, probe)
             probe.close()
             r = benchmark(ref_policy, ref_env, traces=0, **opts)
-            report["reference"] = {"policy": ref_desc, "env": ref_env, "summary": r["summary"],
-                                   "failed": _failed(r["episodes"])}
+            report["reference"] = {
+                "policy": ref_desc,
+                "env": ref_env,
+                "summary": r["summary"],
+                "failed": _failed(r["episodes"]),
+            }
     report["wall_seconds"] = round(time.perf_counter() - t0, 1)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1))

@@ -27,8 +27,11 @@ def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | 
     if policy.obs_rms is None or not policy.norm_obs:
         return None
     rms = policy.obs_rms
-    return (np.asarray(rms.mean, np.float64), np.sqrt(np.asarray(rms.var, np.float64) + policy.epsilon),
-            float(policy.clip_obs))
+    return (
+        np.asarray(rms.mean, np.float64),
+        np.sqrt(np.asarray(rms.var, np.float64) + policy.epsilon),
+        float(policy.clip_obs),
+    )
 
 
 def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None, scale: float):
@@ -56,9 +59,17 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
     return Exported().eval()
 
 
-def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | None = None, units: str = "normalized",
-                params: Any = None, algo: str | None = None, tolerance: float = 1e-5, n_check: int = 1000,
-                seed: int = 0) -> dict[str, Any]:
+def export_onnx(
+    policy: str | Path,
+    out: str | Path,
+    vecnormalize: str | Path | None = None,
+    units: str = "normalized",
+    params: Any = None,
+    algo: str | None = None,
+    tolerance: float = 1e-5,
+    n_check: int = 1000,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Write the ONNX file and return the parity report {max_abs_diff, n, units, ...}."""
     import torch
 
@@ -75,8 +86,15 @@ def export_onnx(policy: str | Path, out: str | Path, vecnormalize: str | Path | 
     module = policy_module(model, normalizer, scale)
     obs_dim = model.observation_space.shape[0]
     dummy = torch.zeros(1, obs_dim)
-    torch.onnx.export(module, (dummy,), str(out), input_names=["observation"], output_names=["action"],
-                      dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, dynamo=False)
+    torch.onnx.export(
+        module,
+        (dummy,),
+        str(out),
+        input_names=["observation"],
+        output_names=["action"],
+        dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
+        dynamo=False,
+    )
     report = parity_check(out, sb3, scale, n_check, seed)
     report.update(units=units, V_cmd_max=rig.V_cmd_max, obs_dim=obs_dim, onnx=str(out))
     if report["max_abs_diff"] > tolerance * max(scale, 1.0):
@@ -89,13 +107,21 @@ def sample_observations(n: int, obs_dim: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     theta, alpha = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
     velocity = rng.normal(0, 5, (n, 2))
-    columns = {"cos_theta": np.cos(theta), "sin_theta": np.sin(theta), "cos_alpha": np.cos(alpha),
-               "sin_alpha": np.sin(alpha), "theta_dot": velocity[:, 0], "alpha_dot": velocity[:, 1]}
+    columns = {
+        "cos_theta": np.cos(theta),
+        "sin_theta": np.sin(theta),
+        "cos_alpha": np.cos(alpha),
+        "sin_alpha": np.sin(alpha),
+        "theta_dot": velocity[:, 0],
+        "alpha_dot": velocity[:, 1],
+    }
     obs = np.column_stack([columns[c] for c in OBS_COLUMNS["trig"]])
     return obs[:, :obs_dim].astype(np.float32)
 
 
-def parity_check(onnx_path: str | Path, policy: SB3Policy, scale: float, n: int = 1000, seed: int = 0) -> dict[str, Any]:
+def parity_check(
+    onnx_path: str | Path, policy: SB3Policy, scale: float, n: int = 1000, seed: int = 0
+) -> dict[str, Any]:
     """Max |ONNX(obs) - scale * SB3 predict(normalize(obs))| over `n` sampled observations."""
     import onnxruntime as ort
 
@@ -120,8 +146,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register `furuta-gym export`."""
-    p = add_arguments(subparsers.add_parser("export", help="export an SB3 policy to ONNX (with parity check)",
-                                            description=__doc__.splitlines()[0]))
+    p = add_arguments(
+        subparsers.add_parser(
+            "export", help="export an SB3 policy to ONNX (with parity check)", description=__doc__.splitlines()[0]
+        )
+    )
     p.set_defaults(func=run)
     return p
 

@@ -50,8 +50,15 @@ def _visual_geometry(p: FurutaParams) -> dict[str, float]:
     `counter_weight`, the encoder block of half length `block_half` centred at x `block_x`, the
     pendulum capsule from 0 to `rod_to` along its y, its CG marker at y `cg`."""
     cw_len, block = max(0.06, 0.5 * p.l1), min(0.03, 0.3 * p.l1)
-    return {"arm_from": -cw_len, "arm_to": p.l1 - block, "counter_weight": -cw_len, "block_half": block / 2,
-            "block_x": p.l1 - block / 2 - 0.006, "rod_to": p.l2, "cg": p.l21}
+    return {
+        "arm_from": -cw_len,
+        "arm_to": p.l1 - block,
+        "counter_weight": -cw_len,
+        "block_half": block / 2,
+        "block_x": p.l1 - block / 2 - 0.006,
+        "rod_to": p.l2,
+        "cg": p.l21,
+    }
 
 
 def _f(x: float) -> str:
@@ -59,8 +66,9 @@ def _f(x: float) -> str:
     return repr(float(x))
 
 
-def furuta_xml(params: FurutaParams | None = None, timestep: float = DEFAULT_TIMESTEP,
-               integrator: str = DEFAULT_INTEGRATOR) -> str:
+def furuta_xml(
+    params: FurutaParams | None = None, timestep: float = DEFAULT_TIMESTEP, integrator: str = DEFAULT_INTEGRATOR
+) -> str:
     """MJCF text of the rig described by `params` (default: the seed rig)."""
     p = params if params is not None else FurutaParams()
     if not timestep > 0:
@@ -132,8 +140,9 @@ def furuta_xml(params: FurutaParams | None = None, timestep: float = DEFAULT_TIM
 """
 
 
-def build_model(params: FurutaParams | None = None, timestep: float = DEFAULT_TIMESTEP,
-                integrator: str = DEFAULT_INTEGRATOR) -> mujoco.MjModel:
+def build_model(
+    params: FurutaParams | None = None, timestep: float = DEFAULT_TIMESTEP, integrator: str = DEFAULT_INTEGRATOR
+) -> mujoco.MjModel:
     """Compile the MJCF of `params` (default: the seed rig) into an MjModel."""
     return mujoco.MjModel.from_xml_string(furuta_xml(params, timestep, integrator))
 

@@ -166,8 +166,24 @@ def as_params(spec: "FurutaParams | str | Path | Mapping[str, Any] | None") -> F
 
 # --------------------------------------------------------------------------- validation
 _FIELD_NAMES = tuple(f.name for f in fields(FurutaParams))
-_POSITIVE = ("m1", "l1", "I1zz", "m2", "l2", "l21", "I2xx", "I2yy", "I2zz",
-             "K_T", "K_A", "R", "i_max", "V_supply", "V_cmd_max", "g")
+_POSITIVE = (
+    "m1",
+    "l1",
+    "I1zz",
+    "m2",
+    "l2",
+    "l21",
+    "I2xx",
+    "I2yy",
+    "I2zz",
+    "K_T",
+    "K_A",
+    "R",
+    "i_max",
+    "V_supply",
+    "V_cmd_max",
+    "g",
+)
 _NON_NEGATIVE = ("l11", "J", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha")
 
 
@@ -206,12 +222,14 @@ def _validate(p: FurutaParams) -> None:
     if eig[0] <= 0:
         raise ValueError(
             f"pendulum inertia tensor (I2xx, I2yy, I2zz, I2xy) is not positive definite: "
-            f"principal moments {eig.tolist()}; need I2xy^2 < I2xx I2yy")
+            f"principal moments {eig.tolist()}; need I2xy^2 < I2xx I2yy"
+        )
     a, b, c = eig
     if a + b < c * (1 - 1e-9):  # c is the largest; the other two inequalities then hold
         raise ValueError(
             f"pendulum inertia tensor violates the triangle inequality: principal moments "
-            f"{eig.tolist()} need the two smaller to sum to at least the largest")
+            f"{eig.tolist()} need the two smaller to sum to at least the largest"
+        )
 
 
 # --------------------------------------------------------------------------- presets
@@ -227,35 +245,53 @@ _QUBE_ROD = _rod(0.024, 0.129, 0.0048)
 PRESETS: dict[str, dict[str, Any]] = {
     "seed-rig": {},  # the dataclass defaults
     "qube-servo-2": {
-        "m1": 0.095, "l1": 0.085, "l11": 0.0, "I1zz": 0.095 * 0.085**2 / 12, "J": 4.0e-6 + 0.6e-6,
-        "m2": 0.024, "l2": 0.129, "l21": 0.129 / 2, **_QUBE_ROD, "I2xy": 0.0,
-        "B_theta": 1.5e-3, "Tf_theta": 0.0, "B_alpha": 5.0e-4, "Tf_alpha": 0.0,
-        "K_T": 0.042, "K_A": 1.0, "R": 8.4, "i_max": 1.0, "V_supply": 15.0, "V_cmd_max": 5.0,
-        "drive": "voltage", "encoder_cpr": 2048, "g": 9.81,
+        "m1": 0.095,
+        "l1": 0.085,
+        "l11": 0.0,
+        "I1zz": 0.095 * 0.085**2 / 12,
+        "J": 4.0e-6 + 0.6e-6,
+        "m2": 0.024,
+        "l2": 0.129,
+        "l21": 0.129 / 2,
+        **_QUBE_ROD,
+        "I2xy": 0.0,
+        "B_theta": 1.5e-3,
+        "Tf_theta": 0.0,
+        "B_alpha": 5.0e-4,
+        "Tf_alpha": 0.0,
+        "K_T": 0.042,
+        "K_A": 1.0,
+        "R": 8.4,
+        "i_max": 1.0,
+        "V_supply": 15.0,
+        "V_cmd_max": 5.0,
+        "drive": "voltage",
+        "encoder_cpr": 2048,
+        "g": 9.81,
     },
 }
 
 PRESET_SOURCES: dict[str, dict[str, str]] = {
     "seed-rig": {
         "pendulum": "aluminium rod 9.525 mm x 0.305 m (2700 kg/m^3): m2 = 0.0587 kg, l21 = l2/2, "
-                    "I2xx = I2zz = m2 l2^2/12 + m2 r^2/4 = 4.55e-4, I2yy = m2 r^2/2 = 6.7e-7",
+        "I2xx = I2zz = m2 l2^2/12 + m2 r^2/4 = 4.55e-4, I2yy = m2 r^2/2 = 6.7e-7",
         "I2xy": "assumed slight asymmetry (the seed says I2x2y2 != 0), 2e-6 kg m^2",
         "arm": "l1 = 0.20 m with a counter-weight putting link 1's CG on the axis (l11 = 0); "
-               "m1 = 0.389 kg, I1zz = 4.40e-3 kg m^2 (project issue #2)",
+        "m1 = 0.389 kg, I1zz = 4.40e-3 kg m^2 (project issue #2)",
         "motor": "Pittman 14201S003-class 24 V brushed motor: K_T = 0.0525 N m/A, rotor J = 1.1e-5, "
-                 "friction torque 8.5e-3 N m (datasheet, shared/reference); R = 2.8 ohm assumed",
+        "friction torque 8.5e-3 N m (datasheet, shared/reference); R = 2.8 ohm assumed",
         "amplifier": "AMC-style PWM servo-amplifier in current mode, +-10 V reference; K_A = 0.2 A/V "
-                     "so full scale is the 2 A supply limit; 24 V / 2 A supply (seed)",
+        "so full scale is the 2 A supply limit; 24 V / 2 A supply (seed)",
         "friction": "B_theta 1e-4, Tf_theta 8.5e-3 (motor datasheet), B_alpha 5e-5, Tf_alpha 2e-4 "
-                    "(ball-bearing joint; least certain, see randomization)",
+        "(ball-bearing joint; least certain, see randomization)",
         "encoders": "4096 counts/rev quadrature encoders (shared/reference: SRV02-class)",
     },
     "qube-servo-2": {
         "arm": "Quanser QUBE-Servo 2: mr = 0.095 kg, Lr = 0.085 m uniform rod centred on the axis "
-               "(Quanser's model: Jr = mr Lr^2/12, pendulum at Lr)",
+        "(Quanser's model: Jr = mr Lr^2/12, pendulum at Lr)",
         "pendulum": "mp = 0.024 kg, Lp = 0.129 m uniform rod, l21 = Lp/2; 4.8 mm diameter assumed for I2yy",
         "motor": "Rm = 8.4 ohm, km = 0.042 N m/A, Jm = 4.0e-6 plus hub 0.6e-6 kg m^2; voltage drive "
-                 "(back-EMF), +-5 V command as in published RL work, 15 V supply and 1 A limit assumed",
+        "(back-EMF), +-5 V command as in published RL work, 15 V supply and 1 A limit assumed",
         "friction": "Quanser damping 1.5e-3 / 5e-4 N m s/rad; Coulomb terms not published (0)",
         "encoders": "2048 counts/rev",
     },

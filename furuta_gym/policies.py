@@ -26,8 +26,12 @@ import numpy as np
 from . import controllers
 
 #: SB3 algorithm name -> "module:class" (imported on use: SB3 imports torch).
-ALGOS: dict[str, str] = {"sac": "stable_baselines3:SAC", "tqc": "sb3_contrib:TQC", "ppo": "stable_baselines3:PPO",
-                         "crossq": "sb3_contrib:CrossQ"}
+ALGOS: dict[str, str] = {
+    "sac": "stable_baselines3:SAC",
+    "tqc": "sb3_contrib:TQC",
+    "ppo": "stable_baselines3:PPO",
+    "crossq": "sb3_contrib:CrossQ",
+}
 
 #: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
 SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "shipped"))
@@ -173,7 +177,9 @@ def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
     """Path of a policy shipped with the package (`furuta_gym/shipped/<name>/model.zip`)."""
     path = SHIPPED_DIR / name / "model.zip"
     if not path.is_file():
-        known = sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "model.zip").is_file()) if SHIPPED_DIR.is_dir() else []
+        known = (
+            sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "model.zip").is_file()) if SHIPPED_DIR.is_dir() else []
+        )
         raise ValueError(f"no shipped policy {name!r}; shipped: {known}")
     return path
 
@@ -184,8 +190,9 @@ def vecnormalize_beside(model: str | Path) -> Path | None:
     return stats if stats.is_file() else None
 
 
-def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None,
-                onnx_actions: str = "normalized") -> tuple[Policy, dict[str, Any]]:
+def load_policy(
+    spec: str, env: gym.Env, algo: str | None = None, vecnormalize: str | None = None, onnx_actions: str = "normalized"
+) -> tuple[Policy, dict[str, Any]]:
     """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
     if spec in controllers.CONTROLLERS:
         return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
@@ -199,8 +206,11 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
             raise ValueError(f"policy file {spec!r} does not exist")
         if path.suffix == ".onnx":
             u: Any = env.unwrapped  # a FurutaEnv
-            return ONNXPolicy(path, u.nominal_params.V_cmd_max, onnx_actions), \
-                {"kind": "onnx", "path": str(path), "actions": onnx_actions}
+            return ONNXPolicy(path, u.nominal_params.V_cmd_max, onnx_actions), {
+                "kind": "onnx",
+                "path": str(path),
+                "actions": onnx_actions,
+            }
         if vecnormalize is None and (beside := vecnormalize_beside(path)) is not None:
             vecnormalize = str(beside)
         if vecnormalize is not None and not Path(vecnormalize).is_file():
@@ -217,5 +227,7 @@ def load_policy(spec: str, env: gym.Env, algo: str | None = None, vecnormalize: 
         return factory(env), {"kind": "factory", "name": spec}
     if path.exists():
         raise ValueError(f"unknown policy file type {path.suffix!r} of {spec!r}; expected .zip (SB3) or .onnx")
-    raise ValueError(f"policy {spec!r} is neither a file (.zip, .onnx), a built-in controller "
-                     f"{sorted(controllers.CONTROLLERS)} nor a 'module:factory'")
+    raise ValueError(
+        f"policy {spec!r} is neither a file (.zip, .onnx), a built-in controller "
+        f"{sorted(controllers.CONTROLLERS)} nor a 'module:factory'"
+    )

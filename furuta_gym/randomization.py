@@ -101,8 +101,7 @@ def pm(fraction: float) -> Dist:
 
 
 # Parameters drawn directly as factors (or values); "inertia" and "I1zz" are handled with the geometry.
-_DIRECT = ("m1", "l1", "m2", "l2", "l21", "J", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha",
-           "K_T", "K_A", "R", "g")
+_DIRECT = ("m1", "l1", "m2", "l2", "l21", "J", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha", "K_T", "K_A", "R", "g")
 _PARAM_KEYS = _DIRECT + ("inertia", "I1zz")
 _VARIATION_KEYS = ("latency", "deadband", "encoder_offset", "angle_noise_std", "velocity_noise_std")
 
@@ -165,8 +164,9 @@ class DomainRandomization:
         return int(max(base, d.bounds[1])) if d is not None else base
 
     # ------------------------------------------------------------------ sampling
-    def sample(self, nominal: FurutaParams, rng: np.random.Generator,
-               base: RigVariation | None = None) -> tuple[FurutaParams, RigVariation | None]:
+    def sample(
+        self, nominal: FurutaParams, rng: np.random.Generator, base: RigVariation | None = None
+    ) -> tuple[FurutaParams, RigVariation | None]:
         """(rig, variation) for one reset. With nothing to randomize, (nominal, base) and no draws."""
         if not (self.params or self.variation):
             return nominal, base
@@ -189,8 +189,12 @@ class DomainRandomization:
         v["l21"] = min(v.get("l21", p.l21 * l2 / p.l2), l2)
         f_I = self.params["inertia"].draw(rng) if "inertia" in self.params else 1.0
         s_m, s_l = m2 / p.m2, l2 / p.l2
-        v.update(I2xx=p.I2xx * s_m * s_l**2 * f_I, I2zz=p.I2zz * s_m * s_l**2 * f_I,
-                 I2yy=p.I2yy * s_m * f_I, I2xy=p.I2xy * s_m * s_l * f_I)
+        v.update(
+            I2xx=p.I2xx * s_m * s_l**2 * f_I,
+            I2zz=p.I2zz * s_m * s_l**2 * f_I,
+            I2yy=p.I2yy * s_m * f_I,
+            I2xy=p.I2xy * s_m * s_l * f_I,
+        )
         f_I1 = self.params["I1zz"].draw(rng) if "I1zz" in self.params else 1.0
         v["I1zz"] = p.I1zz * (m1 / p.m1) * (l1 / p.l1) ** 2 * f_I1
         return v
@@ -200,16 +204,25 @@ class DomainRandomization:
         d = self.variation
         draw = lambda key, default: d[key].draw(rng) if key in d else default
         offset = (draw("encoder_offset", b.encoder_offset[0]), draw("encoder_offset", b.encoder_offset[1]))
-        return RigVariation(latency=int(draw("latency", b.latency)), deadband=draw("deadband", b.deadband),
-                            encoder_offset=offset, angle_noise_std=draw("angle_noise_std", b.angle_noise_std),
-                            velocity_noise_std=draw("velocity_noise_std", b.velocity_noise_std))
+        return RigVariation(
+            latency=int(draw("latency", b.latency)),
+            deadband=draw("deadband", b.deadband),
+            encoder_offset=offset,
+            angle_noise_std=draw("angle_noise_std", b.angle_noise_std),
+            velocity_noise_std=draw("velocity_noise_std", b.velocity_noise_std),
+        )
 
     # ------------------------------------------------------------------ YAML
     def to_dict(self) -> dict[str, Any]:
         dist = lambda d: {k: (list(val) if isinstance(val, tuple) else val) for k, val in asdict(d).items()}
-        return {"name": self.name, "params": {k: dist(d) for k, d in self.params.items()},
-                "variation": {k: dist(d) for k, d in self.variation.items()},
-                "control_jitter": self.control_jitter, "push_rate_hz": self.push_rate_hz, "push_std": self.push_std}
+        return {
+            "name": self.name,
+            "params": {k: dist(d) for k, d in self.params.items()},
+            "variation": {k: dist(d) for k, d in self.variation.items()},
+            "control_jitter": self.control_jitter,
+            "push_rate_hz": self.push_rate_hz,
+            "push_std": self.push_std,
+        }
 
     def to_yaml(self, path: str | Path | None = None) -> str:
         return dump_yaml(self.to_dict(), path)
@@ -223,9 +236,14 @@ class DomainRandomization:
         if unknown:
             raise ValueError(f"unknown randomization key(s) {unknown}; allowed: {sorted(allowed)}")
         dists = lambda section: {k: _dist(k, spec) for k, spec in (data.get(section) or {}).items()}
-        return cls(name=str(data.get("name", "custom")), params=dists("params"), variation=dists("variation"),
-                   control_jitter=float(data.get("control_jitter", 0.0)),
-                   push_rate_hz=float(data.get("push_rate_hz", 0.0)), push_std=float(data.get("push_std", 0.0)))
+        return cls(
+            name=str(data.get("name", "custom")),
+            params=dists("params"),
+            variation=dists("variation"),
+            control_jitter=float(data.get("control_jitter", 0.0)),
+            push_rate_hz=float(data.get("push_rate_hz", 0.0)),
+            push_std=float(data.get("push_std", 0.0)),
+        )
 
     @classmethod
     def from_yaml(cls, source: str | Path) -> "DomainRandomization":
@@ -252,30 +270,61 @@ PRESETS: dict[str, DomainRandomization] = {
     "none": DomainRandomization(name="none"),
     "default": DomainRandomization(
         name="default",
-        params={"m1": pm(0.10), "l1": pm(0.10), "m2": pm(0.10), "l2": pm(0.10), "l21": pm(0.10),
-                "inertia": pm(0.20), "I1zz": pm(0.20), "J": pm(0.20),
-                "K_T": pm(0.12), "K_A": pm(0.10),
-                "B_theta": loguniform(0.5, 1.5), "Tf_theta": loguniform(0.5, 1.5),
-                "B_alpha": loguniform(0.5, 1.5), "Tf_alpha": loguniform(0.5, 1.5), "g": pm(0.01)},
-        variation={"latency": Dist("choice", values=(0, 1), relative=False),
-                   "deadband": uniform(0.0, 0.2, relative=False),
-                   "encoder_offset": uniform(-3 * _COUNT, 3 * _COUNT, relative=False),
-                   "angle_noise_std": uniform(0.0, 0.5 * _COUNT, relative=False),
-                   "velocity_noise_std": uniform(0.0, 0.05, relative=False)},
+        params={
+            "m1": pm(0.10),
+            "l1": pm(0.10),
+            "m2": pm(0.10),
+            "l2": pm(0.10),
+            "l21": pm(0.10),
+            "inertia": pm(0.20),
+            "I1zz": pm(0.20),
+            "J": pm(0.20),
+            "K_T": pm(0.12),
+            "K_A": pm(0.10),
+            "B_theta": loguniform(0.5, 1.5),
+            "Tf_theta": loguniform(0.5, 1.5),
+            "B_alpha": loguniform(0.5, 1.5),
+            "Tf_alpha": loguniform(0.5, 1.5),
+            "g": pm(0.01),
+        },
+        variation={
+            "latency": Dist("choice", values=(0, 1), relative=False),
+            "deadband": uniform(0.0, 0.2, relative=False),
+            "encoder_offset": uniform(-3 * _COUNT, 3 * _COUNT, relative=False),
+            "angle_noise_std": uniform(0.0, 0.5 * _COUNT, relative=False),
+            "velocity_noise_std": uniform(0.0, 0.05, relative=False),
+        },
     ),
     "wide": DomainRandomization(
         name="wide",
-        params={"m1": pm(0.20), "l1": pm(0.20), "m2": pm(0.20), "l2": pm(0.20), "l21": pm(0.20),
-                "inertia": pm(0.30), "I1zz": pm(0.30), "J": pm(0.30),
-                "K_T": pm(0.20), "K_A": pm(0.20), "R": pm(0.20),
-                "B_theta": loguniform(0.2, 5.0), "Tf_theta": loguniform(0.2, 3.0),
-                "B_alpha": loguniform(0.2, 5.0), "Tf_alpha": loguniform(0.2, 5.0), "g": pm(0.02)},
-        variation={"latency": Dist("choice", values=(0, 1, 2), relative=False),
-                   "deadband": uniform(0.0, 0.5, relative=False),
-                   "encoder_offset": uniform(-8 * _COUNT, 8 * _COUNT, relative=False),
-                   "angle_noise_std": uniform(0.0, 1.0 * _COUNT, relative=False),
-                   "velocity_noise_std": uniform(0.0, 0.1, relative=False)},
-        control_jitter=0.05, push_rate_hz=0.2, push_std=0.5,
+        params={
+            "m1": pm(0.20),
+            "l1": pm(0.20),
+            "m2": pm(0.20),
+            "l2": pm(0.20),
+            "l21": pm(0.20),
+            "inertia": pm(0.30),
+            "I1zz": pm(0.30),
+            "J": pm(0.30),
+            "K_T": pm(0.20),
+            "K_A": pm(0.20),
+            "R": pm(0.20),
+            "B_theta": loguniform(0.2, 5.0),
+            "Tf_theta": loguniform(0.2, 3.0),
+            "B_alpha": loguniform(0.2, 5.0),
+            "Tf_alpha": loguniform(0.2, 5.0),
+            "g": pm(0.02),
+        },
+        variation={
+            "latency": Dist("choice", values=(0, 1, 2), relative=False),
+            "deadband": uniform(0.0, 0.5, relative=False),
+            "encoder_offset": uniform(-8 * _COUNT, 8 * _COUNT, relative=False),
+            "angle_noise_std": uniform(0.0, 1.0 * _COUNT, relative=False),
+            "velocity_noise_std": uniform(0.0, 0.1, relative=False),
+        },
+        control_jitter=0.05,
+        push_rate_hz=0.2,
+        push_std=0.5,
     ),
 }
 
@@ -294,5 +343,6 @@ def as_randomization(spec: "DomainRandomization | str | Path | Mapping[str, Any]
         if Path(spec).is_file():
             return DomainRandomization.from_yaml(spec)
         raise ValueError(f"randomization {str(spec)!r} is neither a preset ({sorted(PRESETS)}) nor a YAML file")
-    raise ValueError(f"randomization must be a DomainRandomization, preset name or YAML path, got {type(spec).__name__}")
-
+    raise ValueError(
+        f"randomization must be a DomainRandomization, preset name or YAML path, got {type(spec).__name__}"
+    )

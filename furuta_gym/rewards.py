@@ -43,8 +43,7 @@ _GAUSSIAN, _QUADRATIC, _LINEAR = range(len(SIGMOIDS))
 
 
 @ufunc("float64(float64, float64, float64, float64, int64, float64)")
-def tolerance_ufunc(x: float, lower: float, upper: float, margin: float, sigmoid: int,
-                    value_at_margin: float) -> float:
+def tolerance_ufunc(x: float, lower: float, upper: float, margin: float, sigmoid: int, value_at_margin: float) -> float:
     """`tolerance` with the sigmoid as its index in SIGMOIDS (arguments not checked; a ufunc)."""
     if margin == 0:
         return 1.0 if lower <= x <= upper else 0.0
@@ -56,8 +55,13 @@ def tolerance_ufunc(x: float, lower: float, upper: float, margin: float, sigmoid
     return max(1.0 - (1.0 - value_at_margin) * d, 0.0)
 
 
-def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 0.0,
-              sigmoid: str = "gaussian", value_at_margin: float = 0.1) -> np.ndarray:
+def tolerance(
+    x: Any,
+    bounds: tuple[float, float] = (0.0, 0.0),
+    margin: float = 0.0,
+    sigmoid: str = "gaussian",
+    value_at_margin: float = 0.1,
+) -> np.ndarray:
     """1 where bounds[0] <= x <= bounds[1], else a sigmoid of the distance in units of `margin`.
 
     sigmoid: "gaussian" (exp(-d^2 k)), "quadratic" (1 - d^2 k, clipped at 0), "linear".
@@ -70,8 +74,14 @@ def tolerance(x: Any, bounds: tuple[float, float] = (0.0, 0.0), margin: float = 
         raise ValueError(f"tolerance margin must be >= 0, got {margin}")
     if sigmoid not in SIGMOIDS:
         raise ValueError(f"unknown sigmoid {sigmoid!r}; use gaussian, quadratic or linear")
-    return tolerance_ufunc(np.asarray(x, dtype=float), float(lower), float(upper), float(margin),
-                           SIGMOIDS.index(sigmoid), float(value_at_margin))
+    return tolerance_ufunc(
+        np.asarray(x, dtype=float),
+        float(lower),
+        float(upper),
+        float(margin),
+        SIGMOIDS.index(sigmoid),
+        float(value_at_margin),
+    )
 
 
 @dataclass(frozen=True)
@@ -102,8 +112,9 @@ REWARD_TERMS = ("upright", "centered", "small_control", "small_velocity", "rewar
 
 
 @kernel
-def reward_terms_scalar(theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float,
-                        velocity_margin: float) -> tuple[float, float, float, float, float]:
+def reward_terms_scalar(
+    theta: float, alpha: float, alpha_dot: float, action: float, theta_margin: float, velocity_margin: float
+) -> tuple[float, float, float, float, float]:
     """The four shaped terms and their product (REWARD_TERMS) for one rig; alpha wrapped [rad]."""
     upright = tolerance_ufunc(alpha, 0.0, 0.0, np.pi, _LINEAR, 0.0)
     centered = (1 + tolerance_ufunc(theta, 0.0, 0.0, theta_margin, _GAUSSIAN, 0.1)) / 2
@@ -123,10 +134,16 @@ def half_tolerance_scalar(x: float, margin: float) -> float:
 _reward_terms = np.vectorize(reward_terms_scalar, otypes=[float] * 5)
 
 
-def reward_terms(theta: np.ndarray, alpha: np.ndarray, alpha_dot: np.ndarray, action: np.ndarray,
-                 config: RewardConfig) -> dict[str, np.ndarray]:
+def reward_terms(
+    theta: np.ndarray, alpha: np.ndarray, alpha_dot: np.ndarray, action: np.ndarray, config: RewardConfig
+) -> dict[str, np.ndarray]:
     """The four shaped terms and their product `reward`, each in [0, 1], shape (n,)."""
-    values = _reward_terms(np.asarray(theta, dtype=float), np.asarray(alpha, dtype=float),
-                           np.asarray(alpha_dot, dtype=float), np.asarray(action, dtype=float),
-                           config.theta_margin, config.velocity_margin)
+    values = _reward_terms(
+        np.asarray(theta, dtype=float),
+        np.asarray(alpha, dtype=float),
+        np.asarray(alpha_dot, dtype=float),
+        np.asarray(action, dtype=float),
+        config.theta_margin,
+        config.velocity_margin,
+    )
     return dict(zip(REWARD_TERMS, values))

@@ -62,9 +62,19 @@ def quantize(angle: float, cpr: float) -> float:
 
 
 @kernel
-def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndarray, cpr: np.ndarray,
-                      period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
-                      x: np.ndarray, velocity: np.ndarray) -> None:
+def read_and_estimate(
+    true_angle: np.ndarray,
+    noise: np.ndarray,
+    offset: np.ndarray,
+    cpr: np.ndarray,
+    period: float,
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    C: np.ndarray,
+    angle: np.ndarray,
+    x: np.ndarray,
+    velocity: np.ndarray,
+) -> None:
     """One controller period of both encoders and estimators of n rigs, in place.
 
     true_angle, offset (n, 2) [rad]; noise (n, 4) [angle noise of theta, alpha [rad], velocity noise
@@ -79,8 +89,19 @@ def read_and_estimate(true_angle: np.ndarray, noise: np.ndarray, offset: np.ndar
 
 
 @kernel
-def estimate_scalar(reading: float, k: int, j: int, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray,
-                    angle: np.ndarray, x: np.ndarray, velocity: np.ndarray, velocity_noise: float) -> None:
+def estimate_scalar(
+    reading: float,
+    k: int,
+    j: int,
+    period: float,
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    C: np.ndarray,
+    angle: np.ndarray,
+    x: np.ndarray,
+    velocity: np.ndarray,
+    velocity_noise: float,
+) -> None:
     """The estimator of axis j of rig k for one period, in place: a new `reading` [rad] replaces angle[k, j],
     its backward difference goes through the filter (x[k, j]) into velocity[k, j] (plus `velocity_noise`)."""
     u = (reading - angle[k, j]) * (1.0 / period)
@@ -99,9 +120,18 @@ def estimate_scalar(reading: float, k: int, j: int, period: float, Ad: np.ndarra
 
 
 @kernel
-def estimate_from_counts(counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray, period: float,
-                         Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray, x: np.ndarray,
-                         velocity: np.ndarray) -> None:
+def estimate_from_counts(
+    counts: np.ndarray,
+    resolution: np.ndarray,
+    zero: np.ndarray,
+    period: float,
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    C: np.ndarray,
+    angle: np.ndarray,
+    x: np.ndarray,
+    velocity: np.ndarray,
+) -> None:
     """`read_and_estimate` for real encoders: counts (n, 2) of [theta, alpha] from a board whose count 0
     is at angle `zero` (2,) [rad], `resolution` (2,) [rad/count]; no noise is added (the rig has its own)."""
     for k in range(counts.shape[0]):
@@ -123,7 +153,9 @@ def _expm(M: np.ndarray) -> np.ndarray:
     return E
 
 
-def filter_matrices(order: int, cutoff_hz: float, zeta: float, period: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def filter_matrices(
+    order: int, cutoff_hz: float, zeta: float, period: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Ad, Bd, C) of the zero-order-hold discretization of the low-pass filter at `period` [s]."""
     wc = 2 * np.pi * cutoff_hz
     if order == 0:
@@ -131,7 +163,7 @@ def filter_matrices(order: int, cutoff_hz: float, zeta: float, period: float) ->
     if order == 1:
         A, B, C = np.array([[-wc]]), np.array([wc]), np.array([1.0])
     else:
-        A, B, C = np.array([[0.0, 1.0], [-wc**2, -2 * zeta * wc]]), np.array([0.0, wc**2]), np.array([1.0, 0.0])
+        A, B, C = np.array([[0.0, 1.0], [-(wc**2), -2 * zeta * wc]]), np.array([0.0, wc**2]), np.array([1.0, 0.0])
     n = len(A)
     aug = np.zeros((n + 1, n + 1))
     aug[:n, :n], aug[:n, n] = A * period, B * period
@@ -161,11 +193,30 @@ class Encoders:
         self._noise_scale = np.zeros((num_envs, 4))  # the stds per noise column, set with them
         self._set_noise_std(slice(None), config.angle_noise_std, config.velocity_noise_std)
         #: `read_and_estimate`'s arguments after the true angle (the arrays are only ever updated in place)
-        self.kernel_args = (self.noise, self.offset, self.cpr, period, self.Ad, self.Bd, self.C, self.angle,
-                            self._x, self.velocity)
+        self.kernel_args = (
+            self.noise,
+            self.offset,
+            self.cpr,
+            period,
+            self.Ad,
+            self.Bd,
+            self.C,
+            self.angle,
+            self._x,
+            self.velocity,
+        )
 
-    def reset(self, index: Any, true_angle: np.ndarray, true_velocity: np.ndarray, cpr: Any,
-              offset: Any, angle_noise_std: Any, velocity_noise_std: Any, rng: np.random.Generator) -> None:
+    def reset(
+        self,
+        index: Any,
+        true_angle: np.ndarray,
+        true_velocity: np.ndarray,
+        cpr: Any,
+        offset: Any,
+        angle_noise_std: Any,
+        velocity_noise_std: Any,
+        rng: np.random.Generator,
+    ) -> None:
         """Start envs `index` in the filter's steady state for `true_velocity`, with these noise stds.
 
         The controller is taken to have been running: the filter holds the true velocity (zero at a
@@ -175,8 +226,9 @@ class Encoders:
         self.offset[index] = offset
         self._set_noise_std(index, angle_noise_std, velocity_noise_std)
         self.noise[index] = 0.0
-        self.start(index, self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng),
-                   true_velocity)
+        self.start(
+            index, self._read(true_angle, self.cpr[index], self.offset[index], angle_noise_std, rng), true_velocity
+        )
 
     def start(self, index: Any, reading: np.ndarray, velocity: Any) -> None:
         """Start envs `index` from a reading [rad] with the filter in its steady state for `velocity` [rad/s]."""
@@ -186,8 +238,9 @@ class Encoders:
         self.velocity[index] = self._x[index] @ self.C
 
     @staticmethod
-    def _read(true_angle: np.ndarray, cpr: float, offset: np.ndarray, noise_std: float,
-              rng: np.random.Generator) -> np.ndarray:
+    def _read(
+        true_angle: np.ndarray, cpr: float, offset: np.ndarray, noise_std: float, rng: np.random.Generator
+    ) -> np.ndarray:
         """One rig's reading, noise drawn as in `update`."""
         angle = true_angle + offset
         if noise_std > 0:

@@ -33,40 +33,78 @@ from .sensors import Encoders, SensorConfig, estimate_from_counts, read_and_esti
 STATE_KEYS = ("theta", "alpha", "theta_dot", "alpha_dot", "time")
 #: The observation's columns for each `observation` mode: built from the encoder readings
 #: (theta, alpha [rad]) and the velocity estimates (theta_dot, alpha_dot [rad/s]) only.
-OBS_COLUMNS = {"trig": ("cos_theta", "sin_theta", "cos_alpha", "sin_alpha", "theta_dot", "alpha_dot"),
-               "angles": ("theta", "alpha", "theta_dot", "alpha_dot")}  # alpha wrapped to [-pi, pi)
+OBS_COLUMNS = {
+    "trig": ("cos_theta", "sin_theta", "cos_alpha", "sin_alpha", "theta_dot", "alpha_dot"),
+    "angles": ("theta", "alpha", "theta_dot", "alpha_dot"),
+}  # alpha wrapped to [-pi, pi)
 #: The column `observe_command` (Furuta-v1) appends: the previous clipped action.
 COMMAND_COLUMN = "prev_action"
-_OBS_HIGH = {"cos_theta": 1.0, "sin_theta": 1.0, "cos_alpha": 1.0, "sin_alpha": 1.0, "theta": np.inf, "alpha": np.pi,
-             "theta_dot": np.inf, "alpha_dot": np.inf, COMMAND_COLUMN: 1.0}
+_OBS_HIGH = {
+    "cos_theta": 1.0,
+    "sin_theta": 1.0,
+    "cos_alpha": 1.0,
+    "sin_alpha": 1.0,
+    "theta": np.inf,
+    "alpha": np.pi,
+    "theta_dot": np.inf,
+    "alpha_dot": np.inf,
+    COMMAND_COLUMN: 1.0,
+}
 #: Columns of `FurutaTask.actuate`'s result.
 ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
 _ACTION, _VOLTAGE, _CURRENT, TORQUE = (ACTUATOR_COLUMNS.index(k) for k in ("action", "voltage", "current", "torque"))
 #: Columns of `FurutaTask.finish_period`'s values: the step reward (penalty included), then info entries:
 #: the true state (STATE_KEYS but time), the actuator's output (ACTUATOR_COLUMNS but the action), the
 #: reward terms and the time upright [s].
-VALUE_COLUMNS = ("step_reward", *STATE_KEYS[:4], *ACTUATOR_COLUMNS[1:], "upright", "centered", "small_control",
-                 "small_velocity", "reward", "upright_time")
+VALUE_COLUMNS = (
+    "step_reward",
+    *STATE_KEYS[:4],
+    *ACTUATOR_COLUMNS[1:],
+    "upright",
+    "centered",
+    "small_control",
+    "small_velocity",
+    "reward",
+    "upright_time",
+)
 #: Columns of `FurutaTask.finish_period`'s flags: terminated, truncated, then the info entries.
 FLAG_COLUMNS = ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
 #: The episode rules and reward constants `_evaluate` reads (`FurutaTask._rules`, floats).
-RULE_COLUMNS = ("max_steps", "success_steps", "period", "theta_limit", "fall_alpha", "balance", "success_alpha",
-                "theta_margin", "velocity_margin", "limit_penalty", "precision_margin", "change_margin", "observe_command")
+RULE_COLUMNS = (
+    "max_steps",
+    "success_steps",
+    "period",
+    "theta_limit",
+    "fall_alpha",
+    "balance",
+    "success_alpha",
+    "theta_margin",
+    "velocity_margin",
+    "limit_penalty",
+    "precision_margin",
+    "change_margin",
+    "observe_command",
+)
 # their positions, by name (module globals are compile-time constants in the kernels)
 _R_MAX_STEPS, _R_SUCCESS_STEPS, _R_PERIOD, _R_THETA_LIMIT, _R_FALL_ALPHA = (
-    RULE_COLUMNS.index(k) for k in ("max_steps", "success_steps", "period", "theta_limit", "fall_alpha"))
+    RULE_COLUMNS.index(k) for k in ("max_steps", "success_steps", "period", "theta_limit", "fall_alpha")
+)
 _R_BALANCE, _R_SUCCESS_ALPHA, _R_THETA_MARGIN, _R_VELOCITY_MARGIN, _R_LIMIT_PENALTY = (
-    RULE_COLUMNS.index(k) for k in ("balance", "success_alpha", "theta_margin", "velocity_margin", "limit_penalty"))
+    RULE_COLUMNS.index(k) for k in ("balance", "success_alpha", "theta_margin", "velocity_margin", "limit_penalty")
+)
 _R_PRECISION_MARGIN, _R_CHANGE_MARGIN, _R_OBSERVE_COMMAND = (
-    RULE_COLUMNS.index(k) for k in ("precision_margin", "change_margin", "observe_command"))
+    RULE_COLUMNS.index(k) for k in ("precision_margin", "change_margin", "observe_command")
+)
 _V_STEP_REWARD, _V_THETA, _V_ALPHA, _V_THETA_DOT, _V_ALPHA_DOT, _V_VOLTAGE, _V_CURRENT, _V_TORQUE = (
-    VALUE_COLUMNS.index(k) for k in ("step_reward", "theta", "alpha", "theta_dot", "alpha_dot", "voltage", "current",
-                                     "torque"))
+    VALUE_COLUMNS.index(k)
+    for k in ("step_reward", "theta", "alpha", "theta_dot", "alpha_dot", "voltage", "current", "torque")
+)
 _V_UPRIGHT, _V_CENTERED, _V_SMALL_CONTROL, _V_SMALL_VELOCITY, _V_REWARD, _V_UPRIGHT_TIME = (
-    VALUE_COLUMNS.index(k) for k in ("upright", "centered", "small_control", "small_velocity", "reward",
-                                     "upright_time"))
+    VALUE_COLUMNS.index(k) for k in ("upright", "centered", "small_control", "small_velocity", "reward", "upright_time")
+)
 _F_TERMINATED, _F_TRUNCATED, _F_OUT_OF_LIMIT, _F_FALLEN, _F_IS_SUCCESS = (
-    FLAG_COLUMNS.index(k) for k in ("terminated", "truncated", "out_of_limit", "fallen", "is_success"))
+    FLAG_COLUMNS.index(k) for k in ("terminated", "truncated", "out_of_limit", "fallen", "is_success")
+)
 #: Where the info entries start among those columns (after the step reward; after terminated, truncated).
 INFO_VALUE_START, INFO_FLAG_START = 1, 2
 INFO_VALUE_COLUMNS, INFO_FLAG_COLUMNS = VALUE_COLUMNS[INFO_VALUE_START:], FLAG_COLUMNS[INFO_FLAG_START:]
@@ -76,8 +114,13 @@ _KERNEL_FLOATS = frozenset((np.dtype(np.float64), np.dtype(np.float32)))  # acti
 
 def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
     """The true-state info entries (STATE_KEYS) from qpos and qvel [..., 2] and time [s] (views, not copies)."""
-    return {"theta": qpos[..., 0], "alpha": qpos[..., 1], "theta_dot": qvel[..., 0], "alpha_dot": qvel[..., 1],
-            "time": time}
+    return {
+        "theta": qpos[..., 0],
+        "alpha": qpos[..., 1],
+        "theta_dot": qvel[..., 0],
+        "alpha_dot": qvel[..., 1],
+        "time": time,
+    }
 
 
 def observation_space(observation: str = "trig", observe_command: bool = False) -> spaces.Box:
@@ -139,9 +182,17 @@ class TaskConfig:
 class FurutaTask:
     """Actuator, sensors, reward and episode bookkeeping for `num_envs` rigs at one control period."""
 
-    def __init__(self, num_envs: int, control_period: float, task: TaskConfig, amplifier: AmplifierConfig,
-                 sensors: SensorConfig, reward: RewardConfig, observation: str = "trig",
-                 max_latency: int | None = None) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        control_period: float,
+        task: TaskConfig,
+        amplifier: AmplifierConfig,
+        sensors: SensorConfig,
+        reward: RewardConfig,
+        observation: str = "trig",
+        max_latency: int | None = None,
+    ) -> None:
         if observation not in OBS_COLUMNS:
             raise ValueError(f"observation must be 'trig' or 'angles', got {observation!r}")
         self.n = num_envs
@@ -163,16 +214,31 @@ class FurutaTask:
         self.prev_action = np.zeros(num_envs)  # the clipped action of the previous control period
         self._action_shape = (num_envs,)
         # the episode rules and reward constants (RULE_COLUMNS)
-        rules = dict(max_steps=self.max_steps, success_steps=self.success_steps, period=control_period,
-                     theta_limit=task.theta_limit, fall_alpha=np.inf if task.fall_alpha is None else task.fall_alpha,
-                     balance=task.fall_alpha is not None, success_alpha=task.success_alpha,
-                     theta_margin=reward.theta_margin, velocity_margin=reward.velocity_margin,
-                     limit_penalty=reward.limit_penalty, precision_margin=reward.precision_margin,
-                     change_margin=reward.change_margin, observe_command=task.observe_command)
+        rules = dict(
+            max_steps=self.max_steps,
+            success_steps=self.success_steps,
+            period=control_period,
+            theta_limit=task.theta_limit,
+            fall_alpha=np.inf if task.fall_alpha is None else task.fall_alpha,
+            balance=task.fall_alpha is not None,
+            success_alpha=task.success_alpha,
+            theta_margin=reward.theta_margin,
+            velocity_margin=reward.velocity_margin,
+            limit_penalty=reward.limit_penalty,
+            precision_margin=reward.precision_margin,
+            change_margin=reward.change_margin,
+            observe_command=task.observe_command,
+        )
         self._rules = np.array([rules[k] for k in RULE_COLUMNS], dtype=float)
         #: the kernels' state arguments (arrays only ever updated in place)
-        self._drive_args = (self.motor.table, self.deadband, self._pwm_levels, self.delay.queue, self.delay.head,
-                            self.delay.latency)
+        self._drive_args = (
+            self.motor.table,
+            self.deadband,
+            self._pwm_levels,
+            self.delay.queue,
+            self.delay.head,
+            self.delay.latency,
+        )
         self._rule_args = (self.steps, self.upright_steps, self.prev_action, self._rules)
 
     # ------------------------------------------------------------------ episode start
@@ -180,12 +246,15 @@ class FurutaTask:
         """(qpos, qvel) of one rig's start state, drawn from `rng`."""
         t = self.task
         alpha0 = np.pi if t.start == "hanging" else 0.0
-        qpos = np.array([rng.normal(0.0, t.init_noise_std), alpha0 + rng.uniform(-t.init_alpha_range, t.init_alpha_range)])
+        qpos = np.array(
+            [rng.normal(0.0, t.init_noise_std), alpha0 + rng.uniform(-t.init_alpha_range, t.init_alpha_range)]
+        )
         qvel = rng.normal(0.0, t.init_noise_std, 2)
         return qpos, qvel
 
-    def draw_episode(self, randomization: Any, nominal: FurutaParams, rng: np.random.Generator
-                     ) -> tuple[FurutaParams, RigVariation | None, np.ndarray, np.ndarray]:
+    def draw_episode(
+        self, randomization: Any, nominal: FurutaParams, rng: np.random.Generator
+    ) -> tuple[FurutaParams, RigVariation | None, np.ndarray, np.ndarray]:
         """One reset's draws from `rng`, in the fixed order every environment uses.
 
         (rig params, variation, qpos, qvel): `randomization.sample` (a `DomainRandomization`), then
@@ -197,18 +266,38 @@ class FurutaTask:
 
     def base_variation(self) -> RigVariation:
         """The configured (not randomized) latency, deadband and noise levels."""
-        return RigVariation(self.amplifier.latency, self.amplifier.deadband, (0.0, 0.0),
-                            self.sensor_config.angle_noise_std, self.sensor_config.velocity_noise_std)
+        return RigVariation(
+            self.amplifier.latency,
+            self.amplifier.deadband,
+            (0.0, 0.0),
+            self.sensor_config.angle_noise_std,
+            self.sensor_config.velocity_noise_std,
+        )
 
-    def reset(self, index: int, params: FurutaParams, qpos: np.ndarray, qvel: np.ndarray,
-              rng: np.random.Generator, variation: RigVariation | None = None) -> np.ndarray:
+    def reset(
+        self,
+        index: int,
+        params: FurutaParams,
+        qpos: np.ndarray,
+        qvel: np.ndarray,
+        rng: np.random.Generator,
+        variation: RigVariation | None = None,
+    ) -> np.ndarray:
         """Start rig `index` on `params`; return its first observation."""
         v = variation or self.base_variation()
         self.motor.table[index] = MotorConstants.from_params(params).table[0]
         self.deadband[index] = v.deadband
         self.delay.reset(index, v.latency)
-        self.encoders.reset(index, qpos, qvel, params.encoder_cpr, np.asarray(v.encoder_offset),
-                            v.angle_noise_std, v.velocity_noise_std, rng)
+        self.encoders.reset(
+            index,
+            qpos,
+            qvel,
+            params.encoder_cpr,
+            np.asarray(v.encoder_offset),
+            v.angle_noise_std,
+            v.velocity_noise_std,
+            rng,
+        )
         self.steps[index] = 0
         self.upright_steps[index] = 0
         self.prev_action[index] = 0.0
@@ -232,8 +321,9 @@ class FurutaTask:
         return out
 
     # ------------------------------------------------------------------ sensing and reward
-    def finish_period(self, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray,
-                      rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def finish_period(
+        self, qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, rngs: Sequence[np.random.Generator]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """After the physics of a control period: read the encoders, then apply the reward and the rules.
 
         qpos, qvel (n, 2) the true state; act (n, 4) this period's `actuate` result; encoder noise for
@@ -259,8 +349,9 @@ class FurutaTask:
         self.prev_action[index] = 0.0
         return self.observations(np.array([index]))[0]
 
-    def finish_period_counts(self, counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray,
-                             act: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def finish_period_counts(
+        self, counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray, act: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`finish_period` for real encoders: counts (n, 2) int of [theta, alpha] instead of the true state.
 
         The readings are zero + counts * resolution [rad] (see `finish_period` for the rest); the estimator
@@ -268,8 +359,18 @@ class FurutaTask:
         estimated velocities in place of the true state (values' state columns hold them).
         """
         e = self.encoders
-        estimate_from_counts(np.asarray(counts, dtype=np.int64).reshape(self.n, 2), np.asarray(resolution, float),
-                             np.asarray(zero, float), e.period, e.Ad, e.Bd, e.C, e.angle, e._x, e.velocity)
+        estimate_from_counts(
+            np.asarray(counts, dtype=np.int64).reshape(self.n, 2),
+            np.asarray(resolution, float),
+            np.asarray(zero, float),
+            e.period,
+            e.Ad,
+            e.Bd,
+            e.C,
+            e.angle,
+            e._x,
+            e.velocity,
+        )
         obs = np.empty((self.n, self._obs_dim), np.float32)
         values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
         _observe(e.angle, e.velocity, self._trig, obs)
@@ -308,11 +409,29 @@ def _observe(angle: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarra
 
 
 @kernel
-def _finish_period(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, noise: np.ndarray, offset: np.ndarray,
-                   cpr: np.ndarray, period: float, Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, angle: np.ndarray,
-                   x: np.ndarray, velocity: np.ndarray, trig: bool, obs: np.ndarray, steps: np.ndarray,
-                   upright_steps: np.ndarray, prev_action: np.ndarray, rules: np.ndarray, values: np.ndarray,
-                   flags: np.ndarray) -> None:
+def _finish_period(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    act: np.ndarray,
+    noise: np.ndarray,
+    offset: np.ndarray,
+    cpr: np.ndarray,
+    period: float,
+    Ad: np.ndarray,
+    Bd: np.ndarray,
+    C: np.ndarray,
+    angle: np.ndarray,
+    x: np.ndarray,
+    velocity: np.ndarray,
+    trig: bool,
+    obs: np.ndarray,
+    steps: np.ndarray,
+    upright_steps: np.ndarray,
+    prev_action: np.ndarray,
+    rules: np.ndarray,
+    values: np.ndarray,
+    flags: np.ndarray,
+) -> None:
     """`FurutaTask.finish_period` in one call: encoders and estimator, observations, reward and rules."""
     read_and_estimate(qpos, noise, offset, cpr, period, Ad, Bd, C, angle, x, velocity)
     _observe(angle, velocity, trig, obs)
@@ -329,8 +448,17 @@ def _observe_command(prev_action: np.ndarray, rules: np.ndarray, obs: np.ndarray
 
 
 @kernel
-def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.ndarray, upright_steps: np.ndarray,
-              prev_action: np.ndarray, rules: np.ndarray, values: np.ndarray, flags: np.ndarray) -> None:
+def _evaluate(
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    act: np.ndarray,
+    steps: np.ndarray,
+    upright_steps: np.ndarray,
+    prev_action: np.ndarray,
+    rules: np.ndarray,
+    values: np.ndarray,
+    flags: np.ndarray,
+) -> None:
     """The episode rules and reward of n rigs after a control period (see `FurutaTask.finish_period`), in place."""
     max_steps, success_steps, period = rules[_R_MAX_STEPS], rules[_R_SUCCESS_STEPS], rules[_R_PERIOD]
     theta_limit, fall_alpha, balance = rules[_R_THETA_LIMIT], rules[_R_FALL_ALPHA], rules[_R_BALANCE] != 0.0
@@ -341,10 +469,14 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.nda
         steps[k] += 1
         alpha = wrap_angle(qpos[k, 1])
         upright, centered, small_control, small_velocity, reward = reward_terms_scalar(
-            qpos[k, 0], alpha, qvel[k, 1], act[k, _ACTION], theta_margin, velocity_margin)
+            qpos[k, 0], alpha, qvel[k, 1], act[k, _ACTION], theta_margin, velocity_margin
+        )
         if change_margin != 0.0 or precision_margin != 0.0:  # Furuta-v1's factors (v0: the reward untouched)
-            reward = (reward * half_tolerance_scalar(alpha, precision_margin)
-                      * half_tolerance_scalar(act[k, _ACTION] - prev_action[k], change_margin))
+            reward = (
+                reward
+                * half_tolerance_scalar(alpha, precision_margin)
+                * half_tolerance_scalar(act[k, _ACTION] - prev_action[k], change_margin)
+            )
         prev_action[k] = act[k, _ACTION]
         abs_alpha = abs(alpha)
         upright_steps[k] = upright_steps[k] + 1 if abs_alpha < success_alpha else 0
@@ -357,8 +489,11 @@ def _evaluate(qpos: np.ndarray, qvel: np.ndarray, act: np.ndarray, steps: np.nda
         values[k, _V_STEP_REWARD] = -limit_penalty if out_of_limit else reward
         values[k, _V_THETA], values[k, _V_ALPHA] = qpos[k, 0], qpos[k, 1]
         values[k, _V_THETA_DOT], values[k, _V_ALPHA_DOT] = qvel[k, 0], qvel[k, 1]
-        values[k, _V_VOLTAGE], values[k, _V_CURRENT], values[k, _V_TORQUE] = act[k, _VOLTAGE], act[k, _CURRENT], \
-            act[k, TORQUE]
+        values[k, _V_VOLTAGE], values[k, _V_CURRENT], values[k, _V_TORQUE] = (
+            act[k, _VOLTAGE],
+            act[k, _CURRENT],
+            act[k, TORQUE],
+        )
         values[k, _V_UPRIGHT], values[k, _V_CENTERED] = upright, centered
         values[k, _V_SMALL_CONTROL], values[k, _V_SMALL_VELOCITY] = small_control, small_velocity
         values[k, _V_REWARD], values[k, _V_UPRIGHT_TIME] = reward, upright_steps[k] * period

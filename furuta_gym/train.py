@@ -91,20 +91,26 @@ def make_vec_env(env_id: str, n_envs: int, vec: str, seed: int, env_kwargs: dict
         return venv
     if vec not in ("subproc", "dummy"):
         raise ValueError(f"vec must be batched, subproc or dummy, got {vec!r}")
-    return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
-                            vec_env_cls=SubprocVecEnv if vec == "subproc" else None)
+    return sb3_make_vec_env(
+        env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=SubprocVecEnv if vec == "subproc" else None
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The stand-alone parser of `python train/train.py` / `python -m furuta_gym.train`."""
-    p = argparse.ArgumentParser(description="Train an SB3 policy on furuta-gym.", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description="Train an SB3 policy on furuta-gym.", formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     return add_arguments(p)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register `furuta-gym train`."""
-    p = add_arguments(subparsers.add_parser("train", help="train an SB3 policy, then benchmark it",
-                                            description="Train an SB3 policy on furuta-gym."))
+    p = add_arguments(
+        subparsers.add_parser(
+            "train", help="train an SB3 policy, then benchmark it", description="Train an SB3 policy on furuta-gym."
+        )
+    )
     p.set_defaults(func=_command)
     return p
 
@@ -117,8 +123,12 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE", help="override algorithm hyper-parameters")
     p.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="override environment kwargs")
-    p.add_argument("--train-env-kwargs", nargs="*", metavar="KEY=VALUE",
-                   help="override environment kwargs of the training env only (evaluation keeps --env-kwargs)")
+    p.add_argument(
+        "--train-env-kwargs",
+        nargs="*",
+        metavar="KEY=VALUE",
+        help="override environment kwargs of the training env only (evaluation keeps --env-kwargs)",
+    )
     p.add_argument("--log-folder", default="runs")
     p.add_argument("--run-name", default=None, help="default: <env>_<algo>_s<seed>")
     p.add_argument("--resume", default=None, help="checkpoint .zip to continue training from")
@@ -129,8 +139,12 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--torch-threads", type=int, default=1,
-                   help="torch CPU threads (1 is fastest for these small networks on 2 cores)")
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (1 is fastest for these small networks on 2 cores)",
+    )
     return p
 
 
@@ -146,17 +160,24 @@ def train(args: argparse.Namespace) -> Path:
         hp["n_timesteps"] = args.n_timesteps
     env_kwargs = {**(hp.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs, "--env-kwargs")}
     # the training env alone may differ (e.g. a wider start distribution); evaluation uses env_kwargs
-    train_env_kwargs = {**env_kwargs, **(hp.get("train_env_kwargs") or {}),
-                        **parse_overrides(args.train_env_kwargs, "--train-env-kwargs")}
+    train_env_kwargs = {
+        **env_kwargs,
+        **(hp.get("train_env_kwargs") or {}),
+        **parse_overrides(args.train_env_kwargs, "--train-env-kwargs"),
+    }
     n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
     vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
     kwargs = algo_kwargs(hp)
 
     run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
     run.mkdir(parents=True, exist_ok=True)
-    config = {"algo": args.algo, "env": args.env, "seed": args.seed,
-              "hyperparams": {**hp, "env_kwargs": env_kwargs, "train_env_kwargs": train_env_kwargs},
-              "furuta_gym": __version__}
+    config = {
+        "algo": args.algo,
+        "env": args.env,
+        "seed": args.seed,
+        "hyperparams": {**hp, "env_kwargs": env_kwargs, "train_env_kwargs": train_env_kwargs},
+        "furuta_gym": __version__,
+    }
     (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
 
     import torch
@@ -183,27 +204,56 @@ def train(args: argparse.Namespace) -> Path:
             model.load_replay_buffer(str(replay))
         remaining = max(0, n_timesteps - model.num_timesteps)
     else:
-        model = Algo(hp.get("policy", "MlpPolicy"), venv, seed=args.seed, device=args.device, verbose=0,
-                     tensorboard_log=str(run / "tb"), **kwargs)
+        model = Algo(
+            hp.get("policy", "MlpPolicy"),
+            venv,
+            seed=args.seed,
+            device=args.device,
+            verbose=0,
+            tensorboard_log=str(run / "tb"),
+            **kwargs,
+        )
         remaining = n_timesteps
 
     callbacks: list[Any] = []
     if args.save_freq:
-        callbacks.append(CheckpointCallback(max(args.save_freq // n_envs, 1), str(run / "checkpoints"),
-                                            save_replay_buffer=args.algo != "ppo", save_vecnormalize=normalize))
+        callbacks.append(
+            CheckpointCallback(
+                max(args.save_freq // n_envs, 1),
+                str(run / "checkpoints"),
+                save_replay_buffer=args.algo != "ppo",
+                save_vecnormalize=normalize,
+            )
+        )
     if args.eval_freq:
-        callbacks.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
-                                      eval_freq=max(args.eval_freq // n_envs, 1), best_model_save_path=str(run / "best"),
-                                      log_path=str(run / "eval"), deterministic=True, verbose=0))
+        callbacks.append(
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=args.eval_episodes,
+                eval_freq=max(args.eval_freq // n_envs, 1),
+                best_model_save_path=str(run / "best"),
+                log_path=str(run / "eval"),
+                deterministic=True,
+                verbose=0,
+            )
+        )
     t0 = time.perf_counter()
-    model.learn(remaining, callback=CallbackList(callbacks), progress_bar=not args.no_progress,
-                reset_num_timesteps=not args.resume, tb_log_name=args.algo)
+    model.learn(
+        remaining,
+        callback=CallbackList(callbacks),
+        progress_bar=not args.no_progress,
+        reset_num_timesteps=not args.resume,
+        tb_log_name=args.algo,
+    )
     wall = time.perf_counter() - t0
     model.save(str(run / "model.zip"))
     if normalize:
         venv.save(str(run / "vecnormalize.pkl"))
-    summary = {"timesteps": int(model.num_timesteps), "train_seconds": round(wall, 1),
-               "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None}
+    summary = {
+        "timesteps": int(model.num_timesteps),
+        "train_seconds": round(wall, 1),
+        "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
+    }
     (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
     print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
     venv.close()
@@ -222,7 +272,9 @@ def benchmark(run: Path, env_id: str, episodes: int) -> None:
     from . import evaluate
 
     # evaluate picks up the run's vecnormalize.pkl beside model.zip by itself
-    evaluate.main([str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")])
+    evaluate.main(
+        [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -86,8 +86,14 @@ class FurutaVecEnv(VecEnv):
     taken before the autoreset; `last_terminated`, `last_truncated` the flags.
     """
 
-    def __init__(self, env_id: str = "Furuta-v0", num_envs: int = 1, num_threads: int | None = None,
-                 infos: str = "minimal", **kwargs: Any) -> None:
+    def __init__(
+        self,
+        env_id: str = "Furuta-v0",
+        num_envs: int = 1,
+        num_threads: int | None = None,
+        infos: str = "minimal",
+        **kwargs: Any,
+    ) -> None:
         n = _count(num_envs, "num_envs")
         threads = available_cores() if num_threads is None else _count(num_threads, "num_threads")
         if infos not in ("minimal", "full"):
@@ -95,8 +101,10 @@ class FurutaVecEnv(VecEnv):
         cls, registered = env_class(env_id)
         cfg = cls.config(**{**registered, **kwargs})  # as the single env configures itself
         if cfg["render"]["render_mode"] is not None:
-            raise ValueError("render_mode is not supported by the batched simulator; render one rig with "
-                             "mujoco.Renderer on get_model(i) and get_data(i)")
+            raise ValueError(
+                "render_mode is not supported by the batched simulator; render one rig with "
+                "mujoco.Renderer on get_model(i) and get_data(i)"
+            )
         self.env_id, self.infos_mode = env_id, infos
         self.nominal_params: FurutaParams = cfg["params"]
         self.randomization = cfg["randomization"]
@@ -250,8 +258,9 @@ class FurutaVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         raise AttributeError(f"the batched Furuta env does not support setting {attr_name!r} per env")
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         raise AttributeError(f"the batched Furuta env has no per-env method {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
@@ -292,8 +301,9 @@ class FurutaVectorEnv(VectorEnv):
         self.render_mode = None
         self.spec = None
 
-    def reset(self, *, seed: int | Sequence[int | None] | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env; an int seed gives env i the seed `seed + i`, a list one seed per env."""
         n = self.num_envs
         if seed is None:
@@ -368,8 +378,9 @@ class FurutaVectorEnv(VectorEnv):
         self.venv.close()
 
 
-def make_vec(env_id: str = "Furuta-v0", num_envs: int = 1, api: str = "sb3", **kwargs: Any
-             ) -> FurutaVecEnv | FurutaVectorEnv:
+def make_vec(
+    env_id: str = "Furuta-v0", num_envs: int = 1, api: str = "sb3", **kwargs: Any
+) -> FurutaVecEnv | FurutaVectorEnv:
     """`num_envs` batched rigs of a Furuta environment id.
 
     api: "sb3" (a Stable-Baselines3 `VecEnv`, `FurutaVecEnv`) or "gymnasium" (a Gymnasium

@@ -53,9 +53,19 @@ class FakeDevice:
 
 
 def hello_reply(protocol_version: int = P.PROTOCOL_VERSION) -> bytes:
-    return P.encode(P.FrameType.HELLO_REPLY, 0, protocol_version=protocol_version, firmware_version=0x0100,
-                    theta_cpr=4096, alpha_cpr=4096, cmd_limit_mV=10000, arm_limit_counts=2560, watchdog_ms=50,
-                    tick_us=1000, next_seq=0)
+    return P.encode(
+        P.FrameType.HELLO_REPLY,
+        0,
+        protocol_version=protocol_version,
+        firmware_version=0x0100,
+        theta_cpr=4096,
+        alpha_cpr=4096,
+        cmd_limit_mV=10000,
+        arm_limit_counts=2560,
+        watchdog_ms=50,
+        tick_us=1000,
+        next_seq=0,
+    )
 
 
 @contextlib.contextmanager

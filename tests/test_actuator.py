@@ -25,8 +25,9 @@ SEED = FurutaParams()
 
 # ------------------------------------------------------------------ the command
 def test_an_action_is_clipped_to_plus_minus_one_then_scaled_by_the_full_scale_command():
-    np.testing.assert_array_equal(command_voltage([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0], 10.0),
-                                  [-10.0, -10.0, -2.5, 0.0, 5.0, 10.0, 10.0])
+    np.testing.assert_array_equal(
+        command_voltage([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0], 10.0), [-10.0, -10.0, -2.5, 0.0, 5.0, 10.0, 10.0]
+    )
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
@@ -38,8 +39,9 @@ def test_a_non_finite_action_is_a_value_error(bad):
 def test_pwm_duty_has_2_to_the_bits_minus_1_minus_1_levels_per_polarity():
     assert pwm_levels(None) == 0 and pwm_levels(2) == 1 and pwm_levels(4) == 7 and pwm_levels(8) == 127
     # 4 bits: 7 levels, a = 0.3 -> round(2.1) / 7 = 2/7 of full scale; 0.5 -> round(3.5) = 4 (half to even)
-    np.testing.assert_array_equal(amplifier_input(np.array([0.3, -0.3, 0.5, 0.05]), 10.0, pwm_bits=4),
-                                  np.array([2, -2, 4, 0]) / 7 * 10.0)
+    np.testing.assert_array_equal(
+        amplifier_input(np.array([0.3, -0.3, 0.5, 0.05]), 10.0, pwm_bits=4), np.array([2, -2, 4, 0]) / 7 * 10.0
+    )
     np.testing.assert_array_equal(amplifier_input(np.array([0.3]), 10.0, pwm_bits=None), [3.0])  # continuous
 
 
@@ -114,8 +116,17 @@ def _drive(actions, latency, deadband=0.0, levels=0, theta_dot=0.0, rigs=(SEED,)
     outs = []
     for a in actions:
         out = np.empty((n, 4))
-        assert drive(np.full(n, a, float), np.full(n, theta_dot), motor.table, np.full(n, deadband), levels,
-                     delay.queue, delay.head, delay.latency, out)
+        assert drive(
+            np.full(n, a, float),
+            np.full(n, theta_dot),
+            motor.table,
+            np.full(n, deadband),
+            levels,
+            delay.queue,
+            delay.head,
+            delay.latency,
+            out,
+        )
         outs.append(out)
     return np.array(outs)
 
@@ -129,7 +140,7 @@ def test_drive_outputs_the_clipped_action_the_amplifier_input_the_current_and_th
 def test_latency_delays_the_amplifier_input_by_whole_periods_starting_from_zero(latency):
     actions = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
     V_in = _drive(actions, latency=latency)[:, 0, 1]
-    np.testing.assert_allclose(V_in, ([0.0] * latency + [10 * a for a in actions])[:len(actions)], rtol=1e-15)
+    np.testing.assert_allclose(V_in, ([0.0] * latency + [10 * a for a in actions])[: len(actions)], rtol=1e-15)
 
 
 def test_each_rig_has_its_own_latency():
@@ -142,11 +153,13 @@ def test_drive_rejects_a_non_finite_action_and_changes_nothing():
     delay.reset(slice(None), 1)
     motor = MotorConstants.from_params([SEED, SEED])
     out = np.empty((2, 4))
-    assert drive(np.array([0.5, 0.5]), np.zeros(2), motor.table, np.zeros(2), 0, delay.queue, delay.head,
-                 delay.latency, out)
+    assert drive(
+        np.array([0.5, 0.5]), np.zeros(2), motor.table, np.zeros(2), 0, delay.queue, delay.head, delay.latency, out
+    )
     queue, head = delay.queue.copy(), delay.head.copy()
-    assert not drive(np.array([0.1, np.nan]), np.zeros(2), motor.table, np.zeros(2), 0, delay.queue, delay.head,
-                     delay.latency, out)
+    assert not drive(
+        np.array([0.1, np.nan]), np.zeros(2), motor.table, np.zeros(2), 0, delay.queue, delay.head, delay.latency, out
+    )
     np.testing.assert_array_equal(delay.queue, queue)
     np.testing.assert_array_equal(delay.head, head)
 
@@ -156,9 +169,16 @@ def test_a_latency_beyond_the_queue_is_a_value_error():
         CommandDelay(1, 2).reset(0, 3)
 
 
-@pytest.mark.parametrize("kwargs, match", [({"pwm_bits": 1}, "pwm_bits"), ({"pwm_bits": 8.5}, "pwm_bits"),
-                                           ({"deadband": -0.1}, "deadband"), ({"latency": 1.5}, "latency"),
-                                           ({"latency": -1}, "latency")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"pwm_bits": 1}, "pwm_bits"),
+        ({"pwm_bits": 8.5}, "pwm_bits"),
+        ({"deadband": -0.1}, "deadband"),
+        ({"latency": 1.5}, "latency"),
+        ({"latency": -1}, "latency"),
+    ],
+)
 def test_amplifier_config_rejects_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         AmplifierConfig(**kwargs)

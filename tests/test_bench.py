@@ -10,13 +10,17 @@ from furuta_gym import bench
 
 
 def test_bare_engine_replay_is_the_envs_physics():
-    env = gym.make("Furuta-v0", episode_seconds=0.3, success_seconds=0.1).unwrapped  # 30 steps: the actions span a reset
+    env = gym.make(
+        "Furuta-v0", episode_seconds=0.3, success_seconds=0.1
+    ).unwrapped  # 30 steps: the actions span a reset
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (45, 1)).astype(np.float32)
     _, segments = bench._timed_steps(env, actions)
     assert [len(c) for _, c in segments] == [30, 15]
     s0, ctrl = segments[-1]
-    out = rollout.rollout(env.model, mujoco.MjData(env.model), s0[None], np.repeat(ctrl, env.frame_skip, axis=0)[None])[0]
+    out = rollout.rollout(env.model, mujoco.MjData(env.model), s0[None], np.repeat(ctrl, env.frame_skip, axis=0)[None])[
+        0
+    ]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     now = np.empty(mujoco.mj_stateSize(env.model, spec))
     mujoco.mj_getState(env.model, env.data, now, spec)
@@ -26,6 +30,11 @@ def test_bare_engine_replay_is_the_envs_physics():
 def test_benchmark_prints_every_row(capsys):
     bench.main(["--steps", "500", "--repeats", "1"])
     out = capsys.readouterr().out
-    for row in ("| Furuta-v0 | 20 |", "| InvertedPendulum-v5 | 2 |", "| InvertedDoublePendulum-v5 | 5 |",
-                "`FurutaTask.finish_period`", "| randomized reset() (`default`) |"):
+    for row in (
+        "| Furuta-v0 | 20 |",
+        "| InvertedPendulum-v5 | 2 |",
+        "| InvertedDoublePendulum-v5 | 5 |",
+        "`FurutaTask.finish_period`",
+        "| randomized reset() (`default`) |",
+    ):
         assert row in out

@@ -49,21 +49,30 @@ def _edit(path: Path, old: str, new: str) -> None:
 
 def test_an_edit_to_a_callee_reaches_the_env_through_a_warm_cache(tmp_path):
     src = tmp_path / "src"
-    shutil.copytree(Path(furuta_gym.__file__).parent, src / "furuta_gym",
-                    ignore=shutil.ignore_patterns("__pycache__", "shipped", "*.pyc"))
+    shutil.copytree(
+        Path(furuta_gym.__file__).parent,
+        src / "furuta_gym",
+        ignore=shutil.ignore_patterns("__pycache__", "shipped", "*.pyc"),
+    )
     cache = tmp_path / "cache"
     first = _run(src, cache)
     assert first["misses"] >= 1 and first["hits"] == 0  # compiled, and the cache written
     again = _run(src, cache)
     assert again["hits"] >= 1 and again["misses"] == 0 and again["rows"] == first["rows"]  # the cache is used
     # a callee of task._finish_period in another module: the encoder's floor becomes a ceiling (+1 count)
-    _edit(src / "furuta_gym" / "sensors.py", "return np.floor(angle * (cpr / (2 * np.pi)))",
-          "return np.ceil(angle * (cpr / (2 * np.pi)))")
+    _edit(
+        src / "furuta_gym" / "sensors.py",
+        "return np.floor(angle * (cpr / (2 * np.pi)))",
+        "return np.ceil(angle * (cpr / (2 * np.pi)))",
+    )
     edited = _run(src, cache)
     assert edited["rows"] != first["rows"], "the warm cache ran the old sensors.py"
     assert edited["rows"] == _run(src, tmp_path / "fresh-cache")["rows"]  # exactly what a fresh compile gives
     # and one in the reward, a callee of the same kernel
-    _edit(src / "furuta_gym" / "rewards.py", "return upright, centered, small_control, small_velocity, upright * centered",
-          "return upright, centered, small_control, small_velocity, 0.5 * upright * centered")
+    _edit(
+        src / "furuta_gym" / "rewards.py",
+        "return upright, centered, small_control, small_velocity, upright * centered",
+        "return upright, centered, small_control, small_velocity, 0.5 * upright * centered",
+    )
     rewarded = _run(src, cache)
     assert [r[-1] for r in rewarded["rows"][1:]] == [0.5 * r[-1] for r in edited["rows"][1:]]

@@ -19,8 +19,10 @@ from furuta_gym.sensors import filter_matrices
 IDS = [i for i in furuta_gym.ENV_IDS if i != "FurutaReal-v0"]
 
 
-@pytest.mark.parametrize("env_id, kwargs", [(i, {}) for i in IDS] + [("Furuta-v0", {"params": "qube-servo-2"}),
-                                                                    ("Furuta-v0", {"randomization": "wide"})])
+@pytest.mark.parametrize(
+    "env_id, kwargs",
+    [(i, {}) for i in IDS] + [("Furuta-v0", {"params": "qube-servo-2"}), ("Furuta-v0", {"randomization": "wide"})],
+)
 def test_gymnasium_and_sb3_checks(env_id, kwargs):
     check_env(gym.make(env_id, **kwargs).unwrapped, skip_render_check=True)
     sb3_check_env(gym.make(env_id, **kwargs), warn=False)
@@ -28,8 +30,10 @@ def test_gymnasium_and_sb3_checks(env_id, kwargs):
 
 def test_make_without_import_of_package_name():
     # a fresh interpreter: this test module has imported furuta_gym already, which would register the ids
-    code = ("import sys, gymnasium as gym; assert 'furuta_gym' not in sys.modules; "
-            "env = gym.make('furuta_gym:Furuta-v0'); print(type(env.unwrapped).__name__)")
+    code = (
+        "import sys, gymnasium as gym; assert 'furuta_gym' not in sys.modules; "
+        "env = gym.make('furuta_gym:Furuta-v0'); print(type(env.unwrapped).__name__)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["FurutaSwingUpEnv"]
@@ -102,8 +106,14 @@ def test_nan_action_raises_and_leaves_state_untouched():
     env = gym.make("Furuta-v0").unwrapped
     env.reset(seed=0)
     env.step(np.array([0.4], np.float32))
-    before = (env.data.qpos.copy(), env.data.qvel.copy(), env.data.time, env.task.steps.copy(),
-              env.task.encoders.angle.copy(), env.task.delay.queue.copy())
+    before = (
+        env.data.qpos.copy(),
+        env.data.qvel.copy(),
+        env.data.time,
+        env.task.steps.copy(),
+        env.task.encoders.angle.copy(),
+        env.task.delay.queue.copy(),
+    )
     for bad in [np.nan, np.inf, -np.inf]:
         with pytest.raises(ValueError, match="finite"):
             env.step(np.array([bad], np.float32))
@@ -163,7 +173,7 @@ def test_filter_step_response_matches_transfer_function(order):
 def test_observation_comes_from_sensors_not_true_state():
     env = gym.make("Furuta-v0").unwrapped
     env.reset(seed=0)
-    obs, *_ , info = env.step(np.array([1.0], np.float32))
+    obs, *_, info = env.step(np.array([1.0], np.float32))
     assert obs[4] != np.float32(info["theta_dot"])
     theta_meas = np.arctan2(obs[1], obs[0])
     assert theta_meas != pytest.approx(info["theta"], abs=1e-9) or info["theta"] % (2 * np.pi / 4096) == 0
@@ -177,8 +187,9 @@ def test_balance_terminates_when_fallen_and_swingup_success_flag():
         if term or trunc:
             break
     assert term and info["fallen"] and not info["is_success"]
-    env = gym.make("Furuta-v0", start="upright", init_alpha_range=0.0, init_noise_std=0.0, episode_seconds=0.5,
-                   success_seconds=0.2)
+    env = gym.make(
+        "Furuta-v0", start="upright", init_alpha_range=0.0, init_noise_std=0.0, episode_seconds=0.5, success_seconds=0.2
+    )
     env.reset(seed=0)
     for _ in range(50):  # upright at rest falls slowly: |alpha| < 0.1 for the first half second
         _, r, term, trunc, info = env.step(np.array([0.0], np.float32))

@@ -13,16 +13,31 @@ import furuta_gym  # noqa: F401
 from furuta_gym import evaluate, policies
 from furuta_gym.stats import format_rate, wilson_interval
 
-METRICS = {"episodes", "successes", "success_rate", "success_ci95", "time_to_upright_median_s", "time_to_upright_mean_s",
-           "rms_alpha_deg_mean", "command_change_rms_V_mean", "command_hf_share_mean", "arm_excursion_max_rad", "arm_excursion_median_rad", "mean_abs_voltage_V", "energy_mech_J_mean",
-           "energy_elec_J_mean", "failures"}
+METRICS = {
+    "episodes",
+    "successes",
+    "success_rate",
+    "success_ci95",
+    "time_to_upright_median_s",
+    "time_to_upright_mean_s",
+    "rms_alpha_deg_mean",
+    "command_change_rms_V_mean",
+    "command_hf_share_mean",
+    "arm_excursion_max_rad",
+    "arm_excursion_median_rad",
+    "mean_abs_voltage_V",
+    "energy_mech_J_mean",
+    "energy_elec_J_mean",
+    "failures",
+}
 
 
 @pytest.fixture(scope="module")
 def energy_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    report = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7",
-                            "--out", str(out), "--no-video"])
+    report = evaluate.main(
+        ["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7", "--out", str(out), "--no-video"]
+    )
     return out, report
 
 
@@ -49,7 +64,10 @@ def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
         assert len(data[part]["failed"]) == sum(summary[s]["episodes"] - summary[s]["successes"] for s in summary)
     md = (out / "report.md").read_text()
     r = data["summary"]["randomized"]
-    assert f"| success rate [95 % Wilson interval] | {format_rate(r['successes'], 3)} | 100.0 % [34.2, 100.0] (2/2) |" in md
+    assert (
+        f"| success rate [95 % Wilson interval] | {format_rate(r['successes'], 3)} | 100.0 % [34.2, 100.0] (2/2) |"
+        in md
+    )
     assert "| failures: arm_limit |" in md and "lqr on FurutaBalance-v0 (reference)" in md
     assert "command power above 10 Hz" in md
     assert (out / "traces.png").stat().st_size > 0 and (out / "perturbation.png").stat().st_size > 0
@@ -57,11 +75,37 @@ def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
 
 def test_same_seed_same_numbers_other_seed_other_rigs(energy_report, tmp_path):
     _, first = energy_report
-    again = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7",
-                           "--out", str(tmp_path / "a"), "--no-video", "--no-plots"])
+    again = evaluate.main(
+        [
+            "energy",
+            "--episodes",
+            "3",
+            "--nominal-episodes",
+            "2",
+            "--seed",
+            "7",
+            "--out",
+            str(tmp_path / "a"),
+            "--no-video",
+            "--no-plots",
+        ]
+    )
     assert again["summary"] == first["summary"] and again["episodes"] == first["episodes"]
-    other = evaluate.main(["energy", "--episodes", "3", "--nominal-episodes", "0", "--seed", "8",
-                           "--out", str(tmp_path / "b"), "--no-video", "--no-plots"])
+    other = evaluate.main(
+        [
+            "energy",
+            "--episodes",
+            "3",
+            "--nominal-episodes",
+            "0",
+            "--seed",
+            "8",
+            "--out",
+            str(tmp_path / "b"),
+            "--no-video",
+            "--no-plots",
+        ]
+    )
     assert other["episode_seeds"]["randomized"] != first["episode_seeds"]["randomized"]
     assert [e["perturbation"] for e in other["episodes"]] != [e["perturbation"] for e in first["episodes"][:3]]
 
@@ -79,11 +123,13 @@ def test_batched_episodes_are_the_single_env_episodes(env_id, name):
 
 
 def test_balance_twin_and_reference_run_on_the_swing_up_rigs():
-    swing = evaluate.benchmark(policies.ControllerPolicy("energy", gym.make("Furuta-v0")), "Furuta-v0",
-                               episodes=2, nominal_episodes=0, seed=4)
+    swing = evaluate.benchmark(
+        policies.ControllerPolicy("energy", gym.make("Furuta-v0")), "Furuta-v0", episodes=2, nominal_episodes=0, seed=4
+    )
     env = gym.make("FurutaBalance-v0")
-    ref = evaluate.benchmark(policies.ControllerPolicy("lqr", env), "FurutaBalance-v0", episodes=2, nominal_episodes=0,
-                             seed=4)
+    ref = evaluate.benchmark(
+        policies.ControllerPolicy("lqr", env), "FurutaBalance-v0", episodes=2, nominal_episodes=0, seed=4
+    )
     assert [e.perturbation for e in ref["episodes"]] == [e.perturbation for e in swing["episodes"]]
     assert len({e.perturbation["m2"] for e in ref["episodes"]}) == 2
 
@@ -127,8 +173,13 @@ def test_episode_metrics_match_a_hand_rollout():
 
 
 def test_balance_lqr_and_failure_causes():
-    lqr = evaluate.benchmark(policies.ControllerPolicy("lqr", gym.make("FurutaBalance-v0")), "FurutaBalance-v0",
-                             episodes=0, nominal_episodes=2, seed=0)
+    lqr = evaluate.benchmark(
+        policies.ControllerPolicy("lqr", gym.make("FurutaBalance-v0")),
+        "FurutaBalance-v0",
+        episodes=0,
+        nominal_episodes=2,
+        seed=0,
+    )
     assert lqr["summary"]["nominal"]["success_rate"] == 1.0
     # LQR alone never swings up from hanging: every swing-up episode is a "never_upright" failure
     env = gym.make("Furuta-v0")
@@ -157,10 +208,12 @@ def test_bad_policy_inputs_raise_value_error(tmp_path):
 
 
 def test_algorithm_detected_from_zip(tmp_path):
-    cases = [({"policy_class": {"__module__": "stable_baselines3.sac.policies"}}, "sac"),
-             ({"policy_class": {"__module__": "sb3_contrib.tqc.policies"}}, "tqc"),
-             ({"policy_class": {"__module__": "stable_baselines3.common.policies"}, "clip_range": 0.2}, "ppo"),
-             ({"policy_class": {"__module__": "stable_baselines3.common.policies"}}, None)]
+    cases = [
+        ({"policy_class": {"__module__": "stable_baselines3.sac.policies"}}, "sac"),
+        ({"policy_class": {"__module__": "sb3_contrib.tqc.policies"}}, "tqc"),
+        ({"policy_class": {"__module__": "stable_baselines3.common.policies"}, "clip_range": 0.2}, "ppo"),
+        ({"policy_class": {"__module__": "stable_baselines3.common.policies"}}, None),
+    ]
     for i, (data, algo) in enumerate(cases):
         path = tmp_path / f"{i}.zip"
         with zipfile.ZipFile(path, "w") as z:
@@ -200,9 +253,13 @@ def test_onnx_policy_actions_in_volts(tmp_path):
     from onnx import TensorProto, helper
 
     w = helper.make_tensor("w", TensorProto.FLOAT, [6, 1], [0, 0, 0, 0, 2.0, 0])
-    graph = helper.make_graph([helper.make_node("MatMul", ["obs", "w"], ["action"])], "g",
-                              [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 6])],
-                              [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 1])], [w])
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["obs", "w"], ["action"])],
+        "g",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, [1, 6])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, [1, 1])],
+        [w],
+    )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
     model.ir_version = 8
     onnx.save(model, tmp_path / "p.onnx")
@@ -222,8 +279,14 @@ def test_video_of_a_short_episode(tmp_path, fmt):
     if fmt == "mp4":
         pytest.importorskip("imageio_ffmpeg")
     env = gym.make("Furuta-v0")
-    path = evaluate.video(policies.ControllerPolicy("energy", env), "Furuta-v0", 0, tmp_path,
-                          env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0}, fmt=fmt)
+    path = evaluate.video(
+        policies.ControllerPolicy("energy", env),
+        "Furuta-v0",
+        0,
+        tmp_path,
+        env_kwargs={"episode_seconds": 0.5, "success_seconds": 0.0},
+        fmt=fmt,
+    )
     assert path.name == f"episode.{fmt}"
     frames = imageio.mimread(path)
     assert len(frames) == 10 and frames[0].shape[:2] == (240, 320)  # 0.5 s at 20 fps

@@ -62,7 +62,9 @@ def test_teensy_sketch_exports_and_passes_a_host_syntax_check(tmp_path):
     assert F.sketch_config((F.SKETCH_DIR / "board_config.h").read_text()) == vars(FirmwareConfig())
     cfg = FirmwareConfig.from_params(FurutaParams.preset("qube-servo-2"), arm_limit_rad=2.0, watchdog_ms=20)
     out = F.export_sketch(tmp_path, cfg)
-    assert (out / "furuta_rig.ino").exists() and (out / "fr_core.c").read_bytes() == (F.CORE_DIR / "fr_core.c").read_bytes()
+    assert (out / "furuta_rig.ino").exists() and (out / "fr_core.c").read_bytes() == (
+        F.CORE_DIR / "fr_core.c"
+    ).read_bytes()
     assert F.sketch_config((out / "board_config.h").read_text()) == vars(cfg)
     with pytest.raises(ValueError, match="already exists"):
         F.export_sketch(tmp_path)
@@ -71,12 +73,31 @@ def test_teensy_sketch_exports_and_passes_a_host_syntax_check(tmp_path):
         pytest.skip("no C++ compiler for the sketch's syntax check")
     mocks = FW / "boards" / "teensy41" / "host_check"
     for src, extra in (("board_teensy41.cpp", []), ("furuta_rig.ino", ["-include", "Arduino.h", "-x", "c++"])):
-        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", f"-I{mocks}", f"-I{out}",
-                            *extra, str(out / src)], capture_output=True, text=True, timeout=120)
+        r = subprocess.run(
+            [
+                cxx,
+                "-std=c++17",
+                "-fsyntax-only",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                f"-I{mocks}",
+                f"-I{out}",
+                *extra,
+                str(out / src),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 0 and not r.stderr, (src, r.stderr)
     for src in ("fr_frame.c", "fr_core.c", "fr_app.c"):  # the core also compiles as C++ (Arduino builds mix both)
-        r = subprocess.run([cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", "-x", "c++", str(out / src)],
-                           capture_output=True, text=True, timeout=120)
+        r = subprocess.run(
+            [cxx, "-std=c++17", "-fsyntax-only", "-Wall", "-Wextra", "-Werror", "-x", "c++", str(out / src)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 0 and not r.stderr, (src, r.stderr)
 
 
@@ -106,7 +127,9 @@ def test_vectors_header_is_generated_from_vectors_json():
     spec = importlib.util.spec_from_file_location("gen_vectors", FW / "tests" / "gen_vectors.py")
     gen = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(gen)
-    assert (FW / "tests" / "vectors.h").read_text() == gen.make_header(json.loads((FW / "tests" / "vectors.json").read_text()))
+    assert (FW / "tests" / "vectors.h").read_text() == gen.make_header(
+        json.loads((FW / "tests" / "vectors.json").read_text())
+    )
 
 
 def test_build_is_cached_by_source_hash_and_missing_cc_is_a_clear_error(tmp_path, monkeypatch):
@@ -128,8 +151,15 @@ def test_build_is_cached_by_source_hash_and_missing_cc_is_a_clear_error(tmp_path
 def test_config_from_params_and_validation():
     cfg = FirmwareConfig.from_params(FurutaParams().replace(encoder_cpr=2048, V_cmd_max=5.0), arm_limit_rad=math.pi)
     assert (cfg.theta_cpr, cfg.alpha_cpr, cfg.cmd_limit_mV, cfg.arm_limit_counts) == (2048, 2048, 5000, 1024)
-    for bad in [dict(theta_cpr=0), dict(cmd_limit_mV=40000), dict(arm_limit_counts=0), dict(watchdog_ms=2),
-                dict(tick_us=20), dict(tick_us=5000, watchdog_ms=5), dict(watchdog_ms=50.0)]:
+    for bad in [
+        dict(theta_cpr=0),
+        dict(cmd_limit_mV=40000),
+        dict(arm_limit_counts=0),
+        dict(watchdog_ms=2),
+        dict(tick_us=20),
+        dict(tick_us=5000, watchdog_ms=5),
+        dict(watchdog_ms=50.0),
+    ]:
         with pytest.raises(ValueError, match="FirmwareConfig"):
             FirmwareConfig(**bad)
     with pytest.raises(ValueError, match="arm_limit_rad"):
@@ -193,7 +223,11 @@ def test_watchdog_zeroes_the_output_within_watchdog_plus_one_tick_and_latches(wa
     t += TICK
     assert core.tick(5, 6, t) == 0
     nack, state = host.replies()
-    assert (nack.type, nack["refused_type"], nack["reason"]) == (P.FrameType.NACK, P.FrameType.ENABLE, P.NackReason.FAULTED)
+    assert (nack.type, nack["refused_type"], nack["reason"]) == (
+        P.FrameType.NACK,
+        P.FrameType.ENABLE,
+        P.NackReason.FAULTED,
+    )
     assert (state["mode"], state["faults"], state["applied_mV"]) == (P.Mode.FAULT, P.Fault.WATCHDOG, 0)
     host.send(P.FrameType.CLEAR_FAULT, t + 10)
     host.send(P.FrameType.ENABLE, t + 20)
@@ -280,7 +314,11 @@ def test_core_fuzz_counts_drops_and_recovers_and_matches_the_python_decoder():
             assert sum(after[k] - before[k] for k in ("crc_errors", "bad_frames", "garbage_bytes")) > 0
         m = mirror.counters
         assert (after["crc_errors"], after["bad_frames"], after["garbage_bytes"], after["stale_frames"]) == (
-            m.crc_errors, m.bad_frames, m.garbage_bytes, m.stale_frames), i
+            m.crc_errors,
+            m.bad_frames,
+            m.garbage_bytes,
+            m.stale_frames,
+        ), i
         host.replies()
     assert core.mode == P.Mode.ENABLED and core.counters["stale_frames"] == 750
 

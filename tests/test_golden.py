@@ -137,8 +137,11 @@ RECORDERS = {"single": record_single, "sb3": record_sb3, "gymnasium": record_gym
 
 
 def record_all() -> dict[str, dict[str, str]]:
-    return {f"{name}/{api}": rec(env_id, kwargs) for name, (env_id, kwargs) in CONFIGS.items()
-            for api, rec in RECORDERS.items()}
+    return {
+        f"{name}/{api}": rec(env_id, kwargs)
+        for name, (env_id, kwargs) in CONFIGS.items()
+        for api, rec in RECORDERS.items()
+    }
 
 
 @pytest.mark.parametrize("api", list(RECORDERS))

@@ -18,8 +18,9 @@ def frictionless(p: FurutaParams) -> FurutaParams:
 
 
 def test_asset_is_generated_from_default_params():
-    assert ASSET_PATH.read_text() == furuta_xml(FurutaParams()), \
+    assert ASSET_PATH.read_text() == furuta_xml(FurutaParams()), (
         "assets/furuta.xml is stale: run python -m furuta_gym.model --write-asset"
+    )
     m = mujoco.MjModel.from_xml_path(str(ASSET_PATH))
     assert m.nq == 2 and m.nu == 1
 

@@ -46,7 +46,16 @@ def test_presets_valid_documented_and_round_trip(name, tmp_path):
 
 def test_qube_preset_is_voltage_driven():
     q = FurutaParams.preset("qube-servo-2")
-    assert (q.drive, q.m1, q.l1, q.m2, q.l2, q.R, q.K_T, q.encoder_cpr) == ("voltage", 0.095, 0.085, 0.024, 0.129, 8.4, 0.042, 2048)
+    assert (q.drive, q.m1, q.l1, q.m2, q.l2, q.R, q.K_T, q.encoder_cpr) == (
+        "voltage",
+        0.095,
+        0.085,
+        0.024,
+        0.129,
+        8.4,
+        0.042,
+        2048,
+    )
 
 
 def test_round_trip_exact_for_awkward_floats():
@@ -69,21 +78,24 @@ def test_yaml_partial_uses_base_and_preset_key():
     assert q.m2 == 0.03 and q.drive == "voltage"
 
 
-@pytest.mark.parametrize("changes, match", [
-    ({"m1": 0.0}, "m1 must be > 0"),
-    ({"m2": -0.1}, "m2 must be > 0"),
-    ({"l1": 0.0}, "l1 must be > 0"),
-    ({"l21": 0.4}, "l21 .* must not exceed l2"),
-    ({"B_theta": -1e-4}, "B_theta must be >= 0"),
-    ({"Tf_alpha": -1e-4}, "Tf_alpha must be >= 0"),
-    ({"I2xy": 1e-4}, "not positive definite"),
-    ({"I2zz": 1e-3}, "triangle inequality"),
-    ({"m2": float("nan")}, "m2 must be finite"),
-    ({"K_T": float("inf")}, "K_T must be finite"),
-    ({"encoder_cpr": 10.5}, "encoder_cpr must be a whole number"),
-    ({"drive": "pwm"}, "drive must be"),
-    ({"g": "9.81"}, "g must be a number"),
-])
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"m1": 0.0}, "m1 must be > 0"),
+        ({"m2": -0.1}, "m2 must be > 0"),
+        ({"l1": 0.0}, "l1 must be > 0"),
+        ({"l21": 0.4}, "l21 .* must not exceed l2"),
+        ({"B_theta": -1e-4}, "B_theta must be >= 0"),
+        ({"Tf_alpha": -1e-4}, "Tf_alpha must be >= 0"),
+        ({"I2xy": 1e-4}, "not positive definite"),
+        ({"I2zz": 1e-3}, "triangle inequality"),
+        ({"m2": float("nan")}, "m2 must be finite"),
+        ({"K_T": float("inf")}, "K_T must be finite"),
+        ({"encoder_cpr": 10.5}, "encoder_cpr must be a whole number"),
+        ({"drive": "pwm"}, "drive must be"),
+        ({"g": "9.81"}, "g must be a number"),
+    ],
+)
 def test_bad_values_raise_named_errors(changes, match):
     with pytest.raises(ValueError, match=match):
         FurutaParams().replace(**changes)

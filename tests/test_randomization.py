@@ -91,8 +91,17 @@ def test_none_leaves_nominal_rig_bit_identical():
     for seed in range(3):
         env.reset(seed=seed)
         assert env.params is env.nominal_params
-        for field in ("body_mass", "body_inertia", "body_iquat", "body_ipos", "body_pos", "dof_damping",
-                      "dof_frictionloss", "dof_armature", "dof_invweight0"):
+        for field in (
+            "body_mass",
+            "body_inertia",
+            "body_iquat",
+            "body_ipos",
+            "body_pos",
+            "dof_damping",
+            "dof_frictionloss",
+            "dof_armature",
+            "dof_invweight0",
+        ):
             assert getattr(env.model, field).tobytes() == getattr(ref, field).tobytes(), field
 
 
@@ -131,22 +140,29 @@ def test_yaml_round_trip_and_make_with_path(tmp_path):
     assert loaded == PRESETS["wide"]
     env = gym.make("FurutaBalance-v0", randomization=str(path))
     assert env.unwrapped.randomization == PRESETS["wide"]
-    assert as_randomization({"params": {"m2": {"dist": "normal", "mean": 1, "std": 0.1, "low": 0.7, "high": 1.3}}}
-                            ).params["m2"].dist == "normal"
+    assert (
+        as_randomization({"params": {"m2": {"dist": "normal", "mean": 1, "std": 0.1, "low": 0.7, "high": 1.3}}})
+        .params["m2"]
+        .dist
+        == "normal"
+    )
 
 
-@pytest.mark.parametrize("spec, match", [
-    ({"params": {"mass": {"dist": "uniform"}}}, "cannot randomize"),
-    ({"params": {"m2": {"dist": "gamma"}}}, "unknown distribution"),
-    ({"params": {"m2": {"dist": "uniform", "low": 1.2, "high": 0.8}}}, "low <= high"),
-    ({"params": {"m2": {"dist": "uniform", "low": -0.5, "high": 1.0}}}, "must stay > 0"),
-    ({"params": {"B_theta": {"dist": "loguniform", "low": 0.0, "high": 2}}}, "low > 0"),
-    ({"variation": {"latency": {"dist": "uniform", "low": 0, "high": 1.5, "relative": False}}}, "whole numbers"),
-    ({"variation": {"deadband": {"dist": "uniform", "low": 0, "high": 0.1}}}, "absolute"),
-    ({"colour": 1}, "unknown randomization key"),
-    ({"params": {"m2": [0.9, 1.1]}}, "must be a mapping"),
-    ({"control_jitter": 0.5}, "control_jitter"),
-])
+@pytest.mark.parametrize(
+    "spec, match",
+    [
+        ({"params": {"mass": {"dist": "uniform"}}}, "cannot randomize"),
+        ({"params": {"m2": {"dist": "gamma"}}}, "unknown distribution"),
+        ({"params": {"m2": {"dist": "uniform", "low": 1.2, "high": 0.8}}}, "low <= high"),
+        ({"params": {"m2": {"dist": "uniform", "low": -0.5, "high": 1.0}}}, "must stay > 0"),
+        ({"params": {"B_theta": {"dist": "loguniform", "low": 0.0, "high": 2}}}, "low > 0"),
+        ({"variation": {"latency": {"dist": "uniform", "low": 0, "high": 1.5, "relative": False}}}, "whole numbers"),
+        ({"variation": {"deadband": {"dist": "uniform", "low": 0, "high": 0.1}}}, "absolute"),
+        ({"colour": 1}, "unknown randomization key"),
+        ({"params": {"m2": [0.9, 1.1]}}, "must be a mapping"),
+        ({"control_jitter": 0.5}, "control_jitter"),
+    ],
+)
 def test_bad_randomization_specs(spec, match):
     with pytest.raises(ValueError, match=match):
         as_randomization(spec)
@@ -170,23 +186,49 @@ _C = 2 * np.pi / 4096  # one encoder count [rad]
 PRESET_TABLE = {
     "none": {},
     "default": {
-        "m1": ("uniform", 0.9, 1.1), "l1": ("uniform", 0.9, 1.1), "m2": ("uniform", 0.9, 1.1),
-        "l2": ("uniform", 0.9, 1.1), "l21": ("uniform", 0.9, 1.1), "inertia": ("uniform", 0.8, 1.2),
-        "I1zz": ("uniform", 0.8, 1.2), "J": ("uniform", 0.8, 1.2), "K_T": ("uniform", 0.88, 1.12),
-        "K_A": ("uniform", 0.9, 1.1), "B_theta": ("loguniform", 0.5, 1.5), "Tf_theta": ("loguniform", 0.5, 1.5),
-        "B_alpha": ("loguniform", 0.5, 1.5), "Tf_alpha": ("loguniform", 0.5, 1.5), "g": ("uniform", 0.99, 1.01),
-        "latency": ("choice", 0, 1), "deadband": ("uniform", 0.0, 0.2), "encoder_offset": ("uniform", -3 * _C, 3 * _C),
-        "angle_noise_std": ("uniform", 0.0, 0.5 * _C), "velocity_noise_std": ("uniform", 0.0, 0.05),
+        "m1": ("uniform", 0.9, 1.1),
+        "l1": ("uniform", 0.9, 1.1),
+        "m2": ("uniform", 0.9, 1.1),
+        "l2": ("uniform", 0.9, 1.1),
+        "l21": ("uniform", 0.9, 1.1),
+        "inertia": ("uniform", 0.8, 1.2),
+        "I1zz": ("uniform", 0.8, 1.2),
+        "J": ("uniform", 0.8, 1.2),
+        "K_T": ("uniform", 0.88, 1.12),
+        "K_A": ("uniform", 0.9, 1.1),
+        "B_theta": ("loguniform", 0.5, 1.5),
+        "Tf_theta": ("loguniform", 0.5, 1.5),
+        "B_alpha": ("loguniform", 0.5, 1.5),
+        "Tf_alpha": ("loguniform", 0.5, 1.5),
+        "g": ("uniform", 0.99, 1.01),
+        "latency": ("choice", 0, 1),
+        "deadband": ("uniform", 0.0, 0.2),
+        "encoder_offset": ("uniform", -3 * _C, 3 * _C),
+        "angle_noise_std": ("uniform", 0.0, 0.5 * _C),
+        "velocity_noise_std": ("uniform", 0.0, 0.05),
     },
     "wide": {
-        "m1": ("uniform", 0.8, 1.2), "l1": ("uniform", 0.8, 1.2), "m2": ("uniform", 0.8, 1.2),
-        "l2": ("uniform", 0.8, 1.2), "l21": ("uniform", 0.8, 1.2), "inertia": ("uniform", 0.7, 1.3),
-        "I1zz": ("uniform", 0.7, 1.3), "J": ("uniform", 0.7, 1.3), "K_T": ("uniform", 0.8, 1.2),
-        "K_A": ("uniform", 0.8, 1.2), "R": ("uniform", 0.8, 1.2), "B_theta": ("loguniform", 0.2, 5.0),
-        "Tf_theta": ("loguniform", 0.2, 3.0), "B_alpha": ("loguniform", 0.2, 5.0), "Tf_alpha": ("loguniform", 0.2, 5.0),
+        "m1": ("uniform", 0.8, 1.2),
+        "l1": ("uniform", 0.8, 1.2),
+        "m2": ("uniform", 0.8, 1.2),
+        "l2": ("uniform", 0.8, 1.2),
+        "l21": ("uniform", 0.8, 1.2),
+        "inertia": ("uniform", 0.7, 1.3),
+        "I1zz": ("uniform", 0.7, 1.3),
+        "J": ("uniform", 0.7, 1.3),
+        "K_T": ("uniform", 0.8, 1.2),
+        "K_A": ("uniform", 0.8, 1.2),
+        "R": ("uniform", 0.8, 1.2),
+        "B_theta": ("loguniform", 0.2, 5.0),
+        "Tf_theta": ("loguniform", 0.2, 3.0),
+        "B_alpha": ("loguniform", 0.2, 5.0),
+        "Tf_alpha": ("loguniform", 0.2, 5.0),
         "g": ("uniform", 0.98, 1.02),
-        "latency": ("choice", 0, 2), "deadband": ("uniform", 0.0, 0.5), "encoder_offset": ("uniform", -8 * _C, 8 * _C),
-        "angle_noise_std": ("uniform", 0.0, 1.0 * _C), "velocity_noise_std": ("uniform", 0.0, 0.1),
+        "latency": ("choice", 0, 2),
+        "deadband": ("uniform", 0.0, 0.5),
+        "encoder_offset": ("uniform", -8 * _C, 8 * _C),
+        "angle_noise_std": ("uniform", 0.0, 1.0 * _C),
+        "velocity_noise_std": ("uniform", 0.0, 0.1),
     },
 }
 PER_STEP_TABLE = {"none": (0.0, 0.0, 0.0), "default": (0.0, 0.0, 0.0), "wide": (0.05, 0.2, 0.5)}
@@ -220,8 +262,13 @@ def test_drawn_latency_deadband_and_index_offset_reach_info_and_observation(batc
     """A randomization that draws exactly latency 1, deadband 0.3 V and an offset of 2.5 counts."""
     offset = 2.5 * _C
     fixed = lambda value: Dist("uniform", value, value, relative=False)
-    r = DomainRandomization(variation={"latency": Dist("choice", values=(1,), relative=False),
-                                       "deadband": fixed(0.3), "encoder_offset": fixed(offset)})
+    r = DomainRandomization(
+        variation={
+            "latency": Dist("choice", values=(1,), relative=False),
+            "deadband": fixed(0.3),
+            "encoder_offset": fixed(offset),
+        }
+    )
     kwargs = dict(randomization=r, observation="angles", filter_order=0)
     actions = [0.5, -0.2, 0.01, 0.8]
     if batched:

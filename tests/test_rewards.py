@@ -37,4 +37,6 @@ def test_reward_terms_bounds_and_upright_linear():
 
 
 def test_wrap_angle():
-    np.testing.assert_allclose(wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2])), [-np.pi, -np.pi, -np.pi + 0.1, 0.2])
+    np.testing.assert_allclose(
+        wrap_angle(np.array([np.pi, -np.pi, 3 * np.pi + 0.1, 0.2])), [-np.pi, -np.pi, -np.pi + 0.1, 0.2]
+    )

@@ -16,15 +16,21 @@ from furuta_gym.sensors import SensorConfig
 from furuta_gym.task import FurutaTask, TaskConfig
 
 
-@pytest.mark.parametrize("spec, expected", [("serial:/dev/ttyACM0", ("serial", ("/dev/ttyACM0", 115200))),
-                                            ("serial:/dev/ttyUSB1@57600", ("serial", ("/dev/ttyUSB1", 57600))),
-                                            ("udp:127.0.0.1:5005", ("udp", ("127.0.0.1", 5005)))])
+@pytest.mark.parametrize(
+    "spec, expected",
+    [
+        ("serial:/dev/ttyACM0", ("serial", ("/dev/ttyACM0", 115200))),
+        ("serial:/dev/ttyUSB1@57600", ("serial", ("/dev/ttyUSB1", 57600))),
+        ("udp:127.0.0.1:5005", ("udp", ("127.0.0.1", 5005))),
+    ],
+)
 def test_rig_specs(spec, expected):
     assert parse_spec(spec) == expected
 
 
-@pytest.mark.parametrize("spec", ["/dev/ttyACM0", "serial:", "udp:127.0.0.1", "udp:host:99999", "quarc:0",
-                                  "serial:/dev/x@fast"])
+@pytest.mark.parametrize(
+    "spec", ["/dev/ttyACM0", "serial:", "udp:127.0.0.1", "udp:host:99999", "quarc:0", "serial:/dev/x@fast"]
+)
 def test_bad_rig_spec_is_a_clear_value_error(spec):
     with pytest.raises(ValueError, match="rig spec"):
         parse_spec(spec)

@@ -46,37 +46,47 @@ def test_stream_vectors_in_any_chunking(v):
     data = bytes.fromhex(v["hex"])
     for chunk in range(1, len(data) + 1):
         d = P.Decoder(accept=ACCEPT[v["accept"]])
-        frames = [f for i in range(0, len(data), chunk) for f in d.feed(data[i:i + chunk])]
+        frames = [f for i in range(0, len(data), chunk) for f in d.feed(data[i : i + chunk])]
         if v["flush"]:
             frames += d.flush()
         assert [[int(f.type), f.seq] for f in frames] == v["frames"]
         c = d.counters
         assert (c.crc_errors, c.bad_frames, c.garbage_bytes, c.frames) == (
-            v["crc_errors"], v["bad_frames"], v["garbage_bytes"], len(v["frames"])), chunk
+            v["crc_errors"],
+            v["bad_frames"],
+            v["garbage_bytes"],
+            len(v["frames"]),
+        ), chunk
 
 
-@pytest.mark.parametrize("frame, message", [
-    (b"\xa5\x5a\x00", "at least 8 bytes"),
-    (b"\xa5\x5b\x00\x08\x00\x00\x00\x00", "SYNC"),
-    (bytes([0xA5, 0x5A, 49, 4, 0, 0]) + bytes(51), "LEN 49"),
-    (P.encode(P.FrameType.POLL, 1) + b"\x00", "9 bytes"),
-    (P.encode(P.FrameType.POLL, 1)[:-1] + b"\x00", "CRC mismatch"),
-    (P.encode_raw(0x09, 1), "unknown frame type 9"),
-    (P.encode_raw(P.FrameType.COMMAND, 1, b"\x01"), "COMMAND payload must be 2 bytes, got 1"),
-])
+@pytest.mark.parametrize(
+    "frame, message",
+    [
+        (b"\xa5\x5a\x00", "at least 8 bytes"),
+        (b"\xa5\x5b\x00\x08\x00\x00\x00\x00", "SYNC"),
+        (bytes([0xA5, 0x5A, 49, 4, 0, 0]) + bytes(51), "LEN 49"),
+        (P.encode(P.FrameType.POLL, 1) + b"\x00", "9 bytes"),
+        (P.encode(P.FrameType.POLL, 1)[:-1] + b"\x00", "CRC mismatch"),
+        (P.encode_raw(0x09, 1), "unknown frame type 9"),
+        (P.encode_raw(P.FrameType.COMMAND, 1, b"\x01"), "COMMAND payload must be 2 bytes, got 1"),
+    ],
+)
 def test_decode_names_what_is_wrong(frame, message):
     with pytest.raises(ValueError, match=message):
         P.decode(frame)
 
 
-@pytest.mark.parametrize("args, fields, message", [
-    ((P.FrameType.COMMAND, 1), {}, r"missing \['command_mV'\]"),
-    ((P.FrameType.POLL, 1), {"x": 1}, r"unexpected \['x'\]"),
-    ((P.FrameType.COMMAND, 1), {"command_mV": 40000}, "out of range"),
-    ((P.FrameType.COMMAND, 1), {"command_mV": 1.5}, "must be an int"),
-    ((P.FrameType.COMMAND, 70000), {"command_mV": 1}, "seq must be in 0..65535"),
-    ((0x42, 1), {}, "unknown frame type"),
-])
+@pytest.mark.parametrize(
+    "args, fields, message",
+    [
+        ((P.FrameType.COMMAND, 1), {}, r"missing \['command_mV'\]"),
+        ((P.FrameType.POLL, 1), {"x": 1}, r"unexpected \['x'\]"),
+        ((P.FrameType.COMMAND, 1), {"command_mV": 40000}, "out of range"),
+        ((P.FrameType.COMMAND, 1), {"command_mV": 1.5}, "must be an int"),
+        ((P.FrameType.COMMAND, 70000), {"command_mV": 1}, "seq must be in 0..65535"),
+        ((0x42, 1), {}, "unknown frame type"),
+    ],
+)
 def test_encode_names_what_is_wrong(args, fields, message):
     with pytest.raises(ValueError, match=message):
         P.encode(*args, **fields)
@@ -90,10 +100,20 @@ def test_seq_newer_is_an_int16_window_that_wraps():
 def _good_frame(rng: random.Random, seq: int) -> bytes:
     kind = rng.randrange(3)
     if kind == 0:
-        return P.encode(P.FrameType.STATE, seq, echo_seq=rng.randrange(65536), t_us=rng.randrange(2**32),
-                        theta_count=rng.randrange(-2**31, 2**31), alpha_count=rng.randrange(-2**31, 2**31),
-                        applied_mV=rng.randrange(-10000, 10001), mode=rng.randrange(3), faults=rng.randrange(4),
-                        crc_errors=0, bad_frames=0, stale_frames=0)
+        return P.encode(
+            P.FrameType.STATE,
+            seq,
+            echo_seq=rng.randrange(65536),
+            t_us=rng.randrange(2**32),
+            theta_count=rng.randrange(-(2**31), 2**31),
+            alpha_count=rng.randrange(-(2**31), 2**31),
+            applied_mV=rng.randrange(-10000, 10001),
+            mode=rng.randrange(3),
+            faults=rng.randrange(4),
+            crc_errors=0,
+            bad_frames=0,
+            stale_frames=0,
+        )
     if kind == 1:
         return P.encode(P.FrameType.FAULT, seq, faults=rng.randrange(1, 4), t_us=rng.randrange(2**32))
     return P.encode(P.FrameType.NACK, seq, refused_type=2, reason=rng.randrange(1, 6))
@@ -152,8 +172,12 @@ def test_decoder_fuzz_drops_and_counts_bad_input_and_recovers():
 
 def test_decoder_results_do_not_depend_on_how_the_stream_is_cut():
     rng = random.Random(7)
-    stream = b"".join(rng.choice([_good_frame(rng, k), rng.randbytes(rng.randrange(1, 30)),
-                                  _good_frame(rng, k)[:rng.randrange(1, 20)]]) for k in range(400))
+    stream = b"".join(
+        rng.choice(
+            [_good_frame(rng, k), rng.randbytes(rng.randrange(1, 30)), _good_frame(rng, k)[: rng.randrange(1, 20)]]
+        )
+        for k in range(400)
+    )
     reference = P.Decoder()
     frames = reference.feed(stream)
     assert len(frames) > 100
@@ -161,7 +185,7 @@ def test_decoder_results_do_not_depend_on_how_the_stream_is_cut():
         d, got, i = P.Decoder(), [], 0
         while i < len(stream):
             n = rng.randrange(1, 80) if trial else 1
-            got += d.feed(stream[i:i + n])
+            got += d.feed(stream[i : i + n])
             i += n
         assert got == frames and vars(d.counters) == vars(reference.counters)
 

@@ -22,16 +22,19 @@ from furuta_gym.sysid import experiments
 
 SEED = FurutaParams()
 #: the rig to identify; the fit never sees it (it gets the logs and the seed rig as base)
-HIDDEN = SEED.replace(m2=1.08 * SEED.m2, l1=0.21, I1zz=4.8e-3, B_theta=1.5e-4, Tf_theta=7e-3, B_alpha=7e-5,
-                      Tf_alpha=2.5e-4)
+HIDDEN = SEED.replace(
+    m2=1.08 * SEED.m2, l1=0.21, I1zz=4.8e-3, B_theta=1.5e-4, Tf_theta=7e-3, B_alpha=7e-5, Tf_alpha=2.5e-4
+)
 CONSTANTS = ("C1", "C2", "C3", "C4")
 
 
 def operator(vr, name):
     """What the command file's instructions ask of the person at the rig."""
+
     def setup():
         vr.hold_arm(name == "free_decay")
         vr.place(0.0, math.pi + (0.6 if name == "free_decay" else 0.0))
+
     return setup
 
 
@@ -44,15 +47,25 @@ def test_recorded_sysid_excitations_identify_the_hidden_rig_within_2_percent(tmp
     with VirtualRig(params=str(hidden), lockstep=10, arm_limit_rad=1000.0) as vr:  # a slip-ring arm: spins free
         for name in ("free_decay", "constant_command", "chirp"):
             out = tmp_path / f"{name}.csv"
-            s = record(tmp_path / "cmds" / f"{name}_command.csv", vr.spec, out, rate=100, time_scale=math.inf,
-                       before_start=operator(vr, name))
+            s = record(
+                tmp_path / "cmds" / f"{name}_command.csv",
+                vr.spec,
+                out,
+                rate=100,
+                time_scale=math.inf,
+                before_start=operator(vr, name),
+            )
             t, v, _, _ = load_excitation(tmp_path / "cmds" / f"{name}_command.csv")
             assert s["samples"] == len(resample(t, v, 100)) and s["lost_commands"] == 0
             assert s["counters"]["dropped"] == 0 and s["experiment"] == name
             logs.append(str(out))
     fitted = tmp_path / "fit.yaml"
-    done = subprocess.run([sys.executable, "-m", "furuta_gym.cli", "sysid", *logs, "--no-refine", "--out",
-                           str(fitted)], capture_output=True, text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-m", "furuta_gym.cli", "sysid", *logs, "--no-refine", "--out", str(fitted)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     got = FurutaParams.from_yaml(fitted)
     for c in CONSTANTS:
@@ -64,8 +77,24 @@ def test_real_time_record_logs_the_commands_and_the_counts(tmp_path):
     cmd = e.to_csv(tmp_path / "chirp_command.csv")
     out, tr_path = tmp_path / "chirp.csv", tmp_path / "truth.csv"
     with VirtualRig(truth=str(tr_path), prefix=RT) as vr:
-        done = subprocess.run([*RT, sys.executable, "-m", "furuta_gym.cli", "record", str(cmd), "--rig", vr.spec,
-                               "--out", str(out), "--yes"], capture_output=True, text=True, timeout=60)
+        done = subprocess.run(
+            [
+                *RT,
+                sys.executable,
+                "-m",
+                "furuta_gym.cli",
+                "record",
+                str(cmd),
+                "--rig",
+                vr.spec,
+                "--out",
+                str(out),
+                "--yes",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert done.returncode == 0, done.stderr[-3000:]
     log, tr = read_csv(out), read_csv(tr_path)
     t, v, _, _ = load_excitation(cmd)

@@ -25,8 +25,10 @@ PERIOD_US = 10_000  # the host's 100 Hz
 def read_csv(path):
     with open(path) as fh:
         rows = [line for line in fh if not line.startswith("#")]
-    return {k: np.array([float(r[k]) if r[k] not in ("",) else np.nan for r in csv.DictReader(rows)])
-            for k in csv.DictReader(rows[:1]).fieldnames}
+    return {
+        k: np.array([float(r[k]) if r[k] not in ("",) else np.nan for r in csv.DictReader(rows)])
+        for k in csv.DictReader(rows[:1]).fieldnames
+    }
 
 
 def truth(path):
@@ -66,8 +68,10 @@ def test_watchdog_end_to_end(tmp_path):
 
 def test_arm_beyond_the_soft_limit_gives_output_zero_and_a_fault_within_one_period(tmp_path):
     limit = 0.5  # rad
-    with VirtualRig(truth=str(tmp_path / "truth.csv"), arm_limit_rad=limit, watchdog_ms=1000,
-                    prefix=RT) as vr, realtime():
+    with (
+        VirtualRig(truth=str(tmp_path / "truth.csv"), arm_limit_rad=limit, watchdog_ms=1000, prefix=RT) as vr,
+        realtime(),
+    ):
         rig = Rig(vr.spec, reply_timeout=0.05)
         rig.enable()
         deadline = time.perf_counter() + 5.0
@@ -90,8 +94,22 @@ def test_arm_beyond_the_soft_limit_gives_output_zero_and_a_fault_within_one_peri
 
 
 def _deploy_cmd(spec, log, seconds):
-    return [*RT, sys.executable, "-m", "furuta_gym.cli", "deploy", "shipped", "--rig", spec, "--seconds",
-            str(seconds), "--log", str(log), "--watchdog-ms", "500"]
+    return [
+        *RT,
+        sys.executable,
+        "-m",
+        "furuta_gym.cli",
+        "deploy",
+        "shipped",
+        "--rig",
+        spec,
+        "--seconds",
+        str(seconds),
+        "--log",
+        str(log),
+        "--watchdog-ms",
+        "500",
+    ]
 
 
 def test_shipped_policy_deployed_over_a_pty_is_upright_and_its_log_agrees_with_the_truth(tmp_path):
@@ -125,8 +143,9 @@ def test_shipped_policy_deployed_over_a_pty_is_upright_and_its_log_agrees_with_t
 def test_sigint_during_deploy_disables_the_rig_and_flushes_the_log(tmp_path):
     log = tmp_path / "run.csv"
     with VirtualRig(prefix=RT) as vr:
-        proc = subprocess.Popen(_deploy_cmd(vr.spec, log, 30), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
+        proc = subprocess.Popen(
+            _deploy_cmd(vr.spec, log, 30), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         deadline = time.perf_counter() + 60
         while vr.state()["mode"] != 1:  # wait until the policy runs with the motor on
             assert proc.poll() is None and time.perf_counter() < deadline, proc.stderr.read() if proc.poll() else ""

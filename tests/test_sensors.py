@@ -18,10 +18,19 @@ def encoders(n=1, **config):
     return Encoders(n, SensorConfig(**config), T)
 
 
-def start(enc, angle=(0.0, 0.0), velocity=(0.0, 0.0), offset=(0.0, 0.0), angle_std=0.0, velocity_std=0.0,
-          rng=None, cpr=4096):
-    enc.reset(0, np.array(angle), np.array(velocity), cpr, np.array(offset), angle_std, velocity_std,
-              rng or np.random.default_rng(0))
+def start(
+    enc, angle=(0.0, 0.0), velocity=(0.0, 0.0), offset=(0.0, 0.0), angle_std=0.0, velocity_std=0.0, rng=None, cpr=4096
+):
+    enc.reset(
+        0,
+        np.array(angle),
+        np.array(velocity),
+        cpr,
+        np.array(offset),
+        angle_std,
+        velocity_std,
+        rng or np.random.default_rng(0),
+    )
 
 
 # ------------------------------------------------------------------ the reading
@@ -99,8 +108,9 @@ def test_order_zero_is_the_raw_backward_difference():
     start(enc)
     angles = np.array([10, 13, 13, 9, 40]) * RES + 0.1 * RES
     got = _run(enc, angles)
-    np.testing.assert_allclose(got[:, 0], np.diff(np.floor(np.concatenate([[0.0], angles]) / RES)) * RES / T,
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        got[:, 0], np.diff(np.floor(np.concatenate([[0.0], angles]) / RES)) * RES / T, rtol=1e-12
+    )
 
 
 @pytest.mark.parametrize("order, zeta", [(1, 0.9), (2, 0.9), (2, 0.5)])
@@ -135,9 +145,16 @@ def test_a_reset_starts_the_filter_in_steady_state_at_the_true_velocity():
         np.testing.assert_allclose(enc.velocity[0], [2.5, -7.0], rtol=1e-12)
 
 
-@pytest.mark.parametrize("kwargs, match", [({"filter_order": 3}, "filter_order"), ({"cutoff_hz": 0.0}, "cutoff_hz"),
-                                           ({"zeta": -1.0}, "zeta"), ({"angle_noise_std": -1e-3}, "angle_noise_std"),
-                                           ({"velocity_noise_std": np.nan}, "velocity_noise_std")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"filter_order": 3}, "filter_order"),
+        ({"cutoff_hz": 0.0}, "cutoff_hz"),
+        ({"zeta": -1.0}, "zeta"),
+        ({"angle_noise_std": -1e-3}, "angle_noise_std"),
+        ({"velocity_noise_std": np.nan}, "velocity_noise_std"),
+    ],
+)
 def test_sensor_config_rejects_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SensorConfig(**kwargs)

@@ -26,8 +26,9 @@ def test_shipped_policy_has_its_default_benchmark_report():
 
 
 def test_evaluate_shipped_policy_swings_up_the_nominal_rig(tmp_path):
-    report = evaluate.main(["shipped", "--episodes", "0", "--nominal-episodes", "2", "--out", str(tmp_path), "--no-video",
-                            "--no-balance"])
+    report = evaluate.main(
+        ["shipped", "--episodes", "0", "--nominal-episodes", "2", "--out", str(tmp_path), "--no-video", "--no-balance"]
+    )
     nominal = report["summary"]["nominal"]
     assert nominal["success_rate"] == 1.0 and nominal["time_to_upright_median_s"] < 8.0
     assert (tmp_path / "report.md").is_file()

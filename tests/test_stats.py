@@ -6,12 +6,18 @@ import pytest
 from furuta_gym.stats import MIN_SEGMENT, command_smoothness, format_rate, wilson_interval
 
 
-@pytest.mark.parametrize("k, n, lower, upper", [
-    # Newcombe (1998), Stat. Med. 17:857, Table I, method 3 (score interval without continuity correction)
-    (81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611), (1, 29, 0.0061, 0.1718),
-    # R: prop.test(5, 10, correct = FALSE)$conf.int
-    (5, 10, 0.2365931, 0.7634069),
-])
+@pytest.mark.parametrize(
+    "k, n, lower, upper",
+    [
+        # Newcombe (1998), Stat. Med. 17:857, Table I, method 3 (score interval without continuity correction)
+        (81, 263, 0.2553, 0.3662),
+        (15, 148, 0.0624, 0.1605),
+        (0, 20, 0.0, 0.1611),
+        (1, 29, 0.0061, 0.1718),
+        # R: prop.test(5, 10, correct = FALSE)$conf.int
+        (5, 10, 0.2365931, 0.7634069),
+    ],
+)
 def test_wilson_interval_published_values(k, n, lower, upper):
     lo, hi = wilson_interval(k, n)
     digits = len(str(upper).split(".")[1])

@@ -11,8 +11,22 @@ def test_sysid_cli_writes_yaml_and_report(tmp_path, capsys):
     rig = FurutaParams().replace(m2=0.07, B_theta=2e-4, Tf_alpha=3e-4)
     paths = [log.to_csv(tmp_path / f"{log.name}.csv") for log in synth.protocol_logs(rig, seed=7, scale=0.4)]
     out = tmp_path / "rig.yaml"
-    rc = main(["sysid", *map(str, paths), "--base", "seed-rig", "--out", str(out),
-               "--segment", "1.0", "--max-segments", "3", "--max-nfev", "2"])
+    rc = main(
+        [
+            "sysid",
+            *map(str, paths),
+            "--base",
+            "seed-rig",
+            "--out",
+            str(out),
+            "--segment",
+            "1.0",
+            "--max-segments",
+            "3",
+            "--max-nfev",
+            "2",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "95 % CI" in text and "NRMSE fit %" in text and "chirp" in text
@@ -46,8 +60,23 @@ def test_sysid_cli_closed_loop_with_known_parts(tmp_path, capsys):
     rig = as_params("qube-servo-2")
     path = closedloop.balance_log(rig, 5.0, seed=3).to_csv(tmp_path / "balance.csv")
     out = tmp_path / "qube.yaml"
-    rc = main(["sysid", str(path), "--base", "qube-servo-2", "--known", "m2=0.024", "l2=0.129", "l21=0.0645",
-               "--no-sensitivity", "--max-windows", "30", "--out", str(out)])
+    rc = main(
+        [
+            "sysid",
+            str(path),
+            "--base",
+            "qube-servo-2",
+            "--known",
+            "m2=0.024",
+            "l2=0.129",
+            "l21=0.0645",
+            "--no-sensitivity",
+            "--max-windows",
+            "30",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "identified by prediction error" in text and "closed-loop or balanced logs: balance" in text

@@ -79,8 +79,9 @@ def test_held_out_closed_loop_k_step_fit(name):
     held = closedloop.balance_log(rig, 5.0, seed=9, name="held-out")
     b = res.base
     got = pem.kstep_fit(res.estimate.info["relative_values"], b, held)
-    truth = np.array([rig.C1, rig.C2, rig.C3, rig.C4, rig.B_theta, rig.Tf_theta, rig.B_alpha, rig.Tf_alpha,
-                      np.pi / 2048])
+    truth = np.array(
+        [rig.C1, rig.C2, rig.C3, rig.C4, rig.B_theta, rig.Tf_theta, rig.B_alpha, rig.Tf_alpha, np.pi / 2048]
+    )
     best = pem.kstep_fit(truth, b, held)
     assert got[0.25]["theta"] >= 90 and got[0.1]["alpha"] >= best[0.1]["alpha"] - 3, (got, best)
     if name == "qube":
@@ -91,6 +92,7 @@ def test_held_out_closed_loop_k_step_fit(name):
     # the report says which measure is valid
     assert not any(res.open_loop_valid.values())
     from furuta_gym.sysid.report import table
+
     text = table(res)
     assert "NOT MEANINGFUL" in text and "0.25 s ahead" in text and "torque scale: not identified" in text
 
@@ -117,6 +119,7 @@ def test_known_parts_identify_the_torque_scale():
     assert max(abs(e) for e in err.values()) < 0.03, err
     # the written rig has the stronger drive: stall torque per volt 1.2 x the base's
     from furuta_gym.sysid.known import torque_per_volt
+
     assert torque_per_volt(res.params) == pytest.approx(torque_per_volt(rig), rel=0.03)
     # and without the known parts the constants come out 1/1.2 of the truth (relative to the base's scale)
     rel = fit.identify(logs, "qube-servo-2", quality=False, **FIT)

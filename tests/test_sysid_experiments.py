@@ -27,8 +27,7 @@ def test_generators_shape_amplitude_and_validation(tmp_path):
         ex.constant_command((0.0,))
 
 
-@pytest.mark.parametrize("rig", [FurutaParams(),
-                                 FurutaParams().replace(B_alpha=2e-4, Tf_alpha=1e-4, m2=0.08)])
+@pytest.mark.parametrize("rig", [FurutaParams(), FurutaParams().replace(B_alpha=2e-4, Tf_alpha=1e-4, m2=0.08)])
 def test_free_decay_estimator(rig):
     e = ex.free_decay(30.0)
     log = synth.synth_log(rig, e.voltage, e.dt, e.x0, arm_held=True, seed=4)

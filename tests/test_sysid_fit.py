@@ -20,8 +20,19 @@ def _rod(m, length, diameter):
 
 SEED = FurutaParams()
 # heavier, longer pendulum, shorter arm, different friction; identified from the seed rig as base
-HEAVY = SEED.replace(m2=0.095, l2=0.40, l21=0.20, **_rod(0.095, 0.40, 0.0095), I2xy=-5e-6, l1=0.17,
-                     I1zz=3.0e-3, B_theta=4e-4, Tf_theta=5e-3, B_alpha=1.2e-4, Tf_alpha=4e-4)
+HEAVY = SEED.replace(
+    m2=0.095,
+    l2=0.40,
+    l21=0.20,
+    **_rod(0.095, 0.40, 0.0095),
+    I2xy=-5e-6,
+    l1=0.17,
+    I1zz=3.0e-3,
+    B_theta=4e-4,
+    Tf_theta=5e-3,
+    B_alpha=1.2e-4,
+    Tf_alpha=4e-4,
+)
 # far from the default: QUBE-sized (C1..C4 10-30x smaller), voltage drive with back-EMF, 2048 cpr
 FAR = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
 RIGS = {"seed": (SEED, "seed-rig"), "heavy": (HEAVY, "seed-rig"), "far": (FAR, "qube-servo-2")}
@@ -107,8 +118,9 @@ def test_identify_writes_consistent_params():
     logs = synth.protocol_logs(rig, seed=5, scale=0.4)
     res = fit.identify(logs, base, refine=False)
     v = res.estimate.as_dict()
-    np.testing.assert_allclose([res.params.C1, res.params.C2, res.params.C3, res.params.C4],
-                               [v["C1"], v["C2"], v["C3"], v["C4"]], rtol=1e-12)
+    np.testing.assert_allclose(
+        [res.params.C1, res.params.C2, res.params.C3, res.params.C4], [v["C1"], v["C2"], v["C3"], v["C4"]], rtol=1e-12
+    )
     assert res.params.drive == "voltage" and res.params.K_T == as_params(base).K_T
     for name, q in res.quality.items():
         # an open-loop free decay drifts in phase over its ~20 cycles, hence the lower bar there

@@ -36,8 +36,10 @@ def test_round_trip_csv_keeps_values_and_metadata(tmp_path, good_log):
 def test_extra_columns_any_order_and_counts(tmp_path, good_log):
     cpr = 4096
     counts = lambda a: np.round(a / (2 * np.pi / cpr)).astype(int)
-    rows = [f"{c},{a},{float(t)!r},{float(v)!r},7" for t, v, a, c in
-            zip(good_log.t, good_log.voltage, counts(good_log.theta), counts(good_log.alpha - np.pi))]
+    rows = [
+        f"{c},{a},{float(t)!r},{float(v)!r},7"
+        for t, v, a, c in zip(good_log.t, good_log.voltage, counts(good_log.theta), counts(good_log.alpha - np.pi))
+    ]
     path = write(tmp_path, rows, header="alpha,theta,t,voltage,current")
     log = load_log(path, counts_per_rev=cpr, alpha_ref="hanging")
     np.testing.assert_allclose(log.theta, good_log.theta, atol=1e-12)
@@ -51,9 +53,14 @@ def test_unsorted_time_names_the_line(tmp_path, good_log):
         load_log(write(tmp_path, rows))
 
 
-@pytest.mark.parametrize("cell, message", [("nan", "non-finite value 'nan' in column 'alpha'"),
-                                           ("abc", "non-numeric value 'abc' in column 'alpha'"),
-                                           ("", "missing value in column 'alpha'")])
+@pytest.mark.parametrize(
+    "cell, message",
+    [
+        ("nan", "non-finite value 'nan' in column 'alpha'"),
+        ("abc", "non-numeric value 'abc' in column 'alpha'"),
+        ("", "missing value in column 'alpha'"),
+    ],
+)
 def test_bad_values_name_line_and_column(tmp_path, good_log, cell, message):
     rows = rows_of(good_log)
     parts = rows[100].split(",")

@@ -18,16 +18,30 @@ def random_rigs(rng, n):
     rigs = []
     for _ in range(n):
         drive = "voltage" if rng.random() < 0.5 else "current"
-        rigs.append(FurutaParams().replace(K_T=rng.uniform(0.01, 0.05), K_A=rng.uniform(0.1, 1.0),
-                                           R=rng.uniform(1.0, 10.0), i_max=rng.uniform(0.5, 3.0),
-                                           V_supply=rng.uniform(5.0, 30.0), V_cmd_max=rng.uniform(5.0, 15.0),
-                                           drive=drive))
+        rigs.append(
+            FurutaParams().replace(
+                K_T=rng.uniform(0.01, 0.05),
+                K_A=rng.uniform(0.1, 1.0),
+                R=rng.uniform(1.0, 10.0),
+                i_max=rng.uniform(0.5, 3.0),
+                V_supply=rng.uniform(5.0, 30.0),
+                V_cmd_max=rng.uniform(5.0, 15.0),
+                drive=drive,
+            )
+        )
     return rigs
 
 
 def make_task(n, **task):
-    return FurutaTask(n, 0.01, TaskConfig(**task), AmplifierConfig(pwm_bits=8, deadband=0.0), SensorConfig(),
-                      RewardConfig(), max_latency=2)
+    return FurutaTask(
+        n,
+        0.01,
+        TaskConfig(**task),
+        AmplifierConfig(pwm_bits=8, deadband=0.0),
+        SensorConfig(),
+        RewardConfig(),
+        max_latency=2,
+    )
 
 
 def start(task, rigs, rng, latencies=None):

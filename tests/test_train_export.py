@@ -24,9 +24,27 @@ QUICK = {
 
 
 def train(tmp_path, algo, steps, *extra):
-    cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--algo", algo, "--n-timesteps", str(steps),
-           "--no-benchmark", "--no-progress", "--eval-freq", "0", "--save-freq", "150",
-           "--log-folder", str(tmp_path), "--env-kwargs", "episode_seconds=1.0", "success_seconds=0.5", *QUICK[algo], *extra]
+    cmd = [
+        sys.executable,
+        str(ROOT / "train" / "train.py"),
+        "--algo",
+        algo,
+        "--n-timesteps",
+        str(steps),
+        "--no-benchmark",
+        "--no-progress",
+        "--eval-freq",
+        "0",
+        "--save-freq",
+        "150",
+        "--log-folder",
+        str(tmp_path),
+        "--env-kwargs",
+        "episode_seconds=1.0",
+        "success_seconds=0.5",
+        *QUICK[algo],
+        *extra,
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     return tmp_path / f"Furuta-v0_{algo}_s0"
@@ -62,8 +80,16 @@ def test_linear_schedule_and_training_env_kwargs(tmp_path):
     assert schedule("gamma", 0.99) == 0.99
     with pytest.raises(ValueError, match="learning_rate"):
         schedule("learning_rate", "lin_fast")
-    run = train(tmp_path, "sac", 200, "--hyperparams", "learning_rate=lin_1e-3", "learning_starts=100",
-                "--train-env-kwargs", "init_alpha_range=3.0")
+    run = train(
+        tmp_path,
+        "sac",
+        200,
+        "--hyperparams",
+        "learning_rate=lin_1e-3",
+        "learning_starts=100",
+        "--train-env-kwargs",
+        "init_alpha_range=3.0",
+    )
     config = yaml.safe_load((run / "config.yaml").read_text())["hyperparams"]
     assert config["learning_rate"] == "lin_1e-3"
     assert config["train_env_kwargs"]["init_alpha_range"] == 3.0 and "init_alpha_range" not in config["env_kwargs"]
@@ -137,8 +163,11 @@ def _ppo_with_saturating_actions(tmp_path):
     venv.obs_rms.var = np.full(6, 2.0)
     model = PPO("MlpPolicy", venv, seed=1, device="cpu")
     with torch.no_grad():  # SB3 initializes the action head with gain 0.01: make it large
-        model.policy.action_net.weight.copy_(torch.linspace(-1.0, 1.0, model.policy.action_net.weight.numel())
-                                             .reshape(model.policy.action_net.weight.shape))
+        model.policy.action_net.weight.copy_(
+            torch.linspace(-1.0, 1.0, model.policy.action_net.weight.numel()).reshape(
+                model.policy.action_net.weight.shape
+            )
+        )
     model.save(tmp_path / "model.zip")
     venv.save(tmp_path / "vecnormalize.pkl")
     return model, venv
@@ -151,8 +180,9 @@ def test_onnx_matches_an_independent_predict_where_actions_saturate(tmp_path):
     export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl", units="volts")
     rng = np.random.default_rng(0)
     theta, alpha = rng.uniform(-np.pi, np.pi, (2, 500))
-    obs = np.column_stack([np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha),
-                           rng.normal(0, 30, (500, 2))]).astype(np.float32)
+    obs = np.column_stack(
+        [np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha), rng.normal(0, 30, (500, 2))]
+    ).astype(np.float32)
     want, _ = model.predict(venv.normalize_obs(obs), deterministic=True)  # SB3 clips to the action space
     got = ort.InferenceSession(str(tmp_path / "p.onnx")).run(None, {"observation": obs})[0]
     assert np.mean(np.abs(want) == 1.0) > 0.2  # the clamp is exercised

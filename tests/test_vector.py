@@ -36,8 +36,17 @@ CASES = [
     ("Furuta-v0", dict(SHORT, randomization="default")),
     # wide: per-step jitter and pushes; a tight theta_limit makes terminations that desynchronize the envs
     ("Furuta-v0", dict(SHORT, randomization="wide", theta_limit=0.2)),
-    ("FurutaBalance-v0", dict(episode_seconds=0.4, success_seconds=0.1, randomization="default",
-                              observation="angles", latency=1, pwm_bits=8)),
+    (
+        "FurutaBalance-v0",
+        dict(
+            episode_seconds=0.4,
+            success_seconds=0.1,
+            randomization="default",
+            observation="angles",
+            latency=1,
+            pwm_bits=8,
+        ),
+    ),
     ("Furuta-v0", dict(SHORT, randomization=dict(control_jitter=0.05, push_rate_hz=5.0, push_std=1.0))),
     ("Furuta-v1", dict(SHORT, randomization="default", latency=1)),  # previous command observed, change factor
 ]
@@ -116,9 +125,14 @@ def test_bad_input_raises_value_error_and_changes_nothing() -> None:
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((3, 1)))
     assert np.array_equal(venv.true_state(), state)
-    for kwargs, match in [(dict(num_envs=0), "num_envs"), (dict(num_threads=0), "num_threads"),
-                          (dict(infos="all"), "infos"), (dict(bogus=1), "bogus"),
-                          (dict(render_mode="rgb_array"), "render_mode"), (dict(api="jax"), "api")]:
+    for kwargs, match in [
+        (dict(num_envs=0), "num_envs"),
+        (dict(num_threads=0), "num_threads"),
+        (dict(infos="all"), "infos"),
+        (dict(bogus=1), "bogus"),
+        (dict(render_mode="rgb_array"), "render_mode"),
+        (dict(api="jax"), "api"),
+    ]:
         with pytest.raises(ValueError, match=match):
             make_vec("Furuta-v0", **{"num_envs": 2, **kwargs})
     with pytest.raises(ValueError, match="not a Furuta"):
@@ -131,8 +145,11 @@ def test_sb3_ppo_trains_and_reports_episodes() -> None:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    venv = VecNormalize(VecMonitor(make_vec("Furuta-v0", 16, randomization="default", timestep=0.002,
-                                            episode_seconds=1.0, success_seconds=0.5)))
+    venv = VecNormalize(
+        VecMonitor(
+            make_vec("Furuta-v0", 16, randomization="default", timestep=0.002, episode_seconds=1.0, success_seconds=0.5)
+        )
+    )
     model = PPO("MlpPolicy", venv, n_steps=128, batch_size=512, n_epochs=2, seed=0, device="cpu")
     model.learn(total_timesteps=4096)
     assert model.num_timesteps >= 4096
@@ -148,7 +165,9 @@ def _gym_rollout(env: gym.vector.VectorEnv, actions: np.ndarray, seed: int) -> l
     return out
 
 
-@pytest.mark.parametrize("kw", [dict(SHORT, randomization="wide", theta_limit=0.2), dict(episode_seconds=0.05, success_seconds=0.0)])
+@pytest.mark.parametrize(
+    "kw", [dict(SHORT, randomization="wide", theta_limit=0.2), dict(episode_seconds=0.05, success_seconds=0.0)]
+)
 def test_gymnasium_adapter_matches_sync_vector_env(kw: dict[str, Any]) -> None:
     n, steps = 3, 70
     actions = np.random.default_rng(2).uniform(-1.0, 1.6, (steps, n, 1)).astype(np.float32)

@@ -1,4 +1,5 @@
 """The README's training command, `python train/train.py [options]`: see `furuta_gym.train` (also `furuta-gym train`)."""
+
 from furuta_gym.train import main
 
 if __name__ == "__main__":

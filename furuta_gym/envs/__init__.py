@@ -7,5 +7,12 @@ from .furuta_real_v0 import FurutaRealEnv
 from .furuta_v0 import FurutaSwingUpEnv
 from .furuta_v1 import FurutaSwingUpV1Env
 
-__all__ = ["FurutaEnv", "FurutaSwingUpEnv", "FurutaBalanceEnv", "FurutaSwingUpV1Env", "FurutaBalanceV1Env",
-           "FurutaRealEnv", "default_config"]
+__all__ = [
+    "FurutaEnv",
+    "FurutaSwingUpEnv",
+    "FurutaBalanceEnv",
+    "FurutaSwingUpV1Env",
+    "FurutaBalanceV1Env",
+    "FurutaRealEnv",
+    "default_config",
+]

@@ -39,9 +39,17 @@ def default_config() -> dict[str, Any]:
     The amplifier, sensor, task and reward defaults are those of their config dataclasses.
     """
     return dict(
-        params="seed-rig", control_freq=100.0, timestep=DEFAULT_TIMESTEP, integrator=DEFAULT_INTEGRATOR,
+        params="seed-rig",
+        control_freq=100.0,
+        timestep=DEFAULT_TIMESTEP,
+        integrator=DEFAULT_INTEGRATOR,
         **{k: v for cls in _CONFIGS.values() for k, v in asdict(cls()).items()},
-        observation="trig", randomization=None, render_mode=None, width=640, height=480, camera_name="rig",
+        observation="trig",
+        randomization=None,
+        render_mode=None,
+        width=640,
+        height=480,
+        camera_name="rig",
     )
 
 
@@ -55,12 +63,16 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
         raise ValueError(f"control_freq must be > 0 Hz, got {c['control_freq']!r}")
     frame_skip = round(1.0 / (c["control_freq"] * c["timestep"]))
     if frame_skip < 1 or abs(frame_skip * c["timestep"] * c["control_freq"] - 1) > 1e-9:
-        raise ValueError(f"the control period 1/{c['control_freq']} s must be a whole number of "
-                         f"physics timesteps ({c['timestep']} s)")
+        raise ValueError(
+            f"the control period 1/{c['control_freq']} s must be a whole number of "
+            f"physics timesteps ({c['timestep']} s)"
+        )
     groups = {name: cls(**{f.name: c[f.name] for f in fields(cls)}) for name, cls in _CONFIGS.items()}
     return dict(
         params=as_params(c["params"]),
-        timestep=c["timestep"], integrator=c["integrator"], frame_skip=frame_skip,
+        timestep=c["timestep"],
+        integrator=c["integrator"],
+        frame_skip=frame_skip,
         **groups,
         observation=c["observation"],
         randomization=as_randomization(c["randomization"]),
@@ -71,8 +83,16 @@ def split_config(config: dict[str, Any]) -> dict[str, Any]:
 def build_task(cfg: dict[str, Any], num_envs: int) -> FurutaTask:
     """The task layer of `num_envs` rigs for a `split_config` result (the single env and the batched one)."""
     period = cfg["timestep"] * cfg["frame_skip"]
-    return FurutaTask(num_envs, period, cfg["task"], cfg["amplifier"], cfg["sensors"], cfg["reward"],
-                      cfg["observation"], max_latency=cfg["randomization"].max_latency(cfg["amplifier"].latency))
+    return FurutaTask(
+        num_envs,
+        period,
+        cfg["task"],
+        cfg["amplifier"],
+        cfg["sensors"],
+        cfg["reward"],
+        cfg["observation"],
+        max_latency=cfg["randomization"].max_latency(cfg["amplifier"].latency),
+    )
 
 
 #: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
@@ -99,8 +119,13 @@ class FurutaEnv(MujocoEnv, EzPickle):
         self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
         self.task = build_task(cfg, 1)
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.period))}
-        MujocoEnv.__init__(self, str(ASSET_PATH), cfg["frame_skip"],
-                           observation_space(cfg["observation"], cfg["task"].observe_command), **cfg["render"])
+        MujocoEnv.__init__(
+            self,
+            str(ASSET_PATH),
+            cfg["frame_skip"],
+            observation_space(cfg["observation"], cfg["task"].observe_command),
+            **cfg["render"],
+        )
         # live views of the MjData arrays that every step reads (made once: each attribute access builds one)
         self._bad_qacc = self.data.warning[BADQACC]
         self._qpos, self._qvel, self._ctrl = self.data.qpos[None], self.data.qvel[None], self.data.ctrl
@@ -155,8 +180,10 @@ class FurutaEnv(MujocoEnv, EzPickle):
             self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         if self._bad_qacc.number:
-            raise RuntimeError(f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
-                               f"check the rig parameters {self.params}")
+            raise RuntimeError(
+                f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
+                f"check the rig parameters {self.params}"
+            )
         obs, values, flags = self.task.finish_period(self._qpos, self._qvel, act, (self.np_random,))
         reward, terminated, truncated, info = self._get_rew(values, flags)
         if self.render_mode == "human":

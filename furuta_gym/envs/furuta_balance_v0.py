@@ -39,5 +39,9 @@ class FurutaBalanceEnv(FurutaEnv):
     `init_alpha_range=0.1`, `episode_seconds=5.0`, `fall_alpha=0.35`.
     """
 
-    _TASK_DEFAULTS: dict[str, Any] = {"start": "upright", "init_alpha_range": 0.1, "episode_seconds": 5.0,
-                                      "fall_alpha": 0.35}
+    _TASK_DEFAULTS: dict[str, Any] = {
+        "start": "upright",
+        "init_alpha_range": 0.1,
+        "episode_seconds": 5.0,
+        "fall_alpha": 0.35,
+    }

@@ -26,5 +26,7 @@ class FurutaBalanceV1Env(FurutaBalanceEnv):
     - v0: `FurutaBalance-v0`, unchanged.
     """
 
-    _TASK_DEFAULTS: dict[str, Any] = {**FurutaBalanceEnv._TASK_DEFAULTS,
-                                      **{k: FurutaSwingUpV1Env._TASK_DEFAULTS[k] for k in ("observe_command", "precision_margin", "change_margin")}}
+    _TASK_DEFAULTS: dict[str, Any] = {
+        **FurutaBalanceEnv._TASK_DEFAULTS,
+        **{k: FurutaSwingUpV1Env._TASK_DEFAULTS[k] for k in ("observe_command", "precision_margin", "change_margin")},
+    }

@@ -96,12 +96,26 @@ class FurutaRealEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, rig: Any = None, sim_env: str = "Furuta-v0", sim_kwargs: dict[str, Any] | None = None, *,
-                 watchdog_ms: int = 50, arm_limit: float | None = None, reply_timeout: float = 0.005,
-                 stall_timeout: float = 0.2, deadline_tolerance: float | None = None, spin: float = SPIN,
-                 settle_seconds: float = 0.5, still_counts: int = 2, settle_timeout: float = 60.0,
-                 recentre_tolerance: float = 0.1, recentre_torque: float = 0.25, recentre_timeout: float = 15.0,
-                 **more_sim_kwargs: Any) -> None:
+    def __init__(
+        self,
+        rig: Any = None,
+        sim_env: str = "Furuta-v0",
+        sim_kwargs: dict[str, Any] | None = None,
+        *,
+        watchdog_ms: int = 50,
+        arm_limit: float | None = None,
+        reply_timeout: float = 0.005,
+        stall_timeout: float = 0.2,
+        deadline_tolerance: float | None = None,
+        spin: float = SPIN,
+        settle_seconds: float = 0.5,
+        still_counts: int = 2,
+        settle_timeout: float = 60.0,
+        recentre_tolerance: float = 0.1,
+        recentre_torque: float = 0.25,
+        recentre_timeout: float = 15.0,
+        **more_sim_kwargs: Any,
+    ) -> None:
         kwargs = {**(sim_kwargs or {}), **more_sim_kwargs}
         sim = gym.make(sim_env, **kwargs).unwrapped
         try:
@@ -111,8 +125,9 @@ class FurutaRealEnv(gym.Env):
             self.sim_env_id, self.sim_kwargs = sim_env, kwargs
             self.nominal_params = sim.nominal_params
             self.dt = t.period
-            self.task = FurutaTask(1, t.period, t.task, AmplifierConfig(), t.sensor_config, t.reward_config,
-                                   t.observation)
+            self.task = FurutaTask(
+                1, t.period, t.task, AmplifierConfig(), t.sensor_config, t.reward_config, t.observation
+            )
             self.observation_space, self.action_space = sim.observation_space, sim.action_space
         finally:
             sim.close()
@@ -213,8 +228,10 @@ class FurutaRealEnv(gym.Env):
             if time.perf_counter() > end:
                 break
         self._disable()
-        raise RigError(f"{self.rig.spec}: no STATE within {self.stall_timeout * 1e3:g} ms "
-                       f"(POLLed every {self.reply_timeout * 1e3:g} ms); rig disabled")
+        raise RigError(
+            f"{self.rig.spec}: no STATE within {self.stall_timeout * 1e3:g} ms "
+            f"(POLLed every {self.reply_timeout * 1e3:g} ms); rig disabled"
+        )
 
     def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
         """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""
@@ -263,8 +280,10 @@ class FurutaRealEnv(gym.Env):
             self.rig.enable()
         except RigError as exc:
             if "ARM_LIMIT" in str(exc):
-                raise RigError(f"{self.rig.spec}: the arm is beyond the firmware's soft limit, where the rig cannot "
-                               f"be enabled; turn it back towards the centre by hand") from None
+                raise RigError(
+                    f"{self.rig.spec}: the arm is beyond the firmware's soft limit, where the rig cannot "
+                    f"be enabled; turn it back towards the centre by hand"
+                ) from None
             raise
         try:
             self._poll_settled("recentring the arm", self.recentre_timeout, near, control)
@@ -297,8 +316,11 @@ class FurutaRealEnv(gym.Env):
                 near = abs(wrap_angle(alpha)) < cfg.init_alpha_range
             return near and bool(np.all(np.ptp(last, axis=0) <= self.still_counts))
 
-        what = "waiting for the pendulum to hang still" if hanging else \
-            f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
+        what = (
+            "waiting for the pendulum to hang still"
+            if hanging
+            else f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
+        )
         for _ in range(3):  # recentre, settle; again if the arm drifted off centre meanwhile
             if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
                 self._recentre()
@@ -311,8 +333,16 @@ class FurutaRealEnv(gym.Env):
         obs = self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
         self._running, self._enabled = True, False
         theta, alpha = self._angles(self._counts[0])
-        return obs, {"theta": theta, "alpha": alpha, "theta_dot": 0.0, "alpha_dot": 0.0, "time": 0.0,
-                        "cleared_faults": cleared, "t_rig_us": state.t_us, "params": self.nominal_params}
+        return obs, {
+            "theta": theta,
+            "alpha": alpha,
+            "theta_dot": 0.0,
+            "alpha_dot": 0.0,
+            "time": 0.0,
+            "cleared_faults": cleared,
+            "t_rig_us": state.t_us,
+            "params": self.nominal_params,
+        }
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._running:
@@ -358,9 +388,17 @@ class FurutaRealEnv(gym.Env):
             terminated, truncated = True, False
         if terminated or truncated:
             self._disable()
-        info.update(t_rig_us=state.t_us, applied_V=V, mode=state.mode, faults=fault_names(state.faults),
-                    stop_reason=reason, period_error=late, missed_deadlines=self.missed_deadlines,
-                    lost_commands=self.lost_commands, counters=self.counters())
+        info.update(
+            t_rig_us=state.t_us,
+            applied_V=V,
+            mode=state.mode,
+            faults=fault_names(state.faults),
+            stop_reason=reason,
+            period_error=late,
+            missed_deadlines=self.missed_deadlines,
+            lost_commands=self.lost_commands,
+            counters=self.counters(),
+        )
         return obs[0], float(v[0]), bool(terminated), bool(truncated), info
 
     def counters(self) -> dict[str, int]:
@@ -385,4 +423,3 @@ class FurutaRealEnv(gym.Env):
                 for sig, old in self._old_handlers.items():
                     signal.signal(sig, old)
         super().close()
-

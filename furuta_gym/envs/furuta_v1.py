@@ -45,5 +45,9 @@ class FurutaSwingUpV1Env(FurutaSwingUpEnv):
     - v0: the original swing-up task (`Furuta-v0`, unchanged).
     """
 
-    _TASK_DEFAULTS: dict[str, Any] = {**FurutaSwingUpEnv._TASK_DEFAULTS, "observe_command": True,
-                                      "precision_margin": 0.1, "change_margin": 0.3}
+    _TASK_DEFAULTS: dict[str, Any] = {
+        **FurutaSwingUpEnv._TASK_DEFAULTS,
+        "observe_command": True,
+        "precision_margin": 0.1,
+        "change_margin": 0.3,
+    }

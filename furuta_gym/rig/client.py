@@ -175,7 +175,10 @@ class Rig:
                 self._pending.append(frame)
         c = self._decoder.counters
         self.counters.crc_errors, self.counters.bad_frames, self.counters.garbage_bytes = (
-            c.crc_errors, c.bad_frames, c.garbage_bytes)
+            c.crc_errors,
+            c.bad_frames,
+            c.garbage_bytes,
+        )
 
     def drain(self) -> list[P.Frame]:
         """Read what has arrived without waiting; returns (and forgets) the replies not yet taken."""
@@ -244,23 +247,31 @@ class Rig:
                 if reply is None:
                     break
                 if reply.type == P.FrameType.NACK and reply["refused_type"] == P.FrameType.HELLO:
-                    raise RigError(f"{self.spec}: the rig refused host protocol version {P.PROTOCOL_VERSION} "
-                                   f"(NACK {P.NackReason(reply['reason']).name}); update the firmware or furuta-gym")
+                    raise RigError(
+                        f"{self.spec}: the rig refused host protocol version {P.PROTOCOL_VERSION} "
+                        f"(NACK {P.NackReason(reply['reason']).name}); update the firmware or furuta-gym"
+                    )
                 if reply.type == P.FrameType.HELLO_REPLY:
                     return self._accept_hello(reply)
         c = self.counters
         if c.crc_errors or c.bad_frames or c.garbage_bytes:
-            raise RigError(f"{self.spec}: no valid reply to HELLO within {self.connect_timeout:g} s, only "
-                           f"{c.garbage_bytes} unframed bytes, {c.crc_errors} CRC errors and {c.bad_frames} bad "
-                           f"frames: not a furuta-gym rig, or the wrong baud rate")
-        raise RigError(f"{self.spec}: no reply to HELLO within {self.connect_timeout:g} s: is the furuta-gym "
-                       f"firmware running on this device (right port, powered, flashed)?")
+            raise RigError(
+                f"{self.spec}: no valid reply to HELLO within {self.connect_timeout:g} s, only "
+                f"{c.garbage_bytes} unframed bytes, {c.crc_errors} CRC errors and {c.bad_frames} bad "
+                f"frames: not a furuta-gym rig, or the wrong baud rate"
+            )
+        raise RigError(
+            f"{self.spec}: no reply to HELLO within {self.connect_timeout:g} s: is the furuta-gym "
+            f"firmware running on this device (right port, powered, flashed)?"
+        )
 
     def _accept_hello(self, reply: P.Frame) -> RigInfo:
         f = reply.fields
         if f["protocol_version"] != P.PROTOCOL_VERSION:
-            raise RigError(f"{self.spec}: the rig speaks protocol version {f['protocol_version']}, this host "
-                           f"speaks {P.PROTOCOL_VERSION}; update the firmware or furuta-gym")
+            raise RigError(
+                f"{self.spec}: the rig speaks protocol version {f['protocol_version']}, this host "
+                f"speaks {P.PROTOCOL_VERSION}; update the firmware or furuta-gym"
+            )
         self._seq = (f["next_seq"] - 1) & 0xFFFF
         self.info = RigInfo(self.spec, **{k: f[k] for k in RigInfo.__dataclass_fields__ if k != "spec"})
         self.counters.replies += 1
@@ -299,9 +310,11 @@ class Rig:
         if reply.type == P.FrameType.NACK:
             reason = P.NackReason(reply["reason"]).name
             faults = fault_names(self.last_state.faults) if self.last_state is not None else []
-            raise RigError(f"{self.spec}: the rig refused {type_.name} ({reason}"
-                           + (f"; latched faults {faults}, send CLEAR_FAULT first" if reason == "FAULTED" else "")
-                           + ")")
+            raise RigError(
+                f"{self.spec}: the rig refused {type_.name} ({reason}"
+                + (f"; latched faults {faults}, send CLEAR_FAULT first" if reason == "FAULTED" else "")
+                + ")"
+            )
         state = self._state(reply)
         if state is None:
             raise RigError(f"{self.spec}: unexpected {reply.type.name} in reply to {type_.name}")

@@ -20,13 +20,26 @@ from typing import Any, TypeVar
 import numpy as np
 
 #: Columns after t,voltage,theta,alpha.
-EXTRA = ("theta_dot_est", "alpha_dot_est", "action", "applied_V", "t_rig_us", "t_host", "period_error", "missed",
-         "mode", "faults", "reward", "upright")
+EXTRA = (
+    "theta_dot_est",
+    "alpha_dot_est",
+    "action",
+    "applied_V",
+    "t_rig_us",
+    "t_host",
+    "period_error",
+    "missed",
+    "mode",
+    "faults",
+    "reward",
+    "upright",
+)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("deploy", help="run a policy on a rig (serial or UDP) and log it",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser(
+        "deploy", help="run a policy on a rig (serial or UDP) and log it", description=__doc__.split("\n\n")[0]
+    )
     p.add_argument("policy", help="ONNX, SB3 zip, lqr, energy, shipped[:NAME] or module:factory")
     p.add_argument("--rig", required=True, help="serial:PATH or udp:HOST:PORT")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length [s] (default 10)")
@@ -45,8 +58,18 @@ def run(args: argparse.Namespace) -> int:
     kwargs = json.loads(args.env_kwargs)
     if not isinstance(kwargs, dict):
         raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
-    summary = deploy(args.policy, args.rig, args.seconds, args.log, args.sim_env, kwargs, args.watchdog_ms,
-                     algo=args.algo, vecnormalize=args.vecnormalize, onnx_actions=args.onnx_actions)
+    summary = deploy(
+        args.policy,
+        args.rig,
+        args.seconds,
+        args.log,
+        args.sim_env,
+        kwargs,
+        args.watchdog_ms,
+        algo=args.algo,
+        vecnormalize=args.vecnormalize,
+        onnx_actions=args.onnx_actions,
+    )
     print(format_summary(summary))
     return 130 if summary["stop_reason"] == "interrupted" else 0
 
@@ -57,16 +80,24 @@ def _quiet_torch() -> None:
         sys.modules["torch"].set_num_threads(1)
 
 
-def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | None = None,
-           sim_env: str = "Furuta-v0", sim_kwargs: dict[str, Any] | None = None, watchdog_ms: int = 50,
-           **policy_kwargs: Any) -> dict[str, Any]:
+def deploy(
+    policy_spec: str,
+    rig: Any,
+    seconds: float,
+    log_path: str | Path | None = None,
+    sim_env: str = "Furuta-v0",
+    sim_kwargs: dict[str, Any] | None = None,
+    watchdog_ms: int = 50,
+    **policy_kwargs: Any,
+) -> dict[str, Any]:
     """Run `policy_spec` on `rig` for one episode of `seconds`; returns the summary (see `format_summary`)."""
     from ..envs.furuta_real_v0 import FurutaRealEnv
     from ..policies import load_policy
     from .runlog import FLUSH_ROWS, RunLog
 
-    env = FurutaRealEnv(rig, sim_env, {**(sim_kwargs or {}), "episode_seconds": float(seconds)},
-                        watchdog_ms=watchdog_ms)
+    env = FurutaRealEnv(
+        rig, sim_env, {**(sim_kwargs or {}), "episode_seconds": float(seconds)}, watchdog_ms=watchdog_ms
+    )
     log = None
     rows: list[tuple[float, float, float, float]] = []  # (t_host, alpha, period_error, t_rig_us)
     stop_reason: str | None = None
@@ -83,16 +114,34 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
             policy(obs0)
         policy.reset()
         if log_path is not None:
-            log = RunLog(log_path, EXTRA, {"source": "furuta-gym deploy", "policy": policy_spec, "rig": env.rig.spec,
-                                           "sim_env": sim_env, "sim_kwargs": json.dumps(sim_kwargs or {})},
-                         flush_every=FLUSH_ROWS)
+            log = RunLog(
+                log_path,
+                EXTRA,
+                {
+                    "source": "furuta-gym deploy",
+                    "policy": policy_spec,
+                    "rig": env.rig.spec,
+                    "sim_env": sim_env,
+                    "sim_kwargs": json.dumps(sim_kwargs or {}),
+                },
+                flush_every=FLUSH_ROWS,
+            )
         obs, info = env.reset()
         gc.collect()
         gc.freeze()  # no collection pauses over the setup's objects during the run
         V_max, dt = env.nominal_params.V_cmd_max, env.dt
         k, t_host0 = 0, time.perf_counter()
-        info = {**info, "theta_dot": 0.0, "alpha_dot": 0.0, "applied_V": 0.0, "period_error": 0.0,
-                "missed_deadlines": 0, "mode": 0, "faults": [], "reward": 0.0}
+        info = {
+            **info,
+            "theta_dot": 0.0,
+            "alpha_dot": 0.0,
+            "applied_V": 0.0,
+            "period_error": 0.0,
+            "missed_deadlines": 0,
+            "mode": 0,
+            "faults": [],
+            "reward": 0.0,
+        }
         while True:
             a = float(np.asarray(policy(obs), dtype=float).reshape(-1)[0])
             t_host = time.perf_counter() - t_host0
@@ -103,8 +152,9 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
             k += 1
             faults.update(info["faults"])
             if terminated or truncated:
-                stop_reason = info["stop_reason"] or ("arm limit" if info["out_of_limit"] else
-                                                      "end of episode" if truncated else "terminated")
+                stop_reason = info["stop_reason"] or (
+                    "arm limit" if info["out_of_limit"] else "end of episode" if truncated else "terminated"
+                )
                 break
     except KeyboardInterrupt:
         stop_reason = "interrupted"
@@ -120,9 +170,24 @@ def deploy(policy_spec: str, rig: Any, seconds: float, log_path: str | Path | No
 
 
 def _log_row(log: Any, t: float, voltage: float, info: dict[str, Any], action: float, t_host: float) -> None:
-    log.row(t, voltage, info["theta"], info["alpha"], info["theta_dot"], info["alpha_dot"], action,
-            info["applied_V"], info["t_rig_us"], t_host, info["period_error"], info["missed_deadlines"],
-            info["mode"], "|".join(info["faults"]), info.get("reward", 0.0), int(abs(_wrap(info["alpha"])) < 0.1))
+    log.row(
+        t,
+        voltage,
+        info["theta"],
+        info["alpha"],
+        info["theta_dot"],
+        info["alpha_dot"],
+        action,
+        info["applied_V"],
+        info["t_rig_us"],
+        t_host,
+        info["period_error"],
+        info["missed_deadlines"],
+        info["mode"],
+        "|".join(info["faults"]),
+        info.get("reward", 0.0),
+        int(abs(_wrap(info["alpha"])) < 0.1),
+    )
 
 
 _Angle = TypeVar("_Angle", float, np.ndarray)
@@ -132,9 +197,15 @@ def _wrap(a: _Angle) -> _Angle:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def summarize(rows: list[tuple[float, float, float, float]], dt: float, success_alpha: float,
-              stop_reason: str | None, info: dict[str, Any], faults: list[str],
-              log_path: str | Path | None) -> dict[str, Any]:
+def summarize(
+    rows: list[tuple[float, float, float, float]],
+    dt: float,
+    success_alpha: float,
+    stop_reason: str | None,
+    info: dict[str, Any],
+    faults: list[str],
+    log_path: str | Path | None,
+) -> dict[str, Any]:
     """Upright time, final upright run, sample-period percentiles, missed deadlines, faults and counters."""
     r = np.array(rows, dtype=float).reshape(-1, 4)
     up = np.abs(_wrap(r[1:, 1])) < success_alpha if len(r) > 1 else np.zeros(0, bool)
@@ -142,26 +213,35 @@ def summarize(rows: list[tuple[float, float, float, float]], dt: float, success_
     final_run = (len(up) - (not_up[-1] + 1 if len(not_up) else 0)) * dt
     periods = np.diff(r[1:, 0]) if len(r) > 2 else np.zeros(1)
     errors = r[1:, 2] if len(r) > 1 else np.zeros(1)
-    return {"steps": max(len(r) - 1, 0), "seconds": max(len(r) - 1, 0) * dt, "stop_reason": stop_reason,
-            "upright_s": float(up.sum() * dt), "final_upright_s": float(final_run),
-            "period_p50_ms": float(np.percentile(periods, 50) * 1e3),
-            "period_p99_ms": float(np.percentile(periods, 99) * 1e3),
-            "period_error_p99_ms": float(np.percentile(errors, 99) * 1e3),
-            "period_error_max_ms": float(np.max(errors) * 1e3),
-            "missed_deadlines": int(info.get("missed_deadlines", 0)),
-            "lost_commands": int(info.get("lost_commands", 0)),
-            "faults": faults, "counters": info.get("counters", {}), "log": str(log_path) if log_path else None}
+    return {
+        "steps": max(len(r) - 1, 0),
+        "seconds": max(len(r) - 1, 0) * dt,
+        "stop_reason": stop_reason,
+        "upright_s": float(up.sum() * dt),
+        "final_upright_s": float(final_run),
+        "period_p50_ms": float(np.percentile(periods, 50) * 1e3),
+        "period_p99_ms": float(np.percentile(periods, 99) * 1e3),
+        "period_error_p99_ms": float(np.percentile(errors, 99) * 1e3),
+        "period_error_max_ms": float(np.max(errors) * 1e3),
+        "missed_deadlines": int(info.get("missed_deadlines", 0)),
+        "lost_commands": int(info.get("lost_commands", 0)),
+        "faults": faults,
+        "counters": info.get("counters", {}),
+        "log": str(log_path) if log_path else None,
+    }
 
 
 def format_summary(s: dict[str, Any]) -> str:
     c = s["counters"]
-    return "\n".join([
-        f"ran {s['steps']} steps ({s['seconds']:.2f} s); stopped: {s['stop_reason']}",
-        f"upright (|alpha| < 0.1 rad): {s['upright_s']:.2f} s in all, {s['final_upright_s']:.2f} s at the end",
-        f"period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms; deadline error p99 "
-        f"{s['period_error_p99_ms']:.3f} ms, max {s['period_error_max_ms']:.3f} ms; missed deadlines "
-        f"{s['missed_deadlines']}",
-        f"faults: {', '.join(s['faults']) or 'none'}; lost commands {s['lost_commands']}; link: "
-        + ", ".join(f"{k} {v}" for k, v in c.items()),
-        *([f"wrote {s['log']}"] if s["log"] else []),
-    ])
+    return "\n".join(
+        [
+            f"ran {s['steps']} steps ({s['seconds']:.2f} s); stopped: {s['stop_reason']}",
+            f"upright (|alpha| < 0.1 rad): {s['upright_s']:.2f} s in all, {s['final_upright_s']:.2f} s at the end",
+            f"period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms; deadline error p99 "
+            f"{s['period_error_p99_ms']:.3f} ms, max {s['period_error_max_ms']:.3f} ms; missed deadlines "
+            f"{s['missed_deadlines']}",
+            f"faults: {', '.join(s['faults']) or 'none'}; lost commands {s['lost_commands']}; link: "
+            + ", ".join(f"{k} {v}" for k, v in c.items()),
+            *([f"wrote {s['log']}"] if s["log"] else []),
+        ]
+    )

@@ -36,8 +36,13 @@ CORE_DIR = FIRMWARE_DIR / "core"
 CORE_SOURCES = ("fr_frame.c", "fr_core.c")
 CORE_HEADERS = ("fr_frame.h", "fr_core.h")
 CFLAGS = ("-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC")
-C_TEST_SOURCES = ("core/fr_frame.c", "core/fr_core.c", "core/fr_app.c", "boards/host_stub/board_stub.c",
-                  "tests/test_core.c")
+C_TEST_SOURCES = (
+    "core/fr_frame.c",
+    "core/fr_core.c",
+    "core/fr_app.c",
+    "boards/host_stub/board_stub.c",
+    "tests/test_core.c",
+)
 SKETCH_DIR = FIRMWARE_DIR / "boards" / "teensy41" / "furuta_rig"
 SKETCH_CORE = ("fr_frame.h", "fr_frame.c", "fr_core.h", "fr_core.c", "fr_board.h", "fr_app.h", "fr_app.c")
 ARM_LIMIT_RAD = 1.25 * math.pi  # default soft limit: beyond the tasks' theta_limit (pi), inside a cable's reach
@@ -54,7 +59,8 @@ def find_cc(cc: str | None = None) -> str:
     if path is None:
         raise FirmwareBuildError(
             f"no C compiler {name!r} found on PATH: the rig's firmware core is C and is compiled at run time; "
-            "install one (e.g. `apt install gcc`, Xcode command line tools) or set CC")
+            "install one (e.g. `apt install gcc`, Xcode command line tools) or set CC"
+        )
     return path
 
 
@@ -107,16 +113,30 @@ def build_core(cc: str | None = None, directory: str | Path | None = None) -> Pa
     return target
 
 
-def run_c_tests(cc: str | None = None, directory: str | Path | None = None,
-                extra_flags: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+def run_c_tests(
+    cc: str | None = None, directory: str | Path | None = None, extra_flags: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess:
     """Compile the core's C unit tests (core + host stub board, -std=c11 -Wall -Wextra -Werror -pedantic,
     plus `extra_flags`) and run them; returns the finished test process (returncode 0: all passed).
     FirmwareBuildError if they do not compile."""
     cc_path = find_cc(cc)
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         exe = str(Path(tmp) / "test_core")
-        _run_cc([cc_path, *CFLAGS[:5], *extra_flags, "-O1", "-Icore", "-Iboards/host_stub", "-Itests",
-                 *(str(FIRMWARE_DIR / s) for s in C_TEST_SOURCES), "-o", exe], cwd=FIRMWARE_DIR)
+        _run_cc(
+            [
+                cc_path,
+                *CFLAGS[:5],
+                *extra_flags,
+                "-O1",
+                "-Icore",
+                "-Iboards/host_stub",
+                "-Itests",
+                *(str(FIRMWARE_DIR / s) for s in C_TEST_SOURCES),
+                "-o",
+                exe,
+            ],
+            cwd=FIRMWARE_DIR,
+        )
         return subprocess.run([exe], capture_output=True, text=True, timeout=120)
 
 
@@ -144,8 +164,12 @@ def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> P
     header = out / "board_config.h"
     text = header.read_text()
     for fld in fields(config):
-        text, n = re.subn(rf"^(#define CFG_{fld.name.upper()} )-?\d+(u?)\b", rf"\g<1>{getattr(config, fld.name)}\g<2>",
-                          text, flags=re.M)
+        text, n = re.subn(
+            rf"^(#define CFG_{fld.name.upper()} )-?\d+(u?)\b",
+            rf"\g<1>{getattr(config, fld.name)}\g<2>",
+            text,
+            flags=re.M,
+        )
         if n != 1:
             raise FirmwareBuildError(f"board_config.h has no single CFG_{fld.name.upper()} line")
     header.write_text(text)
@@ -153,12 +177,28 @@ def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> P
 
 
 class _Config(ctypes.Structure):
-    _fields_ = [("theta_cpr", ctypes.c_uint32), ("alpha_cpr", ctypes.c_uint32), ("cmd_limit_mV", ctypes.c_int16),
-                ("arm_limit_counts", ctypes.c_int32), ("watchdog_ms", ctypes.c_uint16), ("tick_us", ctypes.c_uint16)]
+    _fields_ = [
+        ("theta_cpr", ctypes.c_uint32),
+        ("alpha_cpr", ctypes.c_uint32),
+        ("cmd_limit_mV", ctypes.c_int16),
+        ("arm_limit_counts", ctypes.c_int32),
+        ("watchdog_ms", ctypes.c_uint16),
+        ("tick_us", ctypes.c_uint16),
+    ]
 
 
-COUNTER_NAMES = ("rx_frames", "crc_errors", "bad_frames", "stale_frames", "garbage_bytes", "commands", "clamped",
-                 "nacks", "tx_dropped", "ticks")
+COUNTER_NAMES = (
+    "rx_frames",
+    "crc_errors",
+    "bad_frames",
+    "stale_frames",
+    "garbage_bytes",
+    "commands",
+    "clamped",
+    "nacks",
+    "tx_dropped",
+    "ticks",
+)
 
 
 class _Counters(ctypes.Structure):
@@ -176,15 +216,21 @@ def load_core(cc: str | None = None) -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     p, u8p, sz = ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint8), ctypes.c_size_t
     signatures = {
-        "fr_core_size": ([], sz), "fr_config_size": ([], sz), "fr_counters_size": ([], sz),
+        "fr_core_size": ([], sz),
+        "fr_config_size": ([], sz),
+        "fr_counters_size": ([], sz),
         "fr_init": ([p, ctypes.POINTER(_Config)], ctypes.c_int),
         "fr_receive": ([p, u8p, sz, ctypes.c_uint32], None),
         "fr_tick": ([p, ctypes.c_int32, ctypes.c_int32, ctypes.c_uint32], ctypes.c_int16),
         "fr_transmit": ([p, u8p, sz], sz),
-        "fr_mode": ([p], ctypes.c_uint8), "fr_faults": ([p], ctypes.c_uint8),
-        "fr_applied_mV": ([p], ctypes.c_int16), "fr_commanded_mV": ([p], ctypes.c_int16),
-        "fr_watchdog_ms": ([p], ctypes.c_uint16), "fr_output_enabled": ([p], ctypes.c_bool),
-        "fr_theta_count": ([p], ctypes.c_int32), "fr_alpha_count": ([p], ctypes.c_int32),
+        "fr_mode": ([p], ctypes.c_uint8),
+        "fr_faults": ([p], ctypes.c_uint8),
+        "fr_applied_mV": ([p], ctypes.c_int16),
+        "fr_commanded_mV": ([p], ctypes.c_int16),
+        "fr_watchdog_ms": ([p], ctypes.c_uint16),
+        "fr_output_enabled": ([p], ctypes.c_bool),
+        "fr_theta_count": ([p], ctypes.c_int32),
+        "fr_alpha_count": ([p], ctypes.c_int32),
         "fr_get_counters": ([p, ctypes.POINTER(_Counters)], None),
     }
     for name, (args, res) in signatures.items():
@@ -196,9 +242,13 @@ def load_core(cc: str | None = None) -> ctypes.CDLL:
     return lib
 
 
-_INIT_ERRORS = {1: "theta_cpr and alpha_cpr must be > 0", 2: "cmd_limit_mV must be in 1..32767",
-                3: "arm_limit_counts must be > 0", 4: "watchdog_ms must be in 5..1000 and at least two ticks",
-                5: "tick_us must be in 50..10000"}
+_INIT_ERRORS = {
+    1: "theta_cpr and alpha_cpr must be > 0",
+    2: "cmd_limit_mV must be in 1..32767",
+    3: "arm_limit_counts must be > 0",
+    4: "watchdog_ms must be in 5..1000 and at least two ticks",
+    5: "tick_us must be in 50..10000",
+}
 
 
 @dataclass(frozen=True)
@@ -221,22 +271,31 @@ class FirmwareConfig:
             v = getattr(self, f.name)
             if not isinstance(v, int) or isinstance(v, bool):
                 raise ValueError(f"FirmwareConfig.{f.name} must be an int, got {v!r}")
-        checks = [(0 < self.theta_cpr < 2**32 and 0 < self.alpha_cpr < 2**32, 1),
-                  (0 < self.cmd_limit_mV <= 32767, 2), (0 < self.arm_limit_counts < 2**31, 3),
-                  (50 <= self.tick_us <= 10000, 5),
-                  (5 <= self.watchdog_ms <= 1000 and 1000 * self.watchdog_ms >= 2 * self.tick_us, 4)]
+        checks = [
+            (0 < self.theta_cpr < 2**32 and 0 < self.alpha_cpr < 2**32, 1),
+            (0 < self.cmd_limit_mV <= 32767, 2),
+            (0 < self.arm_limit_counts < 2**31, 3),
+            (50 <= self.tick_us <= 10000, 5),
+            (5 <= self.watchdog_ms <= 1000 and 1000 * self.watchdog_ms >= 2 * self.tick_us, 4),
+        ]
         for ok, code in checks:
             if not ok:
                 raise ValueError(f"bad FirmwareConfig ({self}): {_INIT_ERRORS[code]}")
 
     @classmethod
-    def from_params(cls, params: FurutaParams, arm_limit_rad: float = ARM_LIMIT_RAD, **overrides: Any) -> "FirmwareConfig":
+    def from_params(
+        cls, params: FurutaParams, arm_limit_rad: float = ARM_LIMIT_RAD, **overrides: Any
+    ) -> "FirmwareConfig":
         """Counts per revolution from `encoder_cpr`, the clamp from `V_cmd_max`, the soft limit from radians."""
         if not (math.isfinite(arm_limit_rad) and arm_limit_rad > 0):
             raise ValueError(f"arm_limit_rad must be a finite angle > 0 rad, got {arm_limit_rad!r}")
         cpr = int(params.encoder_cpr)
-        kw: dict[str, Any] = dict(theta_cpr=cpr, alpha_cpr=cpr, cmd_limit_mV=min(32767, round(1000 * params.V_cmd_max)),
-                                  arm_limit_counts=round(arm_limit_rad * cpr / (2 * math.pi)))
+        kw: dict[str, Any] = dict(
+            theta_cpr=cpr,
+            alpha_cpr=cpr,
+            cmd_limit_mV=min(32767, round(1000 * params.V_cmd_max)),
+            arm_limit_counts=round(arm_limit_rad * cpr / (2 * math.pi)),
+        )
         kw.update(overrides)
         return cls(**kw)
 
@@ -269,8 +328,12 @@ class FirmwareCore:
 
     def tick(self, theta_count: int, alpha_count: int, now_us: int) -> int:
         """One control tick with the raw encoder counts; returns the applied output [mV]."""
-        return self._lib.fr_tick(self._ptr, _wrap_i32(_whole(theta_count, "theta_count")),
-                                 _wrap_i32(_whole(alpha_count, "alpha_count")), _whole(now_us, "now_us") & 0xFFFFFFFF)
+        return self._lib.fr_tick(
+            self._ptr,
+            _wrap_i32(_whole(theta_count, "theta_count")),
+            _wrap_i32(_whole(alpha_count, "alpha_count")),
+            _whole(now_us, "now_us") & 0xFFFFFFFF,
+        )
 
     def transmit(self) -> bytes:
         """All queued reply bytes (drained)."""

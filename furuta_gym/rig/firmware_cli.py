@@ -9,8 +9,9 @@ from . import firmware
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("firmware", help="the rig's reference firmware (C core, tests, Teensy 4.1 sketch)",
-                              description=__doc__)
+    p = subparsers.add_parser(
+        "firmware", help="the rig's reference firmware (C core, tests, Teensy 4.1 sketch)", description=__doc__
+    )
     sub = p.add_subparsers(dest="action", required=True)
     b = sub.add_parser("build", help="compile the core into the cached shared library and print its path")
     b.add_argument("--cc", help="C compiler (default: $CC, else cc)")
@@ -21,8 +22,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     s = sub.add_parser("sketch", help="write a ready-to-build Teensyduino sketch folder DEST/furuta_rig")
     s.add_argument("dest")
     s.add_argument("--params", help="rig: a preset name or a FurutaParams YAML (default: the seed rig)")
-    s.add_argument("--arm-limit-rad", type=float, default=firmware.ARM_LIMIT_RAD,
-                   help="arm soft limit [rad] (default 1.25 pi)")
+    s.add_argument(
+        "--arm-limit-rad", type=float, default=firmware.ARM_LIMIT_RAD, help="arm soft limit [rad] (default 1.25 pi)"
+    )
     s.add_argument("--watchdog-ms", type=int, default=50, help="command watchdog [ms] (default 50)")
     s.set_defaults(func=_sketch)
 
@@ -39,7 +41,9 @@ def _selftest(args: argparse.Namespace) -> int:
 
 
 def _sketch(args: argparse.Namespace) -> int:
-    config = firmware.FirmwareConfig.from_params(as_params(args.params), args.arm_limit_rad, watchdog_ms=args.watchdog_ms)
+    config = firmware.FirmwareConfig.from_params(
+        as_params(args.params), args.arm_limit_rad, watchdog_ms=args.watchdog_ms
+    )
     out = firmware.export_sketch(args.dest, config)
     print(f"{out}  ({config})")
     return 0

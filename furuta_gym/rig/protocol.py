@@ -82,11 +82,35 @@ LAYOUTS: dict[FrameType, tuple[str, tuple[str, ...]]] = {
     FrameType.SET_WATCHDOG: ("<H", ("timeout_ms",)),
     FrameType.CLEAR_FAULT: ("<", ()),
     FrameType.POLL: ("<", ()),
-    FrameType.HELLO_REPLY: ("<HHIIhiHHH", ("protocol_version", "firmware_version", "theta_cpr", "alpha_cpr",
-                                           "cmd_limit_mV", "arm_limit_counts", "watchdog_ms", "tick_us",
-                                           "next_seq")),
-    FrameType.STATE: ("<HIiihBBHHH", ("echo_seq", "t_us", "theta_count", "alpha_count", "applied_mV", "mode",
-                                      "faults", "crc_errors", "bad_frames", "stale_frames")),
+    FrameType.HELLO_REPLY: (
+        "<HHIIhiHHH",
+        (
+            "protocol_version",
+            "firmware_version",
+            "theta_cpr",
+            "alpha_cpr",
+            "cmd_limit_mV",
+            "arm_limit_counts",
+            "watchdog_ms",
+            "tick_us",
+            "next_seq",
+        ),
+    ),
+    FrameType.STATE: (
+        "<HIiihBBHHH",
+        (
+            "echo_seq",
+            "t_us",
+            "theta_count",
+            "alpha_count",
+            "applied_mV",
+            "mode",
+            "faults",
+            "crc_errors",
+            "bad_frames",
+            "stale_frames",
+        ),
+    ),
     FrameType.FAULT: ("<BI", ("faults", "t_us")),
     FrameType.NACK: ("<BB", ("refused_type", "reason")),
 }
@@ -188,11 +212,13 @@ def decode(frame: bytes) -> Frame:
     if len(frame) != HEADER_SIZE + length + CRC_SIZE:
         raise ValueError(f"LEN {length} means a {HEADER_SIZE + length + CRC_SIZE}-byte frame, got {len(frame)} bytes")
     crc = struct.unpack_from("<H", frame, HEADER_SIZE + length)[0]
-    if crc != crc16(frame[2:HEADER_SIZE + length]):
-        raise ValueError(f"CRC mismatch: frame says {crc:#06x}, bytes give {crc16(frame[2:HEADER_SIZE + length]):#06x}")
+    if crc != crc16(frame[2 : HEADER_SIZE + length]):
+        raise ValueError(
+            f"CRC mismatch: frame says {crc:#06x}, bytes give {crc16(frame[2 : HEADER_SIZE + length]):#06x}"
+        )
     t = _frame_type(frame[3])
     seq = struct.unpack_from("<H", frame, 4)[0]
-    return Frame(t, seq, decode_payload(t, frame[HEADER_SIZE:HEADER_SIZE + length]))
+    return Frame(t, seq, decode_payload(t, frame[HEADER_SIZE : HEADER_SIZE + length]))
 
 
 def seq_newer(seq: int, last: int) -> bool:
@@ -252,7 +278,7 @@ class Decoder:
                 del self._buf[:skip]
                 continue
             if isinstance(verdict, Frame):
-                del self._buf[:HEADER_SIZE + PAYLOAD_SIZES[verdict.type] + CRC_SIZE]
+                del self._buf[: HEADER_SIZE + PAYLOAD_SIZES[verdict.type] + CRC_SIZE]
                 self.counters.frames += 1
                 if self.check_seq and self._last_seq is not None and not seq_newer(verdict.seq, self._last_seq):
                     self.counters.stale_frames += 1
@@ -289,10 +315,10 @@ class Decoder:
         size = HEADER_SIZE + b[2] + CRC_SIZE
         if n < size:
             return None
-        if crc16(b[2:size - 2]) != b[size - 2] | b[size - 1] << 8:
+        if crc16(b[2 : size - 2]) != b[size - 2] | b[size - 1] << 8:
             return "crc_errors"
         t = b[3]
         if t not in self.accept or PAYLOAD_SIZES[FrameType(t)] != b[2]:
             return "bad_frames"
         seq = b[4] | b[5] << 8
-        return Frame(FrameType(t), seq, decode_payload(t, bytes(b[HEADER_SIZE:size - 2])))
+        return Frame(FrameType(t), seq, decode_payload(t, bytes(b[HEADER_SIZE : size - 2])))

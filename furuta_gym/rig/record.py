@@ -79,9 +79,17 @@ def resample(t: np.ndarray, voltage: np.ndarray, rate: float) -> np.ndarray:
     return voltage[np.clip(np.searchsorted(t, times + 1e-12, side="right") - 1, 0, len(t) - 1)]
 
 
-def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.0, time_scale: float = 1.0,
-           before_start: Callable[[], object] | None = None, reply_timeout: float = 0.005,
-           stall_timeout: float = 0.2, watchdog_ms: int = 100) -> dict[str, Any]:
+def record(
+    excitation: str | Path,
+    rig: Any,
+    out: str | Path,
+    rate: float = 100.0,
+    time_scale: float = 1.0,
+    before_start: Callable[[], object] | None = None,
+    reply_timeout: float = 0.005,
+    stall_timeout: float = 0.2,
+    watchdog_ms: int = 100,
+) -> dict[str, Any]:
     """Play `excitation` on `rig` (a spec, `Rig` or Transport) and write the log `out`; returns a summary.
 
     before_start: called right before the first command (the operator's step: hold the arm, release
@@ -103,8 +111,9 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
     dt = 1.0 / rate
     period = dt / time_scale
     lost = late = 0
-    log = RunLog(out, EXTRA, {**meta, "source": "furuta-gym record", "rig": client.spec, "rate_hz": rate},
-                 flush_every=FLUSH_ROWS)
+    log = RunLog(
+        out, EXTRA, {**meta, "source": "furuta-gym record", "rig": client.spec, "rate_hz": rate}, flush_every=FLUSH_ROWS
+    )
     try:
         client.disable()
         state = client.poll()
@@ -123,15 +132,25 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
             end = time.perf_counter() + stall_timeout
             while (state := client.command(int(cmd), reply_timeout)) is None:  # lost: send again (new SEQ)
                 if time.perf_counter() > end:
-                    raise RigError(f"{client.spec}: no STATE for sample {k} (t = {k * dt:.3f} s) within "
-                                   f"{stall_timeout * 1e3:g} ms")
+                    raise RigError(
+                        f"{client.spec}: no STATE for sample {k} (t = {k * dt:.3f} s) within {stall_timeout * 1e3:g} ms"
+                    )
             if state.faulted or not state.enabled:
-                raise RigError(f"{client.spec}: the rig stopped at t = {k * dt:.3f} s "
-                               f"({'fault ' + str(fault_names(state.faults)) if state.faulted else 'disabled'})")
+                raise RigError(
+                    f"{client.spec}: the rig stopped at t = {k * dt:.3f} s "
+                    f"({'fault ' + str(fault_names(state.faults)) if state.faulted else 'disabled'})"
+                )
             if state.echo_seq != client.seq:
                 lost += 1
-            log.row(k * dt, cmd * 1e-3, state.theta_count * q[0], math.pi + state.alpha_count * q[1], state.t_us,
-                    state.applied_mV * 1e-3, state.mode)
+            log.row(
+                k * dt,
+                cmd * 1e-3,
+                state.theta_count * q[0],
+                math.pi + state.alpha_count * q[1],
+                state.t_us,
+                state.applied_mV * 1e-3,
+                state.mode,
+            )
     finally:
         try:
             client.disable()
@@ -139,13 +158,23 @@ def record(excitation: str | Path, rig: Any, out: str | Path, rate: float = 100.
             log.close()
             if not isinstance(rig, Rig):
                 client.link.close()
-    return {"samples": log.rows, "late": late, "lost_commands": lost, "counters": vars(client.counters),
-            "experiment": meta.get("experiment"), "notes": notes, "out": str(out)}
+    return {
+        "samples": log.rows,
+        "late": late,
+        "lost_commands": lost,
+        "counters": vars(client.counters),
+        "experiment": meta.get("experiment"),
+        "notes": notes,
+        "out": str(out),
+    }
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("record", help="play a sysid excitation file open loop on a rig and log it",
-                              description=__doc__.split("\n\n")[0])
+    p = subparsers.add_parser(
+        "record",
+        help="play a sysid excitation file open loop on a rig and log it",
+        description=__doc__.split("\n\n")[0],
+    )
     p.add_argument("excitation", type=Path, help="command file t,voltage (furuta-gym sysid --excitations)")
     p.add_argument("--rig", required=True, help="serial:PATH or udp:HOST:PORT")
     p.add_argument("--out", type=Path, required=True, help="log CSV (t,voltage,theta,alpha + rig time, applied)")
@@ -164,7 +193,8 @@ def run(args: argparse.Namespace) -> int:
         wait = lambda: input("set the rig up as above, then press Enter to start (^C to abort) ")  # noqa: E731
     s = record(args.excitation, args.rig, args.out, args.rate, args.time_scale, wait)
     c = s["counters"]
-    print(f"wrote {s['out']}: {s['samples']} samples; late samples {s['late']}, lost commands {s['lost_commands']}, "
-          f"dropped replies {c['dropped']}, CRC errors {c['crc_errors']}")
+    print(
+        f"wrote {s['out']}: {s['samples']} samples; late samples {s['late']}, lost commands {s['lost_commands']}, "
+        f"dropped replies {c['dropped']}, CRC errors {c['crc_errors']}"
+    )
     return 0
-

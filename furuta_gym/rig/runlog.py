@@ -18,8 +18,13 @@ class RunLog:
     """A CSV log: the header is written at once, rows are kept in memory and written by `close()` (or every
     `flush_every` rows): no file I/O inside a control loop, where a write that blocks would stall it."""
 
-    def __init__(self, path: str | Path, extra: Sequence[str] = (), meta: Mapping[str, Any] | None = None,
-                 flush_every: int | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        extra: Sequence[str] = (),
+        meta: Mapping[str, Any] | None = None,
+        flush_every: int | None = None,
+    ) -> None:
         self.path = Path(path)
         self.columns = (*REQUIRED, *extra)
         self._fh = self.path.open("w")
@@ -33,8 +38,7 @@ class RunLog:
     def row(self, *values: Any) -> None:
         if len(values) != len(self.columns):
             raise ValueError(f"log row has {len(values)} values for {len(self.columns)} columns {self.columns}")
-        self._buffer.append(",".join(repr(float(v)) if isinstance(v, (float, np.floating)) else str(v)
-                                     for v in values))
+        self._buffer.append(",".join(repr(float(v)) if isinstance(v, (float, np.floating)) else str(v) for v in values))
         self.rows += 1
         if self._flush_every and self.rows % self._flush_every == 0:
             self.flush()

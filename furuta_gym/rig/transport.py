@@ -111,8 +111,9 @@ class CorruptingTransport(Transport):
     if given, is called with the original bytes first (to record what the frame would have said).
     """
 
-    def __init__(self, inner: Transport, rate: float, seed: int = 0,
-                 on_corrupt: Callable[[bytes], None] | None = None) -> None:
+    def __init__(
+        self, inner: Transport, rate: float, seed: int = 0, on_corrupt: Callable[[bytes], None] | None = None
+    ) -> None:
         if not 0 <= rate <= 1:
             raise ValueError(f"corruption rate must be in [0, 1], got {rate!r}")
         self.inner, self.rate, self.spec = inner, rate, inner.spec

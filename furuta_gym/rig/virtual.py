@@ -47,8 +47,18 @@ import numpy as np
 from ..sysid.synth import ARM_HELD_ARMATURE
 
 #: Columns of the truth side file.
-TRUTH_COLUMNS = ("t_us", "theta", "alpha", "theta_dot", "alpha_dot", "theta_count", "alpha_count", "applied_mV",
-                 "mode", "faults")
+TRUTH_COLUMNS = (
+    "t_us",
+    "theta",
+    "alpha",
+    "theta_dot",
+    "alpha_dot",
+    "theta_count",
+    "alpha_count",
+    "applied_mV",
+    "mode",
+    "faults",
+)
 
 
 @dataclass
@@ -94,8 +104,9 @@ class VirtualRigConfig:
 class Plant:
     """The MuJoCo plant with the actuator model and the board's encoder counters, stepped one tick at a time."""
 
-    def __init__(self, params: Any, tick_s: float, pwm_bits: int | None = None, deadband: float = 0.0,
-                 latency: int = 0) -> None:
+    def __init__(
+        self, params: Any, tick_s: float, pwm_bits: int | None = None, deadband: float = 0.0, latency: int = 0
+    ) -> None:
         import mujoco
 
         from ..actuator import (
@@ -120,16 +131,31 @@ class Plant:
         delay = CommandDelay(1, amp.latency)
         delay.reset(0, amp.latency)
         motor = MotorConstants.from_params(self.params)
-        self._args = (motor.table, np.full(1, amp.deadband), pwm_levels(amp.pwm_bits), delay.queue, delay.head,
-                      delay.latency)
+        self._args = (
+            motor.table,
+            np.full(1, amp.deadband),
+            pwm_levels(amp.pwm_bits),
+            delay.queue,
+            delay.head,
+            delay.latency,
+        )
         self._action, self._out = np.zeros(1), np.zeros((1, 4))
         self._theta_dot = self.data.qvel[:1]
         self._counts_per_rad = self.params.encoder_cpr / (2 * math.pi)
         self.arm_held = False
         self.place(0.0, math.pi)
         # compile (or load) the actuator kernel now, on scratch copies, not in the first real-time tick
-        drive(np.zeros(1), np.zeros(1), self._args[0], self._args[1].copy(), self._args[2], self._args[3].copy(),
-              self._args[4].copy(), self._args[5], np.zeros((1, 4)))
+        drive(
+            np.zeros(1),
+            np.zeros(1),
+            self._args[0],
+            self._args[1].copy(),
+            self._args[2],
+            self._args[3].copy(),
+            self._args[4].copy(),
+            self._args[5],
+            np.zeros((1, 4)),
+        )
 
     def place(self, theta: float, alpha: float) -> None:
         """Put the plant at rest at (theta, alpha) [rad] (an operator's hands)."""
@@ -230,8 +256,11 @@ class RigLoop:
         self.config = c = config
         self.params = as_params(c.params)
         fw = dict(watchdog_ms=c.watchdog_ms, tick_us=c.tick_us)
-        self.firmware_config = (FirmwareConfig.from_params(self.params, **fw) if c.arm_limit_rad is None else
-                                FirmwareConfig.from_params(self.params, c.arm_limit_rad, **fw))
+        self.firmware_config = (
+            FirmwareConfig.from_params(self.params, **fw)
+            if c.arm_limit_rad is None
+            else FirmwareConfig.from_params(self.params, c.arm_limit_rad, **fw)
+        )
         self.core = FirmwareCore(self.firmware_config)
         self.plant = Plant(self.params, c.tick_us * 1e-6, c.pwm_bits, c.deadband, c.latency)
         self._rng = np.random.default_rng(c.seed)
@@ -259,8 +288,9 @@ class RigLoop:
             self.link.write(tx)
         if self._truth is not None:
             s = self.plant.state()
-            self._truth.append(f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{th},{al},{mV},"
-                               f"{self.core.mode},{self.core.faults}")
+            self._truth.append(
+                f"{t_us},{s[0]!r},{s[1]!r},{s[2]!r},{s[3]!r},{th},{al},{mV},{self.core.mode},{self.core.faults}"
+            )
         self.plant.step(mV)
         self.k += 1
 
@@ -346,10 +376,17 @@ class RigLoop:
             self.plant.hold_arm(*args)
         elif op == "state":
             th, al = self.plant.counts()
-            reply.update(dict(zip(("theta", "alpha", "theta_dot", "alpha_dot"), self.plant.state())),
-                         t_us=self.k * self.config.tick_us, theta_count=th, alpha_count=al, mode=self.core.mode,
-                         faults=self.core.faults, applied_mV=self.core.applied_mV, counters=self.core.counters,
-                         corrupted=self.corrupted)
+            reply.update(
+                dict(zip(("theta", "alpha", "theta_dot", "alpha_dot"), self.plant.state())),
+                t_us=self.k * self.config.tick_us,
+                theta_count=th,
+                alpha_count=al,
+                mode=self.core.mode,
+                faults=self.core.faults,
+                applied_mV=self.core.applied_mV,
+                counters=self.core.counters,
+                corrupted=self.corrupted,
+            )
         else:
             reply = {"ok": False, "error": f"unknown operator request {op!r}"}
         self._reply(reply)
@@ -379,8 +416,13 @@ class VirtualRig:
     ``["chrt", "-f", "10"]`` for a real-time scheduler, ``["nice", "-n", "10"]``).
     """
 
-    def __init__(self, config: VirtualRigConfig | None = None, start_timeout: float = 60.0,
-                 prefix: Sequence[str] = (), **kwargs: Any) -> None:
+    def __init__(
+        self,
+        config: VirtualRigConfig | None = None,
+        start_timeout: float = 60.0,
+        prefix: Sequence[str] = (),
+        **kwargs: Any,
+    ) -> None:
         self.config = config if config is not None else VirtualRigConfig(**kwargs)
         self.start_timeout, self.prefix = start_timeout, list(prefix)
         self.spec: str | None = None
@@ -389,13 +431,41 @@ class VirtualRig:
     def argv(self) -> list[str]:
         """The child's command line."""
         c = self.config
-        argv = [sys.executable, "-m", "furuta_gym.cli", "virtual-rig", "--control", "--params", str(c.params),
-                "--seed", str(c.seed), "--speed", repr(c.speed), "--init-alpha", repr(c.init_alpha),
-                "--watchdog-ms", str(c.watchdog_ms), "--tick-us", str(c.tick_us), "--deadband", repr(c.deadband),
-                "--latency", str(c.latency), "--lockstep", str(c.lockstep), "--spin-us", repr(c.spin_us),
-                "--corrupt-tx", repr(c.corrupt_tx)]
-        for flag, value in (("--arm-limit", c.arm_limit_rad), ("--pwm-bits", c.pwm_bits), ("--truth", c.truth),
-                            ("--udp", c.udp)):
+        argv = [
+            sys.executable,
+            "-m",
+            "furuta_gym.cli",
+            "virtual-rig",
+            "--control",
+            "--params",
+            str(c.params),
+            "--seed",
+            str(c.seed),
+            "--speed",
+            repr(c.speed),
+            "--init-alpha",
+            repr(c.init_alpha),
+            "--watchdog-ms",
+            str(c.watchdog_ms),
+            "--tick-us",
+            str(c.tick_us),
+            "--deadband",
+            repr(c.deadband),
+            "--latency",
+            str(c.latency),
+            "--lockstep",
+            str(c.lockstep),
+            "--spin-us",
+            repr(c.spin_us),
+            "--corrupt-tx",
+            repr(c.corrupt_tx),
+        ]
+        for flag, value in (
+            ("--arm-limit", c.arm_limit_rad),
+            ("--pwm-bits", c.pwm_bits),
+            ("--truth", c.truth),
+            ("--udp", c.udp),
+        ):
             if value is not None:
                 argv += [flag, str(value)]
         return self.prefix + argv
@@ -403,8 +473,7 @@ class VirtualRig:
     def start(self) -> "VirtualRig":
         if not isinstance(self.config.params, (str, os.PathLike)):
             raise ValueError("VirtualRig needs params as a preset name or a YAML path (it runs in a child process)")
-        self._proc = subprocess.Popen(self.argv(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                      bufsize=1)
+        self._proc = subprocess.Popen(self.argv(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
         line = self._readline(self.start_timeout)
         if not line.startswith(("serial:", "udp:")):
             self.stop()
@@ -476,9 +545,11 @@ class VirtualRig:
 # ------------------------------------------------------------------------------------------------ CLI
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        "virtual-rig", help="run the firmware core against the MuJoCo plant in real time, on a pty or UDP",
+        "virtual-rig",
+        help="run the firmware core against the MuJoCo plant in real time, on a pty or UDP",
         description="A virtual rig: the firmware's C core (built with cc, loaded with ctypes) on the MuJoCo plant, "
-                    "in real time. The first stdout line is the rig spec to pass to --rig.")
+        "in real time. The first stdout line is the rig spec to pass to --rig.",
+    )
     p.add_argument("--params", default="seed-rig", help="plant: preset or FurutaParams YAML (default seed-rig)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start offset and of --corrupt-tx")
     p.add_argument("--udp", default=None, metavar="HOST:PORT", help="serve over UDP instead of a pty (port 0: any)")
@@ -492,8 +563,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--corrupt-tx", type=float, default=0.0, help="fraction of reply chunks with a bit flipped")
     p.add_argument("--truth", default=None, help="write the plant's true state per tick to this CSV (debug aid)")
     p.add_argument("--latency", type=int, default=0, help="amplifier command latency [ticks]")
-    p.add_argument("--lockstep", type=int, default=0, metavar="N",
-                   help="not real time: run N ticks per host frame (deterministic; record --time-scale inf)")
+    p.add_argument(
+        "--lockstep",
+        type=int,
+        default=0,
+        metavar="N",
+        help="not real time: run N ticks per host frame (deterministic; record --time-scale inf)",
+    )
     p.add_argument("--spin-us", type=float, default=150.0, help="busy-wait before each tick's deadline [us]")
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds of rig time (default: ^C)")
     p.add_argument("--control", action="store_true", help="read operator requests (JSON lines) on stdin; EOF stops")
@@ -502,19 +578,33 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run_cli(args: argparse.Namespace) -> int:
-    config = VirtualRigConfig(params=args.params, seed=args.seed, init_alpha=args.init_alpha, speed=args.speed,
-                              tick_us=args.tick_us, watchdog_ms=args.watchdog_ms, arm_limit_rad=args.arm_limit,
-                              pwm_bits=args.pwm_bits, deadband=args.deadband, latency=args.latency,
-                              lockstep=args.lockstep, spin_us=args.spin_us, corrupt_tx=args.corrupt_tx,
-                              truth=args.truth, udp=args.udp)
+    config = VirtualRigConfig(
+        params=args.params,
+        seed=args.seed,
+        init_alpha=args.init_alpha,
+        speed=args.speed,
+        tick_us=args.tick_us,
+        watchdog_ms=args.watchdog_ms,
+        arm_limit_rad=args.arm_limit,
+        pwm_bits=args.pwm_bits,
+        deadband=args.deadband,
+        latency=args.latency,
+        lockstep=args.lockstep,
+        spin_us=args.spin_us,
+        corrupt_tx=args.corrupt_tx,
+        truth=args.truth,
+        udp=args.udp,
+    )
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)
-    print(f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "
-          f"speed x{config.speed:g}; ^C to stop", file=sys.stderr, flush=True)
+    print(
+        f"virtual rig: {loop.params.encoder_cpr} counts/rev, firmware {asdict(loop.firmware_config)}, "
+        f"speed x{config.speed:g}; ^C to stop",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         loop.run(args.control, args.seconds)
     except KeyboardInterrupt:
         pass
     return 0
-
-

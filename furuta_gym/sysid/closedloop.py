@@ -43,24 +43,36 @@ def balance_gain(design: FurutaParams, dt: float, Q: Sequence[float] = LQR_Q, R:
     return k_torque / torque_per_volt(design)
 
 
-def reference_steps(n: int, dt: float, amplitude: float, hold: tuple[float, float], rng: np.random.Generator,
-                    start_hold: float = 0.5) -> np.ndarray:
+def reference_steps(
+    n: int, dt: float, amplitude: float, hold: tuple[float, float], rng: np.random.Generator, start_hold: float = 0.5
+) -> np.ndarray:
     """Pseudo-random steps: 0 for start_hold s, then levels U(-amplitude, amplitude) held U(*hold) s [rad]."""
     ref = np.zeros(n)
     k = int(round(start_hold / dt))
     while k < n:
         span = int(round(rng.uniform(*hold) / dt))
-        ref[k:k + span] = rng.uniform(-amplitude, amplitude)
+        ref[k : k + span] = rng.uniform(-amplitude, amplitude)
         k += span
     return ref
 
 
-def balance_log(params: FurutaParams | str, duration: float = 10.0, dt: float = 2e-3, cpr: int = 2048,
-                noise_counts: float = 0.3, v_limit: float = 10.0, gains: Sequence[float] | None = None,
-                design: FurutaParams | str | None = None, ref_amplitude: float = 1.0,
-                ref_hold: tuple[float, float] = (0.15, 0.4), velocity_cutoff: float = 50.0,
-                x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), seed: int = 0, name: str = "balance",
-                timestep: float = DEFAULT_TIMESTEP) -> Log:
+def balance_log(
+    params: FurutaParams | str,
+    duration: float = 10.0,
+    dt: float = 2e-3,
+    cpr: int = 2048,
+    noise_counts: float = 0.3,
+    v_limit: float = 10.0,
+    gains: Sequence[float] | None = None,
+    design: FurutaParams | str | None = None,
+    ref_amplitude: float = 1.0,
+    ref_hold: tuple[float, float] = (0.15, 0.4),
+    velocity_cutoff: float = 50.0,
+    x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+    seed: int = 0,
+    name: str = "balance",
+    timestep: float = DEFAULT_TIMESTEP,
+) -> Log:
     """A closed-loop balance log of `duration` s on the rig `params`, sampled every dt [s].
 
     cpr: encoder counts/rev; noise_counts: Gaussian angle noise before quantization [counts];
@@ -95,8 +107,10 @@ def balance_log(params: FurutaParams | str, duration: float = 10.0, dt: float = 
         v = float(np.clip(-K @ [meas[0] - ref[k], vel[0], meas[1], vel[1]], -v_limit, v_limit))
         theta[k], alpha[k], volt[k] = meas[0], meas[1], v
         if abs(d.qpos[1]) > 0.8:
-            raise ValueError(f"{name}: the pendulum fell at t = {k * dt:.3f} s (|alpha| > 0.8 rad); "
-                             "use a gentler reference (ref_amplitude) or other gains")
+            raise ValueError(
+                f"{name}: the pendulum fell at t = {k * dt:.3f} s (|alpha| > 0.8 rad); "
+                "use a gentler reference (ref_amplitude) or other gains"
+            )
         d.ctrl[0] = float(motor_torque(v, d.qvel[0], p)[1])
         mujoco.mj_step(m, d, nsub)
     meta = {"source": "furuta_gym.sysid.closedloop", "cpr": str(cpr), "experiment": "closed_loop_balance"}
@@ -112,7 +126,18 @@ def study_rigs() -> dict[str, tuple[FurutaParams, str]]:
     from ..params import _rod
 
     seed = FurutaParams()
-    heavy = seed.replace(m2=0.095, l2=0.40, l21=0.20, **_rod(0.095, 0.40, 0.0095), I2xy=-5e-6, l1=0.17,
-                         I1zz=3.0e-3, B_theta=4e-4, Tf_theta=5e-3, B_alpha=1.2e-4, Tf_alpha=4e-4)
+    heavy = seed.replace(
+        m2=0.095,
+        l2=0.40,
+        l21=0.20,
+        **_rod(0.095, 0.40, 0.0095),
+        I2xy=-5e-6,
+        l1=0.17,
+        I1zz=3.0e-3,
+        B_theta=4e-4,
+        Tf_theta=5e-3,
+        B_alpha=1.2e-4,
+        Tf_alpha=4e-4,
+    )
     qube = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
     return {"qube": (qube, "qube-servo-2"), "seed": (seed, "seed-rig"), "heavy": (heavy, "seed-rig")}

@@ -86,41 +86,57 @@ def log_warnings(logs: Sequence[Log], base: FurutaParams) -> list[str]:
         vmax = float(v.max())
         over = v > base.V_cmd_max * (1 + 1e-9)
         if over.any():
-            out.append(f"{log.name}: commands reach {vmax:.3g} V, beyond the base rig's full scale V_cmd_max = "
-                       f"{base.V_cmd_max:g} V in {100 * over.mean():.1f} % of samples: the fit uses them as logged; "
-                       "if your amplifier clips there, log what it applies, else set V_cmd_max in the base YAML")
+            out.append(
+                f"{log.name}: commands reach {vmax:.3g} V, beyond the base rig's full scale V_cmd_max = "
+                f"{base.V_cmd_max:g} V in {100 * over.mean():.1f} % of samples: the fit uses them as logged; "
+                "if your amplifier clips there, log what it applies, else set V_cmd_max in the base YAML"
+            )
         _, thd, _ = derivatives(log.theta, log.dt)
-        i_cmd = base.K_A * log.voltage if base.drive == "current" else (base.K_A * log.voltage - base.K_T * thd) / base.R
+        i_cmd = (
+            base.K_A * log.voltage if base.drive == "current" else (base.K_A * log.voltage - base.K_T * thd) / base.R
+        )
         limited = np.abs(i_cmd) > base.i_max * (1 + 1e-9)
         if limited.any():
             i = np.abs(motor_current(log.voltage, thd, base))
-            out.append(f"{log.name}: the base rig's current limit i_max = {base.i_max:g} A clips the commanded current in "
-                       f"{100 * limited.mean():.1f} % of samples (up to {np.abs(i_cmd).max():.3g} A asked, "
-                       f"{i.max():.3g} A applied): the fit trusts that limit; check i_max (and K_A, R) of the base")
+            out.append(
+                f"{log.name}: the base rig's current limit i_max = {base.i_max:g} A clips the commanded current in "
+                f"{100 * limited.mean():.1f} % of samples (up to {np.abs(i_cmd).max():.3g} A asked, "
+                f"{i.max():.3g} A applied): the fit trusts that limit; check i_max (and K_A, R) of the base"
+            )
         # a controller that clips (a played command sits at its levels by design)
         sat = _runs(v >= vmax * (1 - 1e-9)) if vmax > 0 and is_closed_loop(log) else []
         sat = [(a, b) for a, b in sat if b - a >= SATURATION_RUN]
         if sat:
             n = sum(b - a for a, b in sat)
-            out.append(f"{log.name}: the command sits at its largest value +-{vmax:.3g} V in {len(sat)} segment(s), "
-                       f"{100 * n / len(log):.1f} % of samples (the controller saturated; the longest is "
-                       f"{max(b - a for a, b in sat) * log.dt:.3g} s from t = {log.t[max(sat, key=lambda r: r[1] - r[0])[0]]:.3g} s)")
+            out.append(
+                f"{log.name}: the command sits at its largest value +-{vmax:.3g} V in {len(sat)} segment(s), "
+                f"{100 * n / len(log):.1f} % of samples (the controller saturated; the longest is "
+                f"{max(b - a for a, b in sat) * log.dt:.3g} s from t = {log.t[max(sat, key=lambda r: r[1] - r[0])[0]]:.3g} s)"
+            )
         cprs = {c for c in (encoder_cpr(log.theta), encoder_cpr(log.alpha)) if c is not None}
         for c in sorted(cprs):
             if abs(c - base.encoder_cpr) > 0.01 * base.encoder_cpr:
-                out.append(f"{log.name}: angles are quantized to {c} counts/rev, the base rig's encoder_cpr is "
-                           f"{base.encoder_cpr}: the written YAML takes {c}; residuals are in the log's counts")
+                out.append(
+                    f"{log.name}: angles are quantized to {c} counts/rev, the base rig's encoder_cpr is "
+                    f"{base.encoder_cpr}: the written YAML takes {c}; residuals are in the log's counts"
+                )
         dts = np.diff(log.t)
         nsub = log.dt / DEFAULT_TIMESTEP
         if abs(nsub - round(nsub)) > 1e-6 * nsub:
-            out.append(f"{log.name}: sample period {log.dt:.6g} s ({1 / log.dt:.4g} Hz) is not a whole multiple of the "
-                       f"simulator's {DEFAULT_TIMESTEP:g} s step: the output-error stage and the written model hold each "
-                       "command over a rounded number of steps")
+            out.append(
+                f"{log.name}: sample period {log.dt:.6g} s ({1 / log.dt:.4g} Hz) is not a whole multiple of the "
+                f"simulator's {DEFAULT_TIMESTEP:g} s step: the output-error stage and the written model hold each "
+                "command over a rounded number of steps"
+            )
         if np.ptp(dts) > 0.05 * log.dt:
-            out.append(f"{log.name}: sample period varies from {dts.min():.4g} to {dts.max():.4g} s (jitter over 5 % of "
-                       f"{log.dt:.4g} s): the fit assumes uniform sampling")
+            out.append(
+                f"{log.name}: sample period varies from {dts.min():.4g} to {dts.max():.4g} s (jitter over 5 % of "
+                f"{log.dt:.4g} s): the fit assumes uniform sampling"
+            )
         if 1 / log.dt < 100:
-            out.append(f"{log.name}: sampled at {1 / log.dt:.3g} Hz, slow for the pendulum's dynamics; log at 200 Hz or more")
+            out.append(
+                f"{log.name}: sampled at {1 / log.dt:.3g} Hz, slow for the pendulum's dynamics; log at 200 Hz or more"
+            )
     return out
 
 
@@ -128,8 +144,10 @@ def nonpositive_causes(names: Sequence[str], closed: bool, cutoff: float, dt: fl
     """Likely causes of non-positive constants, for the error message."""
     causes = []
     if closed:
-        causes.append("feedback: in closed-loop logs the sensor noise reaches the command, which biases least "
-                      "squares; use --method pem (prediction error, consistent under feedback)")
+        causes.append(
+            "feedback: in closed-loop logs the sensor noise reaches the command, which biases least "
+            "squares; use --method pem (prediction error, consistent under feedback)"
+        )
     nyq = 0.5 / dt
     causes.append(f"noise amplified by the derivative filter ({cutoff:g} Hz, Nyquist {nyq:g} Hz): try a lower --cutoff")
     causes.append("too little excitation: larger commands or longer logs")

@@ -61,13 +61,20 @@ def _n(duration: float, dt: float) -> int:
 
 def free_decay(duration: float = 30.0, dt: float = 1e-3, release: float = 0.6) -> Experiment:
     """Pendulum free decay: hold the arm, release the pendulum from hanging + `release` [rad]."""
-    return Experiment("free_decay", np.zeros(_n(duration, dt)), dt, True, float(np.pi + release),
-                      f"hold or clamp the arm; release the pendulum at rest from {release:g} rad off hanging; "
-                      "command 0 V; record until the swing dies out")
+    return Experiment(
+        "free_decay",
+        np.zeros(_n(duration, dt)),
+        dt,
+        True,
+        float(np.pi + release),
+        f"hold or clamp the arm; release the pendulum at rest from {release:g} rad off hanging; "
+        "command 0 V; record until the swing dies out",
+    )
 
 
-def constant_command(levels: tuple[float, ...] = (2.0, 4.0), hold: float = 3.0, rest: float = 2.0,
-                     dt: float = 1e-3) -> Experiment:
+def constant_command(
+    levels: tuple[float, ...] = (2.0, 4.0), hold: float = 3.0, rest: float = 2.0, dt: float = 1e-3
+) -> Experiment:
     """Arm constant-command tests: for each level [V], +level for `hold` s, 0 V for `rest` s, then -level."""
     if not levels or any(not v > 0 for v in levels):
         raise ValueError(f"levels must be positive voltages, got {levels!r}")
@@ -75,13 +82,20 @@ def constant_command(levels: tuple[float, ...] = (2.0, 4.0), hold: float = 3.0, 
     for v in levels:
         for sgn in (1.0, -1.0):
             parts += [np.full(_n(hold, dt), sgn * v), np.zeros(_n(rest, dt))]
-    return Experiment("constant_command", np.concatenate(parts), dt, False, float(np.pi),
-                      "pendulum hanging (or removed, to measure the rotor alone); arm free; "
-                      f"steps of +-{levels} V, {hold:g} s on, {rest:g} s off")
+    return Experiment(
+        "constant_command",
+        np.concatenate(parts),
+        dt,
+        False,
+        float(np.pi),
+        "pendulum hanging (or removed, to measure the rotor alone); arm free; "
+        f"steps of +-{levels} V, {hold:g} s on, {rest:g} s off",
+    )
 
 
-def chirp(amplitude: float = 3.0, f0: float = 0.2, f1: float = 4.0, duration: float = 15.0,
-          dt: float = 1e-3) -> Experiment:
+def chirp(
+    amplitude: float = 3.0, f0: float = 0.2, f1: float = 4.0, duration: float = 15.0, dt: float = 1e-3
+) -> Experiment:
     """Logarithmic sine sweep f0 -> f1 [Hz] of `amplitude` [V] with 0.5 s cosine fades."""
     n = _n(duration, dt)
     t = np.arange(n) * dt
@@ -89,12 +103,25 @@ def chirp(amplitude: float = 3.0, f0: float = 0.2, f1: float = 4.0, duration: fl
         raise ValueError(f"need 0 < f0 < f1 < Nyquist, got f0={f0!r}, f1={f1!r}")
     k = np.log(f1 / f0) / duration
     phase = 2 * np.pi * f0 * (np.exp(k * t) - 1) / k
-    return Experiment("chirp", amplitude * np.sin(phase) * _fade(t, duration), dt, False, float(np.pi),
-                      f"pendulum hanging at rest, arm free; sweep {f0:g}-{f1:g} Hz, {amplitude:g} V")
+    return Experiment(
+        "chirp",
+        amplitude * np.sin(phase) * _fade(t, duration),
+        dt,
+        False,
+        float(np.pi),
+        f"pendulum hanging at rest, arm free; sweep {f0:g}-{f1:g} Hz, {amplitude:g} V",
+    )
 
 
-def multisine(amplitude: float = 3.0, f_lo: float = 0.2, f_hi: float = 4.0, n_freqs: int = 12,
-              duration: float = 10.0, dt: float = 1e-3, seed: int = 0) -> Experiment:
+def multisine(
+    amplitude: float = 3.0,
+    f_lo: float = 0.2,
+    f_hi: float = 4.0,
+    n_freqs: int = 12,
+    duration: float = 10.0,
+    dt: float = 1e-3,
+    seed: int = 0,
+) -> Experiment:
     """Sum of `n_freqs` log-spaced sines in [f_lo, f_hi] Hz, random phases (`seed`), peak `amplitude` [V]."""
     n = _n(duration, dt)
     t = np.arange(n) * dt
@@ -102,13 +129,21 @@ def multisine(amplitude: float = 3.0, f_lo: float = 0.2, f_hi: float = 4.0, n_fr
     freqs = np.geomspace(f_lo, f_hi, n_freqs)
     u = np.sum(np.sin(2 * np.pi * freqs[:, None] * t + rng.uniform(0, 2 * np.pi, n_freqs)[:, None]), axis=0)
     u *= _fade(t, duration)
-    return Experiment("multisine", amplitude * u / np.max(np.abs(u)), dt, False, float(np.pi),
-                      f"pendulum hanging at rest, arm free; {n_freqs} sines {f_lo:g}-{f_hi:g} Hz, peak {amplitude:g} V")
+    return Experiment(
+        "multisine",
+        amplitude * u / np.max(np.abs(u)),
+        dt,
+        False,
+        float(np.pi),
+        f"pendulum hanging at rest, arm free; {n_freqs} sines {f_lo:g}-{f_hi:g} Hz, peak {amplitude:g} V",
+    )
 
 
 def _fade(t: np.ndarray, duration: float, ramp: float = 0.5) -> np.ndarray:
     r = min(ramp, duration / 4)
-    return np.clip(np.minimum(t, duration - t) / r, 0, 1) ** 2 * (3 - 2 * np.clip(np.minimum(t, duration - t) / r, 0, 1))
+    return np.clip(np.minimum(t, duration - t) / r, 0, 1) ** 2 * (
+        3 - 2 * np.clip(np.minimum(t, duration - t) / r, 0, 1)
+    )
 
 
 def protocol(params: FurutaParams | str | None = None, dt: float = 1e-3, scale: float = 1.0) -> list[Experiment]:
@@ -119,9 +154,11 @@ def protocol(params: FurutaParams | str | None = None, dt: float = 1e-3, scale: 
     """
     p = as_params(params)
     v = p.V_cmd_max
-    return [free_decay(30.0 * scale, dt),
-            constant_command((0.2 * v, 0.4 * v), 2.5 * scale, 1.5 * scale, dt),
-            chirp(0.3 * v, 0.2, 4.0, 15.0 * scale, dt)]
+    return [
+        free_decay(30.0 * scale, dt),
+        constant_command((0.2 * v, 0.4 * v), 2.5 * scale, 1.5 * scale, dt),
+        chirp(0.3 * v, 0.2, 4.0, 15.0 * scale, dt),
+    ]
 
 
 # ------------------------------------------------------------------------------------- estimators
@@ -168,7 +205,9 @@ def estimate_free_decay(log: Log, C4: float, max_amplitude: float = 1.0, cutoff:
             keep[-1] = i
     ext = np.array(keep, dtype=int)
     if ext.size < 6:
-        raise ValueError(f"{log.name}: free decay has {ext.size} swing extremes; need at least 6 (is the pendulum swinging?)")
+        raise ValueError(
+            f"{log.name}: free decay has {ext.size} swing extremes; need at least 6 (is the pendulum swinging?)"
+        )
     ye, te = y[ext], log.t[ext]
     y0 = float(np.mean((ye[:-1] + ye[1:]) / 2)) if ext.size % 2 == 1 else float(np.mean((ye[1:-1] + ye[2:]) / 2))
     A = np.abs(ye - y0)
@@ -188,8 +227,19 @@ def estimate_free_decay(log: Log, C4: float, max_amplitude: float = 1.0, cutoff:
     omega_n = omega_d / np.sqrt(1 - zeta**2)
     C3 = C4 / omega_n**2
     B_alpha = max(2 * w * C4 / (np.pi * omega_d), 0.0)
-    return DecayEstimate(float(omega_n), float(delta), float(zeta), float(B_alpha / C3), float(max(u, 0.0)),
-                         y0, float(C4), float(C3), float(B_alpha), float(max(u, 0.0) * C4), int(use.sum()))
+    return DecayEstimate(
+        float(omega_n),
+        float(delta),
+        float(zeta),
+        float(B_alpha / C3),
+        float(max(u, 0.0)),
+        y0,
+        float(C4),
+        float(C3),
+        float(B_alpha),
+        float(max(u, 0.0) * C4),
+        int(use.sum()),
+    )
 
 
 @dataclass(frozen=True)
@@ -203,8 +253,9 @@ class ConstantCommandEstimate:
     segments: list[tuple[float, float, float, float]]
 
 
-def estimate_constant_command(log: Log, params: FurutaParams | str, settle: float = 0.05,
-                              cutoff: float = 12.0) -> ConstantCommandEstimate:
+def estimate_constant_command(
+    log: Log, params: FurutaParams | str, settle: float = 0.05, cutoff: float = 12.0
+) -> ConstantCommandEstimate:
     """Steady speeds and time constants of constant-command segments.
 
     Each segment of constant nonzero command is fitted with omega(t) = w_ss + (w_0 - w_ss) exp(-t/tau)
@@ -230,8 +281,13 @@ def estimate_constant_command(log: Log, params: FurutaParams | str, settle: floa
         ww = w[s2:e]
         f = lambda t, wss, w0, tau: wss + (w0 - wss) * np.exp(-t / tau)
         try:
-            (wss, _, tau), _ = curve_fit(f, tt, ww, p0=(ww[-1], ww[0], max(tt[-1] / 4, 1e-3)),
-                                         bounds=([-np.inf, -np.inf, 1e-4], [np.inf, np.inf, 1e3]))
+            (wss, _, tau), _ = curve_fit(
+                f,
+                tt,
+                ww,
+                p0=(ww[-1], ww[0], max(tt[-1] / 4, 1e-3)),
+                bounds=([-np.inf, -np.inf, 1e-4], [np.inf, np.inf, 1e3]),
+            )
         except RuntimeError:
             continue
         if tau > 0.5 * tt[-1]:
@@ -243,8 +299,10 @@ def estimate_constant_command(log: Log, params: FurutaParams | str, settle: floa
     for sgn in (1, -1):
         r = [row for row in rows if np.sign(row[2]) == sgn]
         if len({row[0] for row in r}) < 2:
-            raise ValueError(f"{log.name}: constant-command estimate needs two or more command levels reaching steady "
-                             f"speed in direction {sgn:+d}; got {len(r)} (hold longer, or remove the pendulum)")
+            raise ValueError(
+                f"{log.name}: constant-command estimate needs two or more command levels reaching steady "
+                f"speed in direction {sgn:+d}; got {len(r)} (hold longer, or remove the pendulum)"
+            )
         X = np.column_stack([[abs(row[2]) for row in r], np.ones(len(r))])
         (b, tf), *_ = np.linalg.lstsq(X, [abs(row[1]) for row in r], rcond=None)
         B[sgn], Tf[sgn] = float(b), float(tf)

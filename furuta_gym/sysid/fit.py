@@ -58,8 +58,17 @@ from .split import beta, params_from_constants
 from .synth import rig_model, simulate
 
 NAMES = ("C1", "C2", "C3", "C4", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha", "alpha_offset")
-UNITS = {"C1": "kg m^2", "C2": "kg m^2", "C3": "kg m^2", "C4": "N m/rad", "B_theta": "N m s/rad",
-         "Tf_theta": "N m", "B_alpha": "N m s/rad", "Tf_alpha": "N m", "alpha_offset": "rad"}
+UNITS = {
+    "C1": "kg m^2",
+    "C2": "kg m^2",
+    "C3": "kg m^2",
+    "C4": "N m/rad",
+    "B_theta": "N m s/rad",
+    "Tf_theta": "N m",
+    "B_alpha": "N m s/rad",
+    "Tf_alpha": "N m",
+    "alpha_offset": "rad",
+}
 #: Joint speeds below this are treated as possibly stuck and left out of the regression [rad/s].
 MIN_SPEED = 0.15
 #: Seconds dropped at each end of a log (filter edge effects).
@@ -92,8 +101,10 @@ def prepare(log: Log, base: FurutaParams, cutoff: float = DEFAULT_CUTOFF) -> Pre
     """Filter and differentiate a log; torque from the logged command through the base amplifier."""
     held = is_arm_held(log, base.encoder_cpr)
     if not held and np.all(log.voltage == 0):
-        raise ValueError(f"{log.name}: the arm moves but the command is 0 V throughout: an outside torque moved it; "
-                         "hold the arm for a free decay (tag '# experiment: free_decay') or excite it with the motor")
+        raise ValueError(
+            f"{log.name}: the arm moves but the command is 0 V throughout: an outside torque moved it; "
+            "hold the arm for a free decay (tag '# experiment: free_decay') or excite it with the motor"
+        )
     th, thd, thdd = derivatives(log.theta, log.dt, cutoff)
     al, ad, add = derivatives(np.unwrap(log.alpha), log.dt, cutoff)
     torque = np.zeros_like(thd) if held else motor_torque(log.voltage, thd, base)[1]
@@ -108,18 +119,27 @@ def regressor(pr: Prepared, b_ratio: float, cutoff: float = DEFAULT_CUTOFF) -> l
     z = np.zeros(n)
     edge = np.zeros(n, bool)
     ne = int(EDGE / dt)
-    edge[:ne] = edge[n - ne:] = True
+    edge[:ne] = edge[n - ne :] = True
     grow = np.ones(2 * int(0.5 / (cutoff * dt)) + 1, bool)
     blocks = []
     f = lambda a: lowpass(a, dt, cutoff)
     if not pr.arm_held:
-        Y = np.column_stack([pr.thdd, c * pr.add - s * pr.ad**2,
-                             b_ratio * (s**2 * pr.thdd + 2 * s * c * pr.ad * pr.thd), z,
-                             pr.thd, np.sign(pr.thd), z, z, z])
+        Y = np.column_stack(
+            [
+                pr.thdd,
+                c * pr.add - s * pr.ad**2,
+                b_ratio * (s**2 * pr.thdd + 2 * s * c * pr.ad * pr.thd),
+                z,
+                pr.thd,
+                np.sign(pr.thd),
+                z,
+                z,
+                z,
+            ]
+        )
         bad = binary_dilation(np.abs(pr.thd) < MIN_SPEED, grow) | edge
         blocks.append(("theta", f(Y)[~bad], f(pr.torque)[~bad]))
-    Y = np.column_stack([z, c * pr.thdd, pr.add - b_ratio * s * c * pr.thd**2, -s, z, z,
-                         pr.ad, np.sign(pr.ad), -c])
+    Y = np.column_stack([z, c * pr.thdd, pr.add - b_ratio * s * c * pr.thd**2, -s, z, z, pr.ad, np.sign(pr.ad), -c])
     bad = binary_dilation(np.abs(pr.ad) < MIN_SPEED, grow) | edge
     blocks.append(("alpha", f(Y)[~bad], np.zeros(int((~bad).sum()))))
     return blocks
@@ -184,32 +204,50 @@ def least_squares_fit(logs: Sequence[Log], base: FurutaParams | str, cutoff: flo
         for eq, Y, y in regressor(prepare(log, base, cutoff), br, cutoff):
             (theta_blocks if eq == "theta" else alpha_blocks).append((log.name, Y, y))
     if not any(len(y) for _, _, y in theta_blocks):
-        raise ValueError("no log moves the arm under motor command: the torque scale (C1..C4 in N m) is "
-                         "unidentifiable from free decays alone; add a chirp or multisine log")
+        raise ValueError(
+            "no log moves the arm under motor command: the torque scale (C1..C4 in N m) is "
+            "unidentifiable from free decays alone; add a chirp or multisine log"
+        )
     if not any(len(y) for _, _, y in alpha_blocks):
-        raise ValueError(f"the pendulum never swings faster than {MIN_SPEED} rad/s in these logs: least squares cannot "
-                         "see C2..C4; add a free decay or chirp, or for balance (closed-loop) logs use --method pem")
+        raise ValueError(
+            f"the pendulum never swings faster than {MIN_SPEED} rad/s in these logs: least squares cannot "
+            "see C2..C4; add a free decay or chirp, or for balance (closed-loop) logs use --method pem"
+        )
     dt = logs[0].dt
     per_row = min(1.0, 2 * cutoff * dt)
     a_cols = [1, 3, 6, 7, 8]
     r, r_std = _wls([(Y[:, a_cols], -Y[:, 2]) for _, Y, y in alpha_blocks if len(y)], per_row)
     r2 = r[0]
-    t_blocks = [(np.column_stack([Y[:, 0], Y[:, 2] + r2 * Y[:, 1], Y[:, 4], Y[:, 5]]), y)
-                for _, Y, y in theta_blocks if len(y)]
+    t_blocks = [
+        (np.column_stack([Y[:, 0], Y[:, 2] + r2 * Y[:, 1], Y[:, 4], Y[:, 5]]), y) for _, Y, y in theta_blocks if len(y)
+    ]
     t, t_std = _wls(t_blocks, per_row)
     C1, C3, B_th, Tf_th = t
     vals = np.array([C1, r2 * C3, C3, r[1] * C3, B_th, Tf_th, r[2] * C3, r[3] * C3, r[4] / r[1]])
     rel3 = t_std[1] / abs(C3)
-    std = np.array([t_std[0],
-                    abs(vals[1]) * np.hypot(rel3, r_std[0] / abs(r2)), t_std[1],
-                    abs(vals[3]) * np.hypot(rel3, r_std[1] / abs(r[1])), t_std[2], t_std[3],
-                    abs(vals[6]) * np.hypot(rel3, r_std[2] / max(abs(r[2]), 1e-30)),
-                    abs(vals[7]) * np.hypot(rel3, r_std[3] / max(abs(r[3]), 1e-30)),
-                    r_std[4] / abs(r[1])])
-    return Estimate(vals, std, "least squares",
-                    {"rows": sum(len(y) for _, _, y in theta_blocks + alpha_blocks),
-                     "blocks": [(n, "theta", len(y)) for n, _, y in theta_blocks] +
-                               [(n, "alpha", len(y)) for n, _, y in alpha_blocks]})
+    std = np.array(
+        [
+            t_std[0],
+            abs(vals[1]) * np.hypot(rel3, r_std[0] / abs(r2)),
+            t_std[1],
+            abs(vals[3]) * np.hypot(rel3, r_std[1] / abs(r[1])),
+            t_std[2],
+            t_std[3],
+            abs(vals[6]) * np.hypot(rel3, r_std[2] / max(abs(r[2]), 1e-30)),
+            abs(vals[7]) * np.hypot(rel3, r_std[3] / max(abs(r[3]), 1e-30)),
+            r_std[4] / abs(r[1]),
+        ]
+    )
+    return Estimate(
+        vals,
+        std,
+        "least squares",
+        {
+            "rows": sum(len(y) for _, _, y in theta_blocks + alpha_blocks),
+            "blocks": [(n, "theta", len(y)) for n, _, y in theta_blocks]
+            + [(n, "alpha", len(y)) for n, _, y in alpha_blocks],
+        },
+    )
 
 
 # ------------------------------------------------------------------------------------- output error
@@ -233,8 +271,17 @@ def _segments(prepared: Sequence[Prepared], seconds: float, max_segments: int | 
         starts = list(range(int(EDGE / dt), n - L, L))
         for s in starts:
             e = s + L
-            segs.append(_Segment(i, s, np.array([pr.th[s], 0.0 if pr.arm_held else pr.thd[s], pr.al[s], pr.ad[s]]),
-                                 pr.torque[s:e], pr.log.theta[s:e], np.unwrap(pr.log.alpha)[s:e], pr.arm_held))
+            segs.append(
+                _Segment(
+                    i,
+                    s,
+                    np.array([pr.th[s], 0.0 if pr.arm_held else pr.thd[s], pr.al[s], pr.ad[s]]),
+                    pr.torque[s:e],
+                    pr.log.theta[s:e],
+                    np.unwrap(pr.log.alpha)[s:e],
+                    pr.arm_held,
+                )
+            )
     if max_segments is not None and len(segs) > max_segments:
         # spread the budget: round-robin over logs, evenly in time within each log
         by_log: dict[int, list[_Segment]] = {}
@@ -254,8 +301,13 @@ def _segments(prepared: Sequence[Prepared], seconds: float, max_segments: int | 
     return segs
 
 
-def _rollout_angles(params: FurutaParams, segs: Sequence[_Segment], dt: float, alpha_offset: float = 0.0,
-                    timestep: float = DEFAULT_TIMESTEP) -> list[np.ndarray]:
+def _rollout_angles(
+    params: FurutaParams,
+    segs: Sequence[_Segment],
+    dt: float,
+    alpha_offset: float = 0.0,
+    timestep: float = DEFAULT_TIMESTEP,
+) -> list[np.ndarray]:
     """Simulated [theta, alpha] of each segment (length L each), alpha in the log's frame.
 
     The true pendulum angle is the logged one plus `alpha_offset` [rad]."""
@@ -281,13 +333,20 @@ def _rollout_angles(params: FurutaParams, segs: Sequence[_Segment], dt: float, a
             ctrl[j, :, 0] = np.repeat(sg.torque, nsub)
         state, _ = rollout.rollout(m, d, init, ctrl)
         for j, i in enumerate(idx):
-            q = state[j, nsub - 1::nsub, 1:3][: L - 1] - [0.0, alpha_offset]
+            q = state[j, nsub - 1 :: nsub, 1:3][: L - 1] - [0.0, alpha_offset]
             out[i] = np.vstack([segs[i].x0[[0, 2]], q])
     return [out[i] for i in range(len(segs))]
 
 
-def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Estimate, segment: float = 2.0,
-                     max_segments: int | None = 16, max_nfev: int = 12, cutoff: float = DEFAULT_CUTOFF) -> Estimate:
+def output_error_fit(
+    logs: Sequence[Log],
+    base: FurutaParams | str,
+    initial: Estimate,
+    segment: float = 2.0,
+    max_segments: int | None = 16,
+    max_nfev: int = 12,
+    cutoff: float = DEFAULT_CUTOFF,
+) -> Estimate:
     """Refine `initial` by minimizing simulated-minus-measured angles over log segments.
 
     Each segment of `segment` s starts from the measured (filtered) state; residuals are scaled per
@@ -331,8 +390,7 @@ def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Est
             res.append((sim[:, 1] - sg.alpha) / scale_al[sg.log_index])
         return np.concatenate(res)
 
-    sol = least_squares(residuals, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3,
-                        max_nfev=max_nfev, method="trf")
+    sol = least_squares(residuals, z0, bounds=(lo, hi), x_scale=1.0, diff_step=1e-3, max_nfev=max_nfev, method="trf")
     x = sol.x * scale
     J = sol.jac
     dof = max(len(sol.fun) - len(x), 1)
@@ -347,8 +405,18 @@ def output_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: Est
     std = np.maximum(std, robust_std(zb) * scale)
     labels = [f"{n} >= 0.2 x start" for n in NAMES[:4]] + [f"{n} >= 0" for n in NAMES[4:8]] + ["alpha_offset"]
     active = [labels[j] for j in np.flatnonzero(sol.active_mask)]
-    return Estimate(x, std, "output error", {"nfev": sol.nfev, "cost": float(sol.cost), "segments": len(segs),
-                                             "status": sol.message, "active_bounds": active})
+    return Estimate(
+        x,
+        std,
+        "output error",
+        {
+            "nfev": sol.nfev,
+            "cost": float(sol.cost),
+            "segments": len(segs),
+            "status": sol.message,
+            "active_bounds": active,
+        },
+    )
 
 
 # ------------------------------------------------------------------------------------- validation
@@ -359,8 +427,7 @@ def initial_state(log: Log, cutoff: float = DEFAULT_CUTOFF) -> np.ndarray:
     return np.array([log.theta[0], thd[0], np.unwrap(log.alpha)[0], ad[0]])
 
 
-def simulate_log(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0,
-                 cpr: int | None = None) -> np.ndarray:
+def simulate_log(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0, cpr: int | None = None) -> np.ndarray:
     """Open-loop simulation of a whole log from its first state: [theta, alpha] (n, 2), in the log's frame."""
     p = as_params(params)
     x0 = initial_state(log)
@@ -414,9 +481,21 @@ class Identification:
 METHODS = ("auto", "ls-oe", "pem")
 
 
-def _estimate(logs: Sequence[Log], base: FurutaParams, method: str, cutoff: float, refine: bool, segment: float,
-              max_segments: int | None, max_nfev: int, horizon: float, known: Known, held: list[bool],
-              max_windows: int | None, pem_nfev: int) -> tuple[Estimate | None, Estimate, float, float | None, str]:
+def _estimate(
+    logs: Sequence[Log],
+    base: FurutaParams,
+    method: str,
+    cutoff: float,
+    refine: bool,
+    segment: float,
+    max_segments: int | None,
+    max_nfev: int,
+    horizon: float,
+    known: Known,
+    held: list[bool],
+    max_windows: int | None,
+    pem_nfev: int,
+) -> tuple[Estimate | None, Estimate, float, float | None, str]:
     """(least squares, final estimate in the base's torque units, k, std of k, source of k) at one cutoff."""
     try:
         ls = least_squares_fit(logs, base, cutoff)
@@ -425,9 +504,18 @@ def _estimate(logs: Sequence[Log], base: FurutaParams, method: str, cutoff: floa
             raise
         ls = None
     if method == "pem":
-        est = pem.prediction_error_fit(logs, base, None if ls is None else ls.values, horizon, cutoff, held,
-                                       known.constants, 1.0 if known.scale is not None else None, max_windows,
-                                       pem_nfev)
+        est = pem.prediction_error_fit(
+            logs,
+            base,
+            None if ls is None else ls.values,
+            horizon,
+            cutoff,
+            held,
+            known.constants,
+            1.0 if known.scale is not None else None,
+            max_windows,
+            pem_nfev,
+        )
         k, k_std = est.info["torque_scale"], est.info["torque_scale_std"]
         source = "known" if known.scale is not None else ("fitted" if est.info["torque_scale_fitted"] else "base")
         return ls, est, k, (k_std if source == "fitted" else None), source
@@ -436,8 +524,11 @@ def _estimate(logs: Sequence[Log], base: FurutaParams, method: str, cutoff: floa
     est = output_error_fit(logs, base, ls, segment, max_segments, max_nfev, cutoff) if refine else ls
     if known.scale is not None:
         return ls, est, 1.0, None, "known"
-    ratios = [(known.constants[c] / est.values[j], est.std[j] / abs(est.values[j]))
-              for j, c in enumerate(NAMES[:4]) if c in known.constants and est.values[j] > 0]
+    ratios = [
+        (known.constants[c] / est.values[j], est.std[j] / abs(est.values[j]))
+        for j, c in enumerate(NAMES[:4])
+        if c in known.constants and est.values[j] > 0
+    ]
     if not ratios:
         return ls, est, 1.0, None, "base"
     k, rel = min(ratios, key=lambda kr: kr[1])  # the best-determined known constant sets k
@@ -470,12 +561,23 @@ def scale_torque(params: FurutaParams, k: float) -> FurutaParams:
     return params.replace(K_T=params.K_T * k)
 
 
-def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine: bool = True,
-             segment: float = 2.0, max_segments: int | None = 16, max_nfev: int = 12,
-             cutoff: float = DEFAULT_CUTOFF, quality: bool = True, method: str = "auto",
-             known: Sequence[str] | dict[str, float] | None = None, horizon: float = pem.DEFAULT_HORIZON,
-             sensitivity: Sequence[float] | None = None, max_windows: int | None = 400, pem_nfev: int = 30,
-             horizons: Sequence[float] = pem.HORIZONS) -> Identification:
+def identify(
+    logs: Sequence[Log],
+    base: FurutaParams | str = "seed-rig",
+    refine: bool = True,
+    segment: float = 2.0,
+    max_segments: int | None = 16,
+    max_nfev: int = 12,
+    cutoff: float = DEFAULT_CUTOFF,
+    quality: bool = True,
+    method: str = "auto",
+    known: Sequence[str] | dict[str, float] | None = None,
+    horizon: float = pem.DEFAULT_HORIZON,
+    sensitivity: Sequence[float] | None = None,
+    max_windows: int | None = 400,
+    pem_nfev: int = 30,
+    horizons: Sequence[float] = pem.HORIZONS,
+) -> Identification:
     """Identify the rig from `logs`; returns the calibrated FurutaParams and the evidence.
 
     method: "ls-oe" least squares then (if `refine`) output error over `segment` s (open-loop logs),
@@ -503,17 +605,23 @@ def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine:
     v = est_rel.values
     bad = [n for n, x in zip(NAMES[:4], v[:4]) if not x > 0]
     if bad:
-        raise ValueError(nonpositive_causes(bad, any(closed.values()), cutoff, logs[0].dt) +
-                         f" (values {dict(zip(NAMES, v.round(8)))})")
+        raise ValueError(
+            nonpositive_causes(bad, any(closed.values()), cutoff, logs[0].dt)
+            + f" (values {dict(zip(NAMES, v.round(8)))})"
+        )
     for label in est_rel.info.get("active_bounds", []):
-        warnings.append(f"bound active in the {est_rel.method} fit: {label}: the data push past it, the value "
-                        "sits on the bound (friction the fit wants negative usually means feedback, a wrong "
-                        "torque scale or back-EMF, or an unmodelled effect; see the least-squares column)")
+        warnings.append(
+            f"bound active in the {est_rel.method} fit: {label}: the data push past it, the value "
+            "sits on the bound (friction the fit wants negative usually means feedback, a wrong "
+            "torque scale or back-EMF, or an unmodelled effect; see the least-squares column)"
+        )
     neg = [n for n, x in zip(NAMES[4:8], v[4:8]) if x < 0]
     if neg:
-        warnings.append(f"{est_rel.method} gives negative friction {', '.join(f'{n} = {v[NAMES.index(n)]:.3g}' for n in neg)}"
-                        "; written to the YAML as 0 (non-physical: likely feedback or noise through the "
-                        "derivative filter; try --method pem)")
+        warnings.append(
+            f"{est_rel.method} gives negative friction {', '.join(f'{n} = {v[NAMES.index(n)]:.3g}' for n in neg)}"
+            "; written to the YAML as 0 (non-physical: likely feedback or noise through the "
+            "derivative filter; try --method pem)"
+        )
     est = _to_absolute(est_rel, k, k_std, kn)
     sens: dict[float, np.ndarray] = {float(cutoff): est.values}
     for c in sensitivity or ():
@@ -530,10 +638,12 @@ def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine:
             spread = float(np.ptp(allv[:, j]))
             half = 1.96 * est.std[j]
             if spread > half and spread > 1e-12 * abs(est.values[j]):
-                warnings.append(f"derivative-filter sensitivity: {n} moves by {spread:.3g} "
-                                f"({100 * spread / max(abs(est.values[j]), 1e-30):.1f} %) across cutoffs "
-                                f"{sorted(sens)} Hz, more than its 95 % interval +-{half:.3g}: the estimate "
-                                "depends on the filter, so the interval understates its error")
+                warnings.append(
+                    f"derivative-filter sensitivity: {n} moves by {spread:.3g} "
+                    f"({100 * spread / max(abs(est.values[j]), 1e-30):.1f} %) across cutoffs "
+                    f"{sorted(sens)} Hz, more than its 95 % interval +-{half:.3g}: the estimate "
+                    "depends on the filter, so the interval understates its error"
+                )
     params = scale_torque(params_from_constants(base, *np.maximum(est.values[:8], 0.0)), k)
     q, ks, valid = {}, {}, {}
     if quality:
@@ -541,5 +651,21 @@ def identify(logs: Sequence[Log], base: FurutaParams | str = "seed-rig", refine:
             valid[log.name] = not closed[log.name]
             q[log.name] = fit_quality(params, log, est.values[8])
             ks[log.name] = pem.kstep_fit(est_rel.values, base, log, horizons, held=hl, cutoff=cutoff)
-    return Identification(params, est, ls, q, list(logs), method, closed, valid, ks, warnings, k, k_std, source, kn,
-                          sens if len(sens) > 1 else {}, base)
+    return Identification(
+        params,
+        est,
+        ls,
+        q,
+        list(logs),
+        method,
+        closed,
+        valid,
+        ks,
+        warnings,
+        k,
+        k_std,
+        source,
+        kn,
+        sens if len(sens) > 1 else {},
+        base,
+    )

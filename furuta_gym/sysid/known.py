@@ -19,8 +19,12 @@ from ..params import FurutaParams
 
 MOTOR = ("K_T", "K_A", "R")
 #: Parts each lumped constant needs (besides the base's g and small inertia entries).
-NEEDS = {"C1": ("m1", "l1", "l11", "I1zz", "J", "m2"), "C2": ("m2", "l1", "l21"), "C3": ("m2", "l21"),
-         "C4": ("m2", "l21")}
+NEEDS = {
+    "C1": ("m1", "l1", "l11", "I1zz", "J", "m2"),
+    "C2": ("m2", "l1", "l21"),
+    "C3": ("m2", "l21"),
+    "C4": ("m2", "l21"),
+}
 
 
 def torque_per_volt(p: FurutaParams) -> float:
@@ -72,8 +76,12 @@ def resolve(base: FurutaParams, items: Sequence[str] | Mapping[str, float] | Non
     changes = dict(parts)
     m_ratio = parts.get("m2", base.m2) / base.m2
     l_ratio = parts.get("l2", base.l2) / base.l2
-    for name, factor in (("I2xx", m_ratio * l_ratio**2), ("I2zz", m_ratio * l_ratio**2), ("I2yy", m_ratio),
-                         ("I2xy", m_ratio * l_ratio**2)):
+    for name, factor in (
+        ("I2xx", m_ratio * l_ratio**2),
+        ("I2zz", m_ratio * l_ratio**2),
+        ("I2yy", m_ratio),
+        ("I2xy", m_ratio * l_ratio**2),
+    ):
         changes.setdefault(name, getattr(base, name) * factor)
     if "l2" in parts and "l21" not in parts:
         raise ValueError("--known l2 without l21: give the pendulum's joint-to-CG distance l21 too (l2/2 for a rod)")

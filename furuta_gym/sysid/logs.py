@@ -62,8 +62,14 @@ class Log:
         """The samples with start <= t - t[0] < stop [s]."""
         rel = self.t - self.t[0]
         k = (rel >= start) & (rel < stop)
-        return replace(self, t=self.t[k], voltage=self.voltage[k], theta=self.theta[k],
-                       alpha=self.alpha[k], name=name or f"{self.name}[{start:g}:{stop:g}s]")
+        return replace(
+            self,
+            t=self.t[k],
+            voltage=self.voltage[k],
+            theta=self.theta[k],
+            alpha=self.alpha[k],
+            name=name or f"{self.name}[{start:g}:{stop:g}s]",
+        )
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the log in the format `load_log` reads (radians)."""
@@ -109,8 +115,10 @@ def load_log(path: str | Path, counts_per_rev: int | None = None, alpha_ref: Alp
                 header = [c.strip().lower() for c in row]
                 missing = [c for c in REQUIRED if c not in header]
                 if missing:
-                    raise ValueError(f"{path}: header (line {lineno}) lacks column(s) {missing}; "
-                                     f"need {','.join(REQUIRED)}, got {','.join(header)}")
+                    raise ValueError(
+                        f"{path}: header (line {lineno}) lacks column(s) {missing}; "
+                        f"need {','.join(REQUIRED)}, got {','.join(header)}"
+                    )
                 cols = [header.index(c) for c in REQUIRED]
                 continue
             values = []
@@ -136,8 +144,10 @@ def load_log(path: str | Path, counts_per_rev: int | None = None, alpha_ref: Alp
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = bad[0] + 1
-        raise ValueError(f"{path}: line {lines[k]}: time is not increasing (t = {t[k]!r} s after {t[k - 1]!r} s); "
-                         f"sort the log or remove the repeated sample")
+        raise ValueError(
+            f"{path}: line {lines[k]}: time is not increasing (t = {t[k]!r} s after {t[k - 1]!r} s); "
+            f"sort the log or remove the repeated sample"
+        )
     theta, alpha = data[:, 2], data[:, 3]
     if counts_per_rev is not None:
         scale = 2 * np.pi / counts_per_rev
@@ -168,20 +178,28 @@ def check_log(log: Log, lines: list[int] | None = None, cpr: int = 4096) -> Log:
     dt = np.diff(log.t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
-        raise ValueError(f"{log.name}: {where(bad[0] + 1)}: time is not increasing "
-                         f"(t = {log.t[bad[0] + 1]!r} s after {log.t[bad[0]]!r} s)")
+        raise ValueError(
+            f"{log.name}: {where(bad[0] + 1)}: time is not increasing "
+            f"(t = {log.t[bad[0] + 1]!r} s after {log.t[bad[0]]!r} s)"
+        )
     if n < MIN_SAMPLES or log.duration < MIN_DURATION:
-        raise ValueError(f"{log.name}: too short: {n} samples over {log.duration:.3g} s; need at least "
-                         f"{MIN_SAMPLES} samples and {MIN_DURATION:g} s")
+        raise ValueError(
+            f"{log.name}: too short: {n} samples over {log.duration:.3g} s; need at least "
+            f"{MIN_SAMPLES} samples and {MIN_DURATION:g} s"
+        )
     med = float(np.median(dt))
     gaps = np.flatnonzero(dt > MAX_GAP * med)
     if gaps.size:
         k = gaps[0] + 1
-        raise ValueError(f"{log.name}: {where(k)}: gap of {dt[k - 1]:.4g} s in a log sampled every {med:.4g} s "
-                         f"(dropped samples); split the log there")
+        raise ValueError(
+            f"{log.name}: {where(k)}: gap of {dt[k - 1]:.4g} s in a log sampled every {med:.4g} s "
+            f"(dropped samples); split the log there"
+        )
     q = 2 * np.pi / cpr
     span = max(np.ptp(log.theta), np.ptp(log.alpha))
     if span < MIN_MOTION_COUNTS * q:
-        raise ValueError(f"{log.name}: no excitation: theta and alpha move by at most {span / q:.1f} encoder counts "
-                         f"(need > {MIN_MOTION_COUNTS}); command range {np.ptp(log.voltage):.3g} V")
+        raise ValueError(
+            f"{log.name}: no excitation: theta and alpha move by at most {span / q:.1f} encoder counts "
+            f"(need > {MIN_MOTION_COUNTS}); command range {np.ptp(log.voltage):.3g} V"
+        )
     return log

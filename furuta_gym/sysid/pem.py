@@ -76,8 +76,15 @@ def drive_input(log: Log, base: FurutaParams, theta_dot: np.ndarray, held: bool)
     return np.asarray(motor_torque(log.voltage, theta_dot, base)[1], dtype=float)
 
 
-def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff: float, held: Sequence[bool],
-                 stride: float | None = None, max_windows: int | None = None) -> Windows:
+def make_windows(
+    logs: Sequence[Log],
+    base: FurutaParams,
+    horizon: float,
+    cutoff: float,
+    held: Sequence[bool],
+    stride: float | None = None,
+    max_windows: int | None = None,
+) -> Windows:
     """Cut each log into windows of `horizon` s every `stride` s (default: back to back)."""
     dt = logs[0].dt
     if any(abs(log.dt - dt) > 1e-6 * dt for log in logs):
@@ -96,9 +103,9 @@ def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff
         for s in range(ne, len(log) - L - ne, step):
             rows["log_index"].append(i)
             rows["start"].append(s)
-            rows["u"].append(u[s:s + L])
-            rows["theta"].append(log.theta[s:s + L + 1])
-            rows["alpha"].append(al_raw[s:s + L + 1])
+            rows["u"].append(u[s : s + L])
+            rows["theta"].append(log.theta[s : s + L + 1])
+            rows["alpha"].append(al_raw[s : s + L + 1])
             rows["held"].append(hl)
             rows["x0"].append(_local_state(log.theta, al_raw, s, dt, hl, thd[s], ad[s]))
     if not rows["start"]:
@@ -107,13 +114,22 @@ def make_windows(logs: Sequence[Log], base: FurutaParams, horizon: float, cutoff
     if max_windows is not None and len(idx) > max_windows:
         idx = np.unique(np.linspace(0, len(idx) - 1, max_windows).round().astype(int))
     arr = {k: np.asarray(v)[idx] for k, v in rows.items()}
-    return Windows(arr["log_index"], arr["start"], np.ascontiguousarray(arr["u"], dtype=float),
-                   arr["theta"].astype(float), arr["alpha"].astype(float), arr["held"].astype(np.bool_),
-                   arr["x0"].astype(float), dt, motor_model(base))
+    return Windows(
+        arr["log_index"],
+        arr["start"],
+        np.ascontiguousarray(arr["u"], dtype=float),
+        arr["theta"].astype(float),
+        arr["alpha"].astype(float),
+        arr["held"].astype(np.bool_),
+        arr["x0"].astype(float),
+        dt,
+        motor_model(base),
+    )
 
 
-def _local_state(theta: np.ndarray, alpha: np.ndarray, s: int, dt: float, held: bool, thd: float,
-                 ad: float) -> list[float]:
+def _local_state(
+    theta: np.ndarray, alpha: np.ndarray, s: int, dt: float, held: bool, thd: float, ad: float
+) -> list[float]:
     """x0 guess at sample s: angles and speeds of a quadratic fit to the next GUESS_SPAN s.
 
     With fewer than 6 samples there the filtered speeds thd, ad are used."""
@@ -122,7 +138,7 @@ def _local_state(theta: np.ndarray, alpha: np.ndarray, s: int, dt: float, held: 
         return [theta[s], 0.0 if held else thd, alpha[s], ad]
     t = np.arange(n) * dt
     A = np.column_stack([np.ones(n), t, t**2])
-    c = np.linalg.lstsq(A, np.column_stack([theta[s:s + n], alpha[s:s + n]]), rcond=None)[0]
+    c = np.linalg.lstsq(A, np.column_stack([theta[s : s + n], alpha[s : s + n]]), rcond=None)[0]
     return [c[0, 0], 0.0 if held else c[1, 0], c[0, 1], c[1, 1]]
 
 
@@ -142,9 +158,19 @@ class Shooter:
 
     def angles(self, P: np.ndarray, pidx: np.ndarray, X0: np.ndarray, widx: np.ndarray) -> np.ndarray:
         out = np.empty((len(X0), self.w.u.shape[1] + 1, 2))
-        return simulate_batch(np.ascontiguousarray(P), pidx.astype(np.int64), np.ascontiguousarray(X0),
-                              self.w.u, widx.astype(np.int64), self.w.held, self.w.motor, self.w.dt, self.nsub,
-                              SIGN_EPS, out)
+        return simulate_batch(
+            np.ascontiguousarray(P),
+            pidx.astype(np.int64),
+            np.ascontiguousarray(X0),
+            self.w.u,
+            widx.astype(np.int64),
+            self.w.held,
+            self.w.motor,
+            self.w.dt,
+            self.nsub,
+            SIGN_EPS,
+            out,
+        )
 
     def residual(self, sim: np.ndarray, widx: np.ndarray, offset: float) -> np.ndarray:
         """(n, L+1, 2) errors in counts: simulated minus measured (alpha in the log's frame)."""
@@ -154,8 +180,9 @@ class Shooter:
         r[self.w.held[widx], :, 0] = 0.0
         return r / self.q
 
-    def fit_x0(self, prow: np.ndarray, offset: float, X0: np.ndarray, iters: int = 3,
-               mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def fit_x0(
+        self, prow: np.ndarray, offset: float, X0: np.ndarray, iters: int = 3, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Levenberg-Marquardt on each window's x0 (true frame), all windows at once.
 
         Returns (x0, residual (W, R), J_x0 (W, R, 4)) at the last accepted x0; mask (L+1,): samples
@@ -173,7 +200,7 @@ class Shooter:
             sim = self.angles(P, np.zeros(5 * W, np.int64), pert, np.tile(widx, 5))
             res = self.residual(sim, np.tile(widx, 5), offset) * wts[None, :, None]
             r0 = res[:W].reshape(W, -1)
-            J = np.stack([(res[(c + 1) * W:(c + 2) * W].reshape(W, -1) - r0) / _X0_STEP[c] for c in range(4)], axis=2)
+            J = np.stack([(res[(c + 1) * W : (c + 2) * W].reshape(W, -1) - r0) / _X0_STEP[c] for c in range(4)], axis=2)
             if self.w.held.any():
                 J[self.w.held, :, 0:2] = 0.0
             if it == iters:
@@ -202,8 +229,18 @@ class Shooter:
 
 
 #: What each fitted variable's lower bound means (z order; z[0] = C1 - C2^2/C3, z[9] = torque scale k).
-BOUND_LABELS = ("C1 - C2^2/C3 >= 0 (positive-definite inertia)", "C2 > 0", "C3 > 0", "C4 > 0",
-                "B_theta >= 0", "Tf_theta >= 0", "B_alpha >= 0", "Tf_alpha >= 0", "alpha_offset", "torque scale > 0")
+BOUND_LABELS = (
+    "C1 - C2^2/C3 >= 0 (positive-definite inertia)",
+    "C2 > 0",
+    "C3 > 0",
+    "C4 > 0",
+    "B_theta >= 0",
+    "Tf_theta >= 0",
+    "B_alpha >= 0",
+    "Tf_alpha >= 0",
+    "alpha_offset",
+    "torque scale > 0",
+)
 _CONSTANTS = ("C1", "C2", "C3", "C4")
 
 
@@ -239,8 +276,15 @@ def _start(initial: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return x
 
 
-def bootstrap(values: np.ndarray, jac: np.ndarray, res: np.ndarray, groups: np.ndarray, clusters: np.ndarray,
-              n: int = 400, seed: int = 0) -> np.ndarray:
+def bootstrap(
+    values: np.ndarray,
+    jac: np.ndarray,
+    res: np.ndarray,
+    groups: np.ndarray,
+    clusters: np.ndarray,
+    n: int = 400,
+    seed: int = 0,
+) -> np.ndarray:
     """Replicates (n, p) of `values` by a two-level bootstrap of a least-squares fit, linearized.
 
     jac (N, p), res (N,): Jacobian and residuals at the optimum (in the parameters of `values`);
@@ -276,11 +320,20 @@ def robust_std(samples: np.ndarray) -> np.ndarray:
     return 1.4826 * np.median(np.abs(samples - med), axis=0)
 
 
-def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial: np.ndarray | None = None,
-                         horizon: float = DEFAULT_HORIZON, cutoff: float = DEFAULT_CUTOFF,
-                         held: Sequence[bool] | None = None, known: dict[str, float] | None = None,
-                         torque_scale: float | None = None, max_windows: int | None = 400, max_nfev: int = 30,
-                         n_boot: int = 400, seed: int = 0):
+def prediction_error_fit(
+    logs: Sequence[Log],
+    base: FurutaParams | str,
+    initial: np.ndarray | None = None,
+    horizon: float = DEFAULT_HORIZON,
+    cutoff: float = DEFAULT_CUTOFF,
+    held: Sequence[bool] | None = None,
+    known: dict[str, float] | None = None,
+    torque_scale: float | None = None,
+    max_windows: int | None = 400,
+    max_nfev: int = 30,
+    n_boot: int = 400,
+    seed: int = 0,
+):
     """Fit NAMES-ordered constants to `logs` by short-horizon prediction error (module docstring).
 
     initial: start values (NAMES order; non-physical entries are replaced by the base's); the fit
@@ -322,8 +375,11 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     floor = np.concatenate([0.05 * zref[:4], [0.01 * tau, 0.01 * tau, 1e-3 * base.C4, 1e-3 * base.C4]])
     scale = np.concatenate([np.maximum(np.abs(zs[:8]), floor), [q, 1.0]])
     lo_all = np.array([0.0, 1e-6 * zref[1], 1e-6 * zref[2], 1e-6 * zref[3], 0, 0, 0, 0, -np.inf, 1e-3]) / scale
-    free_j = [j for j in range(10) if not ((j < 4 and _CONSTANTS[j] in known)
-                                           or (j == 9 and (torque_scale is not None or not known)))]
+    free_j = [
+        j
+        for j in range(10)
+        if not ((j < 4 and _CONSTANTS[j] in known) or (j == 9 and (torque_scale is not None or not known)))
+    ]
     if "C1" in known and 0 in free_j:
         free_j.remove(0)
     free = np.array(free_j)
@@ -380,8 +436,9 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
         return Jp.reshape(-1, len(free))
 
     z0 = np.clip(zfull0[free], lo, hi)
-    sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev,
-                        ftol=1e-6, xtol=1e-6)
+    sol = least_squares(
+        fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", max_nfev=max_nfev, ftol=1e-6, xtol=1e-6
+    )
     v, X, r, _ = evaluate(sol.x)
     Jp = jac(sol.x)
     groups = np.repeat(np.arange(W), r.shape[1])
@@ -389,17 +446,36 @@ def prediction_error_fit(logs: Sequence[Log], base: FurutaParams | str, initial:
     vb = np.array([values(z) for z in zb])
     kb = np.array([full(z)[9] for z in zb])
     active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
-    info = {"torque_scale": float(full(sol.x)[9]), "torque_scale_std": float(robust_std(kb[:, None])[0]),
-            "torque_scale_fitted": 9 in free, "active_bounds": active, "windows": W, "horizon": horizon,
-            "nfev": sol.nfev, "cost": float(sol.cost), "status": sol.message, "boot": vb, "boot_k": kb, "x0": X,
-            "rms_counts": float(np.sqrt(np.mean(r**2)))}
+    info = {
+        "torque_scale": float(full(sol.x)[9]),
+        "torque_scale_std": float(robust_std(kb[:, None])[0]),
+        "torque_scale_fitted": 9 in free,
+        "active_bounds": active,
+        "windows": W,
+        "horizon": horizon,
+        "nfev": sol.nfev,
+        "cost": float(sol.cost),
+        "status": sol.message,
+        "boot": vb,
+        "boot_k": kb,
+        "x0": X,
+        "rms_counts": float(np.sqrt(np.mean(r**2))),
+    }
     return Estimate(v, robust_std(vb), f"prediction error ({horizon:g} s windows)", info)
 
 
 # ------------------------------------------------------------------------------------- k-step fit
-def kstep_fit(values: np.ndarray, base: FurutaParams | str, log: Log, horizons: Sequence[float] = HORIZONS,
-              held: bool = False, observe: float = OBSERVE, stride: float = 0.02, max_starts: int | None = 60,
-              cutoff: float = DEFAULT_CUTOFF) -> dict[float, dict[str, float]]:
+def kstep_fit(
+    values: np.ndarray,
+    base: FurutaParams | str,
+    log: Log,
+    horizons: Sequence[float] = HORIZONS,
+    held: bool = False,
+    observe: float = OBSERVE,
+    stride: float = 0.02,
+    max_starts: int | None = 60,
+    cutoff: float = DEFAULT_CUTOFF,
+) -> dict[float, dict[str, float]]:
     """k-step-ahead prediction NRMSE fit [%] per horizon [s] and angle.
 
     At start times t0 every `stride` s (at most `max_starts`, spread evenly) the model state at t0 - `observe` is fitted to the samples in
@@ -414,7 +490,7 @@ def kstep_fit(values: np.ndarray, base: FurutaParams | str, log: Log, horizons: 
     sh = Shooter(win, 2 * np.pi / base.encoder_cpr)
     nobs = int(round(observe / win.dt))
     mask = np.zeros(win.u.shape[1] + 1)
-    mask[:nobs + 1] = 1.0
+    mask[: nobs + 1] = 1.0
     X0 = win.x0.copy()
     X0[:, 2] += values[8]
     prow = param_row(np.asarray(values, dtype=float), beta(base))

@@ -14,9 +14,11 @@ def _torque_line(result: Identification) -> str:
     g = torque_per_volt(base)
     name = torque_scale_name(base)
     if result.torque_scale_source == "base":
-        return (f"torque scale: not identified; every constant (and friction term) is relative to the base rig's "
-                f"{name} = {g:.5g} N m/V (an error of x % there scales them all by x %); give --known m2=.. l21=.. l2=.. to "
-                "identify it")
+        return (
+            f"torque scale: not identified; every constant (and friction term) is relative to the base rig's "
+            f"{name} = {g:.5g} N m/V (an error of x % there scales them all by x %); give --known m2=.. l21=.. l2=.. to "
+            "identify it"
+        )
     k, sd = result.torque_scale, result.torque_scale_std
     how = "given (--known)" if result.torque_scale_source == "known" else "identified from the known parts"
     ci = f" [{k - 1.96 * sd:.4g}, {k + 1.96 * sd:.4g}]" if sd else ""
@@ -28,19 +30,24 @@ def table(result: Identification) -> str:
     est, ls = result.estimate, result.least_squares
     closed = [n for n, c in result.closed_loop.items() if c]
     why = f" (closed-loop or balanced logs: {', '.join(closed)})" if closed and "prediction" in est.method else ""
-    lines = [f"identified by {est.method}{why}; least-squares start in brackets",
-             "95 % CI: bootstrap over logs and their windows/segments (covers window-to-window model error, "
-             "not only noise)",
-             f"{'name':13s} {'value':>12s} {'95% CI':>26s}  {'unit':10s} {'[least sq.]':>12s}"]
+    lines = [
+        f"identified by {est.method}{why}; least-squares start in brackets",
+        "95 % CI: bootstrap over logs and their windows/segments (covers window-to-window model error, not only noise)",
+        f"{'name':13s} {'value':>12s} {'95% CI':>26s}  {'unit':10s} {'[least sq.]':>12s}",
+    ]
     for k, name in enumerate(NAMES):
         lo, hi = est.ci95()[name]
         known = name in result.known.constants
-        start = "known" if known else (f"{ls.values[k] * (result.torque_scale if k < 8 else 1):12.5g}" if ls else "failed")
+        start = (
+            "known" if known else (f"{ls.values[k] * (result.torque_scale if k < 8 else 1):12.5g}" if ls else "failed")
+        )
         lines.append(f"{name:13s} {est.values[k]:12.5g} [{lo:11.5g}, {hi:11.5g}]  {UNITS[name]:10s} {start:>12s}")
     lines.append(_torque_line(result))
     if result.quality or result.kstep:
-        lines.append("fit per log, NRMSE fit % (100 = perfect): open-loop simulation of the whole log, and "
-                     "k-step-ahead prediction (state fitted to the previous 0.1 s, then the model alone)")
+        lines.append(
+            "fit per log, NRMSE fit % (100 = perfect): open-loop simulation of the whole log, and "
+            "k-step-ahead prediction (state fitted to the previous 0.1 s, then the model alone)"
+        )
         for log in result.quality:
             q = result.quality[log]
             valid = result.open_loop_valid.get(log, True)
@@ -49,8 +56,11 @@ def table(result: Identification) -> str:
             lines.append(f"  {log:24s} open-loop sim: {ol}  [{tag}]")
             for h, kq in result.kstep.get(log, {}).items():
                 mark = "" if not valid else "  (open-loop sim is the stronger test here)"
-                lines.append(f"  {'':24s} {h:g} s ahead:    " + "  ".join(f"{a} {v:6.1f}" for a, v in kq.items())
-                             + (mark if h == max(result.kstep[log]) else ""))
+                lines.append(
+                    f"  {'':24s} {h:g} s ahead:    "
+                    + "  ".join(f"{a} {v:6.1f}" for a, v in kq.items())
+                    + (mark if h == max(result.kstep[log]) else "")
+                )
     if result.sensitivity:
         cut = sorted(result.sensitivity)
         lines.append("derivative-filter sensitivity (estimate at each cutoff [Hz]):")
@@ -66,8 +76,10 @@ def table(result: Identification) -> str:
 def yaml_header(result: Identification) -> str:
     """YAML comment lines recording the fit (FurutaParams.from_yaml ignores them)."""
     est = result.estimate
-    lines = ["# furuta-gym sysid: calibrated rig; lumped constants and friction identified from logs,",
-             f"# by {est.method}; masses and lengths split from them (furuta_gym.sysid.split). 95 % intervals:"]
+    lines = [
+        "# furuta-gym sysid: calibrated rig; lumped constants and friction identified from logs,",
+        f"# by {est.method}; masses and lengths split from them (furuta_gym.sysid.split). 95 % intervals:",
+    ]
     for name, (lo, hi) in est.ci95().items():
         k = NAMES.index(name)
         lines.append(f"#   {name} = {est.values[k]:.6g} [{lo:.6g}, {hi:.6g}] {UNITS[name]}")
@@ -102,7 +114,9 @@ def plot(result: Identification, path: str | Path) -> Path:
             row[0].plot(t, sim[:, 0], "r--", lw=1, label="simulated")
         row[0].set_ylabel("theta [rad]")
         note = "" if result.open_loop_valid.get(log.name, True) else " (open loop: not meaningful, closed-loop log)"
-        row[0].set_title(f"{log.name}: theta" + (f"  fit {q['theta']:.1f} %" if "theta" in q else "") + note, fontsize=9)
+        row[0].set_title(
+            f"{log.name}: theta" + (f"  fit {q['theta']:.1f} %" if "theta" in q else "") + note, fontsize=9
+        )
         row[1].plot(t, wrap_hanging(log.alpha), "k", lw=1, label="measured")
         row[1].plot(t, wrap_hanging(sim[:, 1]), "r--", lw=1, label="simulated")
         row[1].set_ylabel("alpha - pi [rad]")

@@ -26,8 +26,17 @@ def beta(base: FurutaParams) -> float:
     return (base.m2 * base.l21**2 + base.I2zz - base.I2yy) / base.C3
 
 
-def params_from_constants(base: FurutaParams | str, C1: float, C2: float, C3: float, C4: float,
-                          B_theta: float, Tf_theta: float, B_alpha: float, Tf_alpha: float) -> FurutaParams:
+def params_from_constants(
+    base: FurutaParams | str,
+    C1: float,
+    C2: float,
+    C3: float,
+    C4: float,
+    B_theta: float,
+    Tf_theta: float,
+    B_alpha: float,
+    Tf_alpha: float,
+) -> FurutaParams:
     """A FurutaParams with exactly these lumped constants and friction terms (see module docstring).
 
     Units: C1..C3 [kg m^2], C4 [N m/rad], B [N m s/rad], Tf [N m]. Raises ValueError when no
@@ -48,9 +57,23 @@ def params_from_constants(base: FurutaParams | str, C1: float, C2: float, C3: fl
         raise ValueError(f"C2 = {C2!r} gives a non-positive arm length l1 = {l1!r} m")
     I1zz = C1 - b.J - b.m1 * b.l11**2 - m2 * l1**2 - I2yy
     if not I1zz > 0:
-        raise ValueError(f"C1 = {C1!r} kg m^2 is below the base rotor J + m1 l11^2 ({b.J + b.m1 * b.l11**2!r}) plus "
-                         f"the pendulum's share m2 l1^2 + I2yy ({m2 * l1**2 + I2yy!r}); choose a base rig closer to "
-                         "this one (--base)")
-    return b.replace(m2=m2, l21=l21, l2=b.l2 * l21 / b.l21, I2xx=I2xx, I2yy=I2yy, I2zz=I2zz, I2xy=I2xy,
-                     l1=l1, I1zz=I1zz, B_theta=max(B_theta, 0.0), Tf_theta=max(Tf_theta, 0.0),
-                     B_alpha=max(B_alpha, 0.0), Tf_alpha=max(Tf_alpha, 0.0))
+        raise ValueError(
+            f"C1 = {C1!r} kg m^2 is below the base rotor J + m1 l11^2 ({b.J + b.m1 * b.l11**2!r}) plus "
+            f"the pendulum's share m2 l1^2 + I2yy ({m2 * l1**2 + I2yy!r}); choose a base rig closer to "
+            "this one (--base)"
+        )
+    return b.replace(
+        m2=m2,
+        l21=l21,
+        l2=b.l2 * l21 / b.l21,
+        I2xx=I2xx,
+        I2yy=I2yy,
+        I2zz=I2zz,
+        I2xy=I2xy,
+        l1=l1,
+        I1zz=I1zz,
+        B_theta=max(B_theta, 0.0),
+        Tf_theta=max(Tf_theta, 0.0),
+        B_alpha=max(B_alpha, 0.0),
+        Tf_alpha=max(Tf_alpha, 0.0),
+    )

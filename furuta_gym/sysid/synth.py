@@ -24,8 +24,12 @@ from .logs import Log
 ARM_HELD_ARMATURE = 1.0e3
 
 
-def rig_model(params: FurutaParams, arm_held: bool = False, timestep: float = DEFAULT_TIMESTEP,
-              integrator: str = DEFAULT_INTEGRATOR) -> mujoco.MjModel:
+def rig_model(
+    params: FurutaParams,
+    arm_held: bool = False,
+    timestep: float = DEFAULT_TIMESTEP,
+    integrator: str = DEFAULT_INTEGRATOR,
+) -> mujoco.MjModel:
     """`build_model(params)`, with the arm held still when `arm_held`."""
     m = build_model(params, timestep, integrator)
     if arm_held:
@@ -33,8 +37,14 @@ def rig_model(params: FurutaParams, arm_held: bool = False, timestep: float = DE
     return m
 
 
-def simulate(params: FurutaParams | str, voltage: np.ndarray, dt: float, x0: Sequence[float] | np.ndarray,
-             arm_held: bool = False, timestep: float = DEFAULT_TIMESTEP) -> np.ndarray:
+def simulate(
+    params: FurutaParams | str,
+    voltage: np.ndarray,
+    dt: float,
+    x0: Sequence[float] | np.ndarray,
+    arm_held: bool = False,
+    timestep: float = DEFAULT_TIMESTEP,
+) -> np.ndarray:
     """True states x = [theta, theta_dot, alpha, alpha_dot] at each sample, shape (n, 4).
 
     voltage [V] (n,): amplifier command of each sample period dt [s]; x0: state at sample 0.
@@ -64,10 +74,18 @@ def quantize(angle: np.ndarray, cpr: int) -> np.ndarray:
     return np.floor(angle / q) * q
 
 
-def synth_log(params: FurutaParams | str, voltage: np.ndarray, dt: float = 1e-3,
-              x0: Sequence[float] = (0.0, 0.0, np.pi, 0.0), arm_held: bool = False,
-              cpr: int | None = None, noise_counts: float = 0.3, seed: int = 0,
-              name: str = "synth", experiment: str | None = None) -> Log:
+def synth_log(
+    params: FurutaParams | str,
+    voltage: np.ndarray,
+    dt: float = 1e-3,
+    x0: Sequence[float] = (0.0, 0.0, np.pi, 0.0),
+    arm_held: bool = False,
+    cpr: int | None = None,
+    noise_counts: float = 0.3,
+    seed: int = 0,
+    name: str = "synth",
+    experiment: str | None = None,
+) -> Log:
     """A log of `voltage` [V] run on the rig `params`, sampled every dt [s].
 
     cpr: encoder counts/rev (default: the rig's encoder_cpr); noise_counts: standard deviation of
@@ -83,12 +101,14 @@ def synth_log(params: FurutaParams | str, voltage: np.ndarray, dt: float = 1e-3,
     meta = {"source": "furuta_gym.sysid.synth", "cpr": str(cpr)}
     if experiment:
         meta["experiment"] = experiment
-    return Log(np.arange(len(voltage)) * dt, np.asarray(voltage, dtype=float).copy(), theta, alpha,
-               name=name, meta=meta)
+    return Log(
+        np.arange(len(voltage)) * dt, np.asarray(voltage, dtype=float).copy(), theta, alpha, name=name, meta=meta
+    )
 
 
-def protocol_logs(params: FurutaParams | str, seed: int = 0, scale: float = 1.0, dt: float = 1e-3,
-                  noise_counts: float = 0.3) -> list[Log]:
+def protocol_logs(
+    params: FurutaParams | str, seed: int = 0, scale: float = 1.0, dt: float = 1e-3, noise_counts: float = 0.3
+) -> list[Log]:
     """Synthetic logs of the standard calibration protocol (`experiments.protocol`) run on `params`.
 
     Log i uses noise seed `seed + i`; `scale` scales every duration.
@@ -96,5 +116,17 @@ def protocol_logs(params: FurutaParams | str, seed: int = 0, scale: float = 1.0,
     from .experiments import protocol
 
     p = as_params(params)
-    return [synth_log(p, e.voltage, e.dt, e.x0, e.arm_held, noise_counts=noise_counts, seed=seed + i,
-                      name=e.name, experiment=e.name) for i, e in enumerate(protocol(p, dt, scale))]
+    return [
+        synth_log(
+            p,
+            e.voltage,
+            e.dt,
+            e.x0,
+            e.arm_held,
+            noise_counts=noise_counts,
+            seed=seed + i,
+            name=e.name,
+            experiment=e.name,
+        )
+        for i, e in enumerate(protocol(p, dt, scale))
+    ]
