@@ -7,34 +7,16 @@ import pytest
 
 from furuta_gym import FurutaParams, as_params
 from furuta_gym.sysid import experiments, fit, synth
+from furuta_gym.sysid.closedloop import study_rigs
 from furuta_gym.sysid.split import beta, params_from_constants
 
 FRICTION = ("B_theta", "Tf_theta", "B_alpha", "Tf_alpha")
 
 
-def _rod(m, length, diameter):
-    r = diameter / 2
-    t = m * length**2 / 12 + m * r**2 / 4
-    return {"I2xx": t, "I2zz": t, "I2yy": m * r**2 / 2}
-
-
-SEED = FurutaParams()
-# heavier, longer pendulum, shorter arm, different friction; identified from the seed rig as base
-HEAVY = SEED.replace(
-    m2=0.095,
-    l2=0.40,
-    l21=0.20,
-    **_rod(0.095, 0.40, 0.0095),
-    I2xy=-5e-6,
-    l1=0.17,
-    I1zz=3.0e-3,
-    B_theta=4e-4,
-    Tf_theta=5e-3,
-    B_alpha=1.2e-4,
-    Tf_alpha=4e-4,
-)
-# far from the default: QUBE-sized (C1..C4 10-30x smaller), voltage drive with back-EMF, 2048 cpr
-FAR = FurutaParams.preset("qube-servo-2").replace(Tf_theta=2e-3, Tf_alpha=5e-5, B_theta=1.0e-3, B_alpha=3e-4)
+# the closed-loop study's rigs (`closedloop.study_rigs`): the seed rig; a heavier, longer pendulum on a shorter
+# arm with other friction; far from the default: QUBE-sized (C1..C4 10-30x smaller), voltage drive, 2048 cpr
+_STUDY = study_rigs()
+SEED, HEAVY, FAR = _STUDY["seed"][0], _STUDY["heavy"][0], _STUDY["qube"][0]
 RIGS = {"seed": (SEED, "seed-rig"), "heavy": (HEAVY, "seed-rig"), "far": (FAR, "qube-servo-2")}
 SCALE = 0.6  # protocol durations: 18 s decay, 9.6 s steps, 9 s chirp
 
