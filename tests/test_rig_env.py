@@ -1,5 +1,6 @@
 """FurutaReal-v0 on a virtual rig: the sim env's spaces, safe reset, NaN actions, host arm limit, UDP."""
 
+import gc
 import math
 
 import gymnasium as gym
@@ -35,8 +36,10 @@ def test_spaces_and_rules_are_the_sim_envs(vr, sim_env, kwargs):
 def test_reset_recentres_the_arm_and_step_returns_the_sim_info(vr):
     vr.place(1.0, math.pi)
     env = make(vr)
+    gc.unfreeze()
     obs, info = env.reset()
     assert abs(info["theta"]) < env.recentre_tolerance and abs(vr.state()["theta"]) < 0.15
+    assert gc.get_freeze_count() > 0  # no ~0.1 s collection of the setup's objects inside the episode
     assert env.observation_space.contains(obs)
     sim = gym.make("Furuta-v0").unwrapped
     sim.reset(seed=0)

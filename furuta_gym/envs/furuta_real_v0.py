@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import atexit
+import gc
 import signal
 import threading
 import time
@@ -329,6 +330,11 @@ class FurutaRealEnv(gym.Env):
                 break
         else:
             raise RigError(f"{self.rig.spec}: the arm does not stay within {self.recentre_tolerance} rad of centre")
+        # The rig is disabled here, so a pause is safe: collect once and freeze what exists, so that Python's
+        # cyclic collector never walks the setup's objects (torch, MuJoCo: ~0.1 s here) inside the episode,
+        # where a pause that long would trip the 50 ms watchdog.
+        gc.collect()
+        gc.freeze()
         self._counts[0] = state.theta_count, state.alpha_count
         obs = self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
         self._running, self._enabled = True, False

@@ -10,7 +10,6 @@ angles [rad]) plus the estimates, the action, the rig's time and applied command
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import sys
 import time
@@ -126,9 +125,7 @@ def deploy(
                 },
                 flush_every=FLUSH_ROWS,
             )
-        obs, info = env.reset()
-        gc.collect()
-        gc.freeze()  # no collection pauses over the setup's objects during the run
+        obs, info = env.reset()  # it also freezes the garbage collector's view of the setup
         V_max, dt = env.nominal_params.V_cmd_max, env.dt
         k, t_host0 = 0, time.perf_counter()
         info = {
