@@ -334,10 +334,14 @@ class FurutaTask:
         """
         e = self.encoders
         e.draw_noise(rngs)
-        obs = np.empty((self.n, self._obs_dim), np.float32)
-        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
+        obs, values, flags = self._outputs()
         _finish_period(qpos, qvel, act, *e.kernel_args, self._trig, obs, *self._rule_args, values, flags)
         return obs, values, flags
+
+    def _outputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Fresh (observations, values, flags) arrays of a period, filled by the kernels."""
+        obs = np.empty((self.n, self._obs_dim), np.float32)
+        return obs, np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
 
     # ------------------------------------------------------------------ a real rig's encoder counts
     def reset_counts(self, index: int, counts: np.ndarray, resolution: np.ndarray, zero: np.ndarray) -> np.ndarray:
@@ -371,8 +375,7 @@ class FurutaTask:
             e._x,
             e.velocity,
         )
-        obs = np.empty((self.n, self._obs_dim), np.float32)
-        values, flags = np.empty((self.n, len(VALUE_COLUMNS))), np.empty((self.n, len(FLAG_COLUMNS)), bool)
+        obs, values, flags = self._outputs()
         _observe(e.angle, e.velocity, self._trig, obs)
         _evaluate(e.angle, e.velocity, act, *self._rule_args, values, flags)
         _observe_command(self.prev_action, self._rules, obs)
@@ -383,8 +386,7 @@ class FurutaTask:
         e = self.encoders
         obs = np.empty((len(index), self._obs_dim), np.float32)
         _observe(e.angle[index], e.velocity[index], self._trig, obs)
-        if self.task.observe_command:
-            obs[:, -1] = self.prev_action[index]
+        _observe_command(self.prev_action[index], self._rules, obs)
         return obs
 
 
