@@ -27,17 +27,15 @@ import copy
 import os
 from typing import Any, Iterable, Sequence, cast
 
-import gymnasium
 import mujoco
 import mujoco.batch
 import numpy as np
-from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from .envs.base import FurutaEnv, build_task
+from .envs.base import build_task, env_class
 from .model import BADQACC, apply_params, build_model
 from .params import FurutaParams
 from .task import STATE_KEYS, TORQUE, action_space, observation_space, state_info, terms
@@ -49,20 +47,6 @@ def available_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
-
-
-def env_class(env_id: str) -> tuple[type[FurutaEnv], dict[str, Any]]:
-    """(environment class, registered kwargs) of a registered Furuta environment id."""
-    if not isinstance(env_id, str):
-        raise ValueError(f"env_id must be a registered environment id string, got {env_id!r}")
-    try:
-        spec = gymnasium.spec(env_id)
-    except gymnasium.error.Error as exc:
-        raise ValueError(f"unknown environment id {env_id!r}: {exc}") from None
-    creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
-    if not (isinstance(creator, type) and issubclass(creator, FurutaEnv)):
-        raise ValueError(f"{env_id!r} is not a Furuta environment; the batched simulator runs FurutaEnv subclasses")
-    return creator, dict(spec.kwargs)
 
 
 def _count(value: Any, name: str) -> int:

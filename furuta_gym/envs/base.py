@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import asdict, fields
 from typing import Any
 
+import gymnasium
 import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco import MujocoEnv
+from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils import EzPickle
 
 from ..actuator import AmplifierConfig
@@ -205,3 +207,17 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     def _state_info(self) -> dict[str, float]:
         return {k: float(v) for k, v in state_info(self.data.qpos, self.data.qvel, self.data.time).items()}
+
+
+def env_class(env_id: str) -> tuple[type[FurutaEnv], dict[str, Any]]:
+    """(environment class, registered kwargs) of a registered Furuta environment id."""
+    if not isinstance(env_id, str):
+        raise ValueError(f"env_id must be a registered environment id string, got {env_id!r}")
+    try:
+        spec = gymnasium.spec(env_id)
+    except gymnasium.error.Error as exc:
+        raise ValueError(f"unknown environment id {env_id!r}: {exc}") from None
+    creator = load_env_creator(spec.entry_point) if isinstance(spec.entry_point, str) else spec.entry_point
+    if not (isinstance(creator, type) and issubclass(creator, FurutaEnv)):
+        raise ValueError(f"{env_id!r} is not a Furuta environment (a simulated FurutaEnv subclass)")
+    return creator, dict(spec.kwargs)

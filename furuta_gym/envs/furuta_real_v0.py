@@ -19,16 +19,14 @@ from ..rig.client import Rig, RigError, RigState, fault_names
 from ..rig.pacing import SPIN, sleep_until
 from ..rig.protocol import FrameType
 from ..task import (
-    INFO_FLAG_COLUMNS,
     INFO_FLAG_START,
-    INFO_VALUE_COLUMNS,
     INFO_VALUE_START,
     FurutaTask,
+    action_space,
+    observation_space,
 )
-from .base import FurutaEnv
+from .base import _INFO_KEYS, env_class
 
-#: A step's info entries from `FurutaTask.finish_period_counts` (measured state in place of the true one).
-_INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
 #: Angles of count 0 on the board: arm at its power-up position, pendulum hanging (alpha = pi).
 COUNT_ZERO = np.array([0.0, np.pi])
 
@@ -118,20 +116,17 @@ class FurutaRealEnv(gym.Env):
         **more_sim_kwargs: Any,
     ) -> None:
         kwargs = {**(sim_kwargs or {}), **more_sim_kwargs}
-        sim = gym.make(sim_env, **kwargs).unwrapped
-        try:
-            if not isinstance(sim, FurutaEnv):
-                raise ValueError(f"sim_env {sim_env!r} is not a furuta-gym simulated env (got {type(sim).__name__})")
-            t = sim.task
-            self.sim_env_id, self.sim_kwargs = sim_env, kwargs
-            self.nominal_params = sim.nominal_params
-            self.dt = t.period
-            self.task = FurutaTask(
-                1, t.period, t.task, AmplifierConfig(), t.sensor_config, t.reward_config, t.observation
-            )
-            self.observation_space, self.action_space = sim.observation_space, sim.action_space
-        finally:
-            sim.close()
+        sim_cls, registered = env_class(sim_env)
+        sim = sim_cls.config(**{**registered, **kwargs})  # as the simulated env configures itself
+        self.sim_env_id, self.sim_kwargs = sim_env, kwargs
+        self.nominal_params = sim["params"]
+        self.dt = sim["timestep"] * sim["frame_skip"]
+        # the rig's own amplifier drives the motor: the task layer's actuator model stays at its defaults
+        self.task = FurutaTask(
+            1, self.dt, sim["task"], AmplifierConfig(), sim["sensors"], sim["reward"], sim["observation"]
+        )
+        self.observation_space = observation_space(sim["observation"], sim["task"].observe_command)
+        self.action_space = action_space()
         cfg = self.task.task
         self.arm_limit = cfg.theta_limit if arm_limit is None else float(arm_limit)
         if not self.arm_limit > 0:
