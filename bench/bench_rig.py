@@ -67,6 +67,8 @@ class Recorder(Transport):
         self.latest: dict[int, list] = {}  # seq -> [type, fields, corrupted, index]
         self.writes = self._last_enable = 0
         self.corrupted = self.corrupted_commands = self.checked = self.acted_on_corrupted = self.wrong_applied = 0
+        self.command_times: list[tuple[float, int]] = []  # (when, rig t_us of the last STATE) of each intact
+        self.last_t_us = 0  # COMMAND sent ((nan, 0): an episode boundary)
 
     def write(self, data: bytes) -> None:
         f = P.decode(data)
@@ -75,6 +77,8 @@ class Recorder(Transport):
             self._last_enable = self.writes
         self.writes += 1
         self.inner.write(data)
+        if f.type == P.FrameType.COMMAND and not self.latest[f.seq][2]:  # (marked by on_corrupt inside inner.write)
+            self.command_times.append((time.perf_counter(), self.last_t_us))
 
     def mark_corrupted(self, original: bytes) -> None:
         f = P.decode(original)
@@ -83,6 +87,7 @@ class Recorder(Transport):
         self.corrupted_commands += f.type == P.FrameType.COMMAND
 
     def check(self, state: P.Frame) -> None:
+        self.last_t_us = state["t_us"]
         sent = self.latest.get(state["echo_seq"])
         if sent is None or sent[0] != P.FrameType.COMMAND:
             return  # no COMMAND yet in this window (echo 0 after power-up)
@@ -98,6 +103,24 @@ class Recorder(Transport):
 
     def close(self) -> None:
         self.inner.close()
+
+
+def spin_gaps(seconds: float) -> dict:
+    """Busy-loop on perf_counter for `seconds`: the gaps between consecutive readings are the times this
+    process was not running at all (preempted by the scheduler or the hypervisor), which no pacing avoids."""
+    gaps, end = [], time.perf_counter() + seconds
+    last = time.perf_counter()
+    while last < end:
+        now = time.perf_counter()
+        if now - last > 2e-4:
+            gaps.append(now - last)
+        last = now
+    g = np.array(gaps)
+    return {
+        "gaps_gt_0.2ms": int(g.size),
+        "gaps_gt_1ms": int(np.sum(g > 1e-3)),
+        "gap_max_ms": float(g.max() * 1e3) if g.size else 0.0,
+    }
 
 
 def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int = 0, watchdog_ms: int = 50) -> dict:
@@ -128,6 +151,7 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
     while time.perf_counter() < end:  # episodes until the time is up (a fault ends one; reset clears it)
         if stops:  # a fault dropped the pendulum: it would swing for minutes (no active damping in reset yet),
             vr_place(0.0, np.pi)  # so the operator stops it by hand (a virtual rig aid, not the protocol)
+        rec.command_times.append((np.nan, 0))  # no gap across a reset (the rig is disabled there)
         try:
             obs, _ = env.reset()
             policy.reset()
@@ -143,6 +167,14 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
             stops.append(f"RigError: {exc}")
         t_samples.append(np.nan)  # no period across a reset
     faults = sorted({name for f, _ in rig.faults_seen for name in fault_names(f)})
+    times = np.array(rec.command_times)
+    gaps, gap_t_us = np.diff(times[:, 0]), times[1:, 1]
+    ok = np.isfinite(gaps)
+    gaps, gap_t_us = gaps[ok], gap_t_us[ok]
+    stalls = [(round(t * 1e-6, 2), round(g * 1e3, 1)) for t, g in zip(gap_t_us, gaps) if g > 0.04]
+    loop = vr.state()
+    rig_loop = {k: loop[k] for k in ("ticks", "overdue_ticks", "max_late_us")}
+    rig_loop["stalls_gt_20ms_s_ms"] = [(round(t * 1e-6, 2), round(late * 1e-3, 1)) for t, late in loop["stalls"]]
     env.close()
     periods = np.diff(np.array(t_samples))
     periods = periods[np.isfinite(periods)]
@@ -158,6 +190,10 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
         "missed_deadlines": env.missed_deadlines,
         "late_gt_1ms": int(np.sum(np.array(errors) > 1e-3)),
         "faults": faults,
+        "fault_times_s": [round(t_us * 1e-6, 3) for _, t_us in rig.faults_seen],
+        "intact_command_gap_max_ms": float(gaps.max()) * 1e3 if gaps.size else None,
+        "host_gaps_gt_40ms_s_ms": stalls,  # (rig time of the STATE before [s], gap between intact COMMANDs [ms])
+        "rig_loop": rig_loop,
         "counters": env.counters(),
         "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1)),
     }
@@ -200,6 +236,7 @@ def main() -> None:
     load = os.getloadavg()
     print(f"# bench_rig: {os.cpu_count()} CPUs, load {load[0]:.1f} at start, nice {args.nice}")
     print("baseline (pacing only, 10 s):", baseline(10.0))
+    print("baseline (busy loop, 10 s: when this process did not run at all):", spin_gaps(10.0))
     if args.seconds > 0:
         with VirtualRig() as vr:  # inherits this process's niceness and scheduling policy
             print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr, args.seconds))

@@ -17,7 +17,7 @@ the kernels receive as ready-made argument tuples.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -25,7 +25,7 @@ from gymnasium import spaces
 from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels
 from .compiled import kernel
 from .params import FurutaParams
-from .randomization import RigVariation
+from .randomization import DomainRandomization, RigVariation
 from .rewards import RewardConfig, half_tolerance_scalar, reward_terms_scalar, wrap_angle
 from .sensors import Encoders, SensorConfig, estimate_from_counts, read_and_estimate
 
@@ -179,8 +179,22 @@ class TaskConfig:
             raise ValueError(f"fall_alpha must be > 0 or None, got {self.fall_alpha!r}")
 
 
+class Episode(NamedTuple):
+    """One rig's start, from `FurutaTask.start`: the plant writes `params` into its model (if randomized)
+    and `qpos`, `qvel` into its state; `obs` is the first observation (float32)."""
+
+    params: FurutaParams
+    qpos: np.ndarray
+    qvel: np.ndarray
+    obs: np.ndarray
+
+
 class FurutaTask:
-    """Actuator, sensors, reward and episode bookkeeping for `num_envs` rigs at one control period."""
+    """Actuator, sensors, reward and episode bookkeeping for `num_envs` rigs at one control period.
+
+    `randomization` (default: none) and `nominal` (default `FurutaParams()`) are what `start` draws from;
+    `max_latency` [control periods] sizes the command delay line (default: the most `randomization` draws).
+    """
 
     def __init__(
         self,
@@ -192,6 +206,8 @@ class FurutaTask:
         reward: RewardConfig,
         observation: str = "trig",
         max_latency: int | None = None,
+        randomization: DomainRandomization | None = None,
+        nominal: FurutaParams | None = None,
     ) -> None:
         if observation not in OBS_COLUMNS:
             raise ValueError(f"observation must be 'trig' or 'angles', got {observation!r}")
@@ -201,7 +217,11 @@ class FurutaTask:
         self.observation = observation
         self.max_steps = int(round(task.episode_seconds / control_period))
         self.success_steps = int(round(task.success_seconds / control_period))
-        self.delay = CommandDelay(num_envs, amplifier.latency if max_latency is None else max_latency)
+        self.randomization = DomainRandomization() if randomization is None else randomization
+        self.nominal = FurutaParams() if nominal is None else nominal
+        if max_latency is None:
+            max_latency = self.randomization.max_latency(amplifier.latency)
+        self.delay = CommandDelay(num_envs, max_latency)
         self.encoders = Encoders(num_envs, sensors, control_period)
         self.motor = MotorConstants.from_params([FurutaParams()] * num_envs)
         self.deadband = np.full(num_envs, amplifier.deadband)
@@ -252,17 +272,13 @@ class FurutaTask:
         qvel = rng.normal(0.0, t.init_noise_std, 2)
         return qpos, qvel
 
-    def draw_episode(
-        self, randomization: Any, nominal: FurutaParams, rng: np.random.Generator
-    ) -> tuple[FurutaParams, RigVariation | None, np.ndarray, np.ndarray]:
-        """One reset's draws from `rng`, in the fixed order every environment uses.
-
-        (rig params, variation, qpos, qvel): `randomization.sample` (a `DomainRandomization`), then
-        `initial_state`. The encoder noise of the first reading is drawn later, by `reset`.
-        """
-        params, variation = randomization.sample(nominal, rng, self.base_variation())
+    def start(self, index: int, rng: np.random.Generator) -> Episode:
+        """Start rig `index` on a new episode, every draw from `rng` in the fixed order every plant uses:
+        the rig (`randomization.sample` of `nominal`), the start state (`initial_state`), then the first
+        encoder reading's noise (`reset`)."""
+        params, variation = self.randomization.sample(self.nominal, rng, self.base_variation())
         qpos, qvel = self.initial_state(rng)
-        return params, variation, qpos, qvel
+        return Episode(params, qpos, qvel, self.reset(index, params, qpos, qvel, rng, variation))
 
     def base_variation(self) -> RigVariation:
         """The configured (not randomized) latency, deadband and noise levels."""

@@ -8,7 +8,7 @@ wraps it as a Gymnasium `VectorEnv` in `AutoresetMode.SAME_STEP`, with the infos
 
 Semantics are the single env's, env by env: env i has its own `np.random.Generator`, seeded as
 `gymnasium.Env.reset(seed)` seeds it (`seed + i` for an int seed), and draws from it in exactly the
-order `FurutaEnv` does (`FurutaTask.draw_episode`, the encoder reading in `FurutaTask.reset`, the
+order `FurutaEnv` does (`FurutaTask.start`: the rig, the start state, the first encoder reading; the
 per-step perturbation, the sensor noise). The actuator, sensor and reward code is `FurutaTask`'s,
 run once over the whole batch. With the same seeds and actions, env i gives bitwise the single
 `Furuta-v0`'s observations, rewards and terminations (tests/test_vector.py).
@@ -129,13 +129,10 @@ class FurutaVecEnv(VecEnv):
             seed = None if seeds is None else seeds[k]
             if seed is not None:
                 self.rngs[i] = seeding.np_random(int(seed))[0]
-            rng = self.rngs[i]
-            params, variation, qpos, qvel = self.task.draw_episode(self.randomization, self.nominal_params, rng)
+            params, self.qpos[i], self.qvel[i], self._obs[i] = self.task.start(int(i), self.rngs[i])
             self.params[i] = params
             if self._models is not None:
                 apply_params(self._models[i], params, self._scratch)
-            self.qpos[i], self.qvel[i] = qpos, qvel
-            self._obs[i] = self.task.reset(int(i), params, qpos, qvel, rng, variation)
             self.reset_infos[i] = {**self._state_info(i), "params": params}
         if self._models is not None:
             self.batch.set_models(self._models)  # as mujoco.batch asks after editing caller models

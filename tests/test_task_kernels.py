@@ -130,3 +130,32 @@ def test_encoder_noise_stops_when_a_rig_is_reset_without_noise():
     angle, velocity = enc.update(np.array([start, start]), [rng, rng])
     np.testing.assert_array_equal(angle, [exact, exact])  # no noise left over from rig 0's last episode
     np.testing.assert_array_equal(velocity, np.zeros((2, 2)))
+
+
+def test_start_draws_an_episode_without_a_plant():
+    """`FurutaTask.start` is the one entry point every plant uses: the rig, the start state and the first
+    reading come from the rng alone (no MuJoCo), the same seed gives the same episode, and the first
+    observation is the one `observations` reports for that rig."""
+    from furuta_gym.randomization import as_randomization
+
+    task = FurutaTask(
+        3,
+        0.01,
+        TaskConfig(),
+        AmplifierConfig(),
+        SensorConfig(angle_noise_std=1e-3),
+        RewardConfig(),
+        randomization=as_randomization("default"),
+        nominal=FurutaParams(),
+    )
+    a = task.start(1, np.random.default_rng(5))
+    b = task.start(2, np.random.default_rng(5))
+    c = task.start(0, np.random.default_rng(6))
+    assert a.params == b.params != c.params != FurutaParams()
+    np.testing.assert_array_equal(a.obs, b.obs)
+    np.testing.assert_array_equal(a.qpos, b.qpos)
+    assert abs(a.qpos[1] - np.pi) <= TaskConfig().init_alpha_range
+    np.testing.assert_array_equal(task.observations(np.array([0, 1])), np.stack([c.obs, a.obs]))
+    assert a.obs.dtype == np.float32 and a.obs.shape == (len(task.obs_columns),)
+    # the rig's motor constants went into the kernels' table
+    np.testing.assert_array_equal(task.motor.table[1], MotorConstants.from_params(a.params).table[0])

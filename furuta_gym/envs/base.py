@@ -93,7 +93,8 @@ def build_task(cfg: dict[str, Any], num_envs: int) -> FurutaTask:
         cfg["sensors"],
         cfg["reward"],
         cfg["observation"],
-        max_latency=cfg["randomization"].max_latency(cfg["amplifier"].latency),
+        randomization=cfg["randomization"],
+        nominal=cfg["params"],
     )
 
 
@@ -165,12 +166,11 @@ class FurutaEnv(MujocoEnv, EzPickle):
 
     # ----------------------------------------------------------------- Gymnasium API
     def reset_model(self) -> np.ndarray:
-        rng = self.np_random
-        self.params, variation, qpos, qvel = self.task.draw_episode(self.randomization, self.nominal_params, rng)
+        self.params, qpos, qvel, obs = self.task.start(0, self.np_random)
         if self.randomization.params:
             apply_params(self.model, self.params, self.data)
         self.set_state(qpos, qvel)
-        return self.task.reset(0, self.params, qpos, qvel, rng, variation)
+        return obs
 
     def _get_reset_info(self) -> dict[str, Any]:
         return {**self._state_info(), "params": self.params}

@@ -164,6 +164,15 @@ class FurutaRealEnv(gym.Env):
         self._deadline = 0.0
         self._last_seq = -1
         self._running = self._enabled = False
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run a period's computation once, with the rig disabled, so that the first step does not load (or,
+        after an edit, compile: ~0.8 s) the numba kernels between its COMMAND and the next, which would trip
+        the watchdog. The task's state is started again by reset()."""
+        self.task.reset_counts(0, self._counts[0], self.resolution, COUNT_ZERO)
+        motor_torque(0.0, 0.0, self.nominal_params)
+        self.task.finish_period_counts(self._counts, self.resolution, COUNT_ZERO, self._act)
 
     # ------------------------------------------------------------------ safety
     def _install_safety(self) -> None:

@@ -30,6 +30,7 @@ operator's hands on the plant.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -59,6 +60,10 @@ TRUTH_COLUMNS = (
     "mode",
     "faults",
 )
+
+
+#: A loop that wakes this late [us] is a stall worth reporting (`RigLoop.stalls`): near the 50 ms watchdog.
+STALL_US = 20_000
 
 
 @dataclass
@@ -269,6 +274,9 @@ class RigLoop:
         self.k = 0  # ticks run
         self._truth: list[str] | None = [",".join(TRUTH_COLUMNS)] if c.truth else None  # written by close()
         self.corrupted = 0
+        self.overdue_ticks = 0  # ticks run late, to catch up after the loop woke late (a stall of this process)
+        self.max_late_us = 0  # the latest a tick ran after its due time [us of wall clock]
+        self.stalls: list[tuple[int, int]] = []  # (rig t_us, late_us) of the first 100 stalls > STALL_US
 
     def tick(self, rx: bytes) -> None:
         """Run one firmware tick on the rig clock: receive, read encoders, fr_tick, transmit, step the plant."""
@@ -312,6 +320,10 @@ class RigLoop:
             os.set_blocking(self._ctl, False)
         self._ctl_pending = b""
         fds: list[Any] = [self.link] + ([self._ctl] if self._ctl is not None else [])
+        # A board has no garbage collector: collect once and freeze what exists, so that an automatic full
+        # collection (~60 ms here with MuJoCo and NumPy loaded) never stalls the rig clock past the watchdog.
+        gc.collect()
+        gc.freeze()
         t0 = time.perf_counter()
         try:
             while stop_after_s is None or self.k * c.tick_us * 1e-6 < stop_after_s:
@@ -340,6 +352,12 @@ class RigLoop:
                 while (now := time.perf_counter()) < due:
                     pass
                 behind = int((now - due) / tick_wall)  # ticks overdue besides this one
+                if behind:
+                    late_us = int((now - due) * 1e6)
+                    self.overdue_ticks += behind
+                    self.max_late_us = max(self.max_late_us, late_us)
+                    if late_us > STALL_US and len(self.stalls) < 100:
+                        self.stalls.append((self.k * c.tick_us, late_us))
                 for _ in range(behind):
                     self.tick(b"")
                 self.tick(self.link.read())
@@ -368,7 +386,7 @@ class RigLoop:
         op, *args = request
         reply: dict[str, Any] = {"ok": True}
         if op == "stop":
-            self._reply({"ok": True, "ticks": self.k, "corrupted": self.corrupted})
+            self._reply({"ok": True, **self._loop_stats()})
             return False
         if op == "place":
             self.plant.place(*args)
@@ -385,12 +403,21 @@ class RigLoop:
                 faults=self.core.faults,
                 applied_mV=self.core.applied_mV,
                 counters=self.core.counters,
-                corrupted=self.corrupted,
+                **self._loop_stats(),
             )
         else:
             reply = {"ok": False, "error": f"unknown operator request {op!r}"}
         self._reply(reply)
         return True
+
+    def _loop_stats(self) -> dict[str, Any]:
+        return dict(
+            ticks=self.k,
+            corrupted=self.corrupted,
+            overdue_ticks=self.overdue_ticks,
+            max_late_us=self.max_late_us,
+            stalls=self.stalls,
+        )
 
     @staticmethod
     def _reply(obj: dict) -> None:
@@ -514,7 +541,8 @@ class VirtualRig:
         return self._ask("state")
 
     def stop(self) -> dict[str, Any]:
-        """Stop the loop (the truth file is flushed and closed); returns {"ticks", "corrupted"} if it answered."""
+        """Stop the loop (the truth file is flushed and closed); returns its loop stats if it answered: ticks, corrupted,
+        overdue_ticks (ticks run late to catch up after a stall of the rig process), max_late_us."""
         if self._proc is None:
             return {}
         proc, self._proc = self._proc, None
