@@ -14,7 +14,10 @@
    that COMMAND's value; a corrupted frame acted on would break one of them. Faults other than those
    injected (none are) are counted.
 `--nice N` runs the rig and this process at that niceness (negative needs root); the figures say which.
-`--soak-watchdog-ms` sets the soak's watchdog (default 50).
+`--soak-watchdog-ms` sets the soak's watchdog (default 50). `--rig-catch-up-ms` is the virtual rig's
+`--max-catch-up-ms` (default 10: a longer stall of the rig process pauses its clock; -1 replays every
+stall, so that a machine's pause of the rig process shows as a watchdog fault). Every stall > 20 ms of
+either side is listed with its rig time: host gaps between intact COMMANDs > 40 ms, rig-loop stalls.
 """
 
 from __future__ import annotations
@@ -106,8 +109,12 @@ class Recorder(Transport):
 
 
 def spin_gaps(seconds: float) -> dict:
-    """Busy-loop on perf_counter for `seconds`: the gaps between consecutive readings are the times this
-    process was not running at all (preempted by the scheduler or the hypervisor), which no pacing avoids."""
+    """Busy-loop on perf_counter for `seconds` (at SCHED_OTHER): the gaps between consecutive readings are the
+    times this process was not running at all (preempted by the scheduler or the hypervisor), which no
+    pacing avoids."""
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    if policy != os.SCHED_OTHER:  # a real-time busy loop is throttled (sched_rt_runtime_us): measure it unprivileged
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     gaps, end = [], time.perf_counter() + seconds
     last = time.perf_counter()
     while last < end:
@@ -115,6 +122,7 @@ def spin_gaps(seconds: float) -> dict:
         if now - last > 2e-4:
             gaps.append(now - last)
         last = now
+    os.sched_setscheduler(0, policy, param)
     g = np.array(gaps)
     return {
         "gaps_gt_0.2ms": int(g.size),
@@ -172,10 +180,10 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
     ok = np.isfinite(gaps)
     gaps, gap_t_us = gaps[ok], gap_t_us[ok]
     stalls = [(round(t * 1e-6, 2), round(g * 1e3, 1)) for t, g in zip(gap_t_us, gaps) if g > 0.04]
+    env.close()  # disables the rig first: an operator request to a rig still enabled would trip its watchdog
     loop = vr.state()
-    rig_loop = {k: loop[k] for k in ("ticks", "overdue_ticks", "max_late_us")}
+    rig_loop = {k: loop[k] for k in ("ticks", "overdue_ticks", "max_late_us", "paused_us")}
     rig_loop["stalls_gt_20ms_s_ms"] = [(round(t * 1e-6, 2), round(late * 1e-3, 1)) for t, late in loop["stalls"]]
-    env.close()
     periods = np.diff(np.array(t_samples))
     periods = periods[np.isfinite(periods)]
     out = {
@@ -230,7 +238,11 @@ def main() -> None:
     ap.add_argument("--corrupt", type=float, default=0.01)
     ap.add_argument("--nice", type=int, default=0)
     ap.add_argument("--soak-watchdog-ms", type=int, default=50)
+    ap.add_argument(
+        "--rig-catch-up-ms", type=float, default=10.0, help="the virtual rig's --max-catch-up-ms (-1: none)"
+    )
     args = ap.parse_args()
+    catch_up = None if args.rig_catch_up_ms < 0 else int(args.rig_catch_up_ms * 1000)
     if args.nice:
         os.nice(args.nice)
     load = os.getloadavg()
@@ -238,12 +250,12 @@ def main() -> None:
     print("baseline (pacing only, 10 s):", baseline(10.0))
     print("baseline (busy loop, 10 s: when this process did not run at all):", spin_gaps(10.0))
     if args.seconds > 0:
-        with VirtualRig() as vr:  # inherits this process's niceness and scheduling policy
+        with VirtualRig(max_catch_up_us=catch_up) as vr:  # inherits this process's niceness and scheduling policy
             print(f"host loop ({args.seconds:g} s, shipped policy, pty):", run_policy(vr, args.seconds))
         with VirtualRig() as vr:
             print("round trip COMMAND -> STATE (pty):", round_trip(vr.spec))
     if args.soak_seconds > 0:
-        with VirtualRig(corrupt_tx=args.corrupt, seed=1) as vr:
+        with VirtualRig(corrupt_tx=args.corrupt, seed=1, max_catch_up_us=catch_up) as vr:
             print(
                 f"soak ({args.soak_seconds:g} s, {args.corrupt:.0%} of frames corrupted both ways, watchdog "
                 f"{args.soak_watchdog_ms} ms):",

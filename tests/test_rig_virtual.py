@@ -7,6 +7,7 @@ benchmark's (bench/bench_rig.py), not asserted here.
 
 import csv
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -16,7 +17,8 @@ import numpy as np
 import pytest
 from rig_helpers import RT, realtime
 
-from furuta_gym.rig.client import Rig, RigError
+from furuta_gym.rig import protocol as P
+from furuta_gym.rig.client import Rig, RigError, fault_names
 from furuta_gym.rig.virtual import VirtualRig
 
 PERIOD_US = 10_000  # the host's 100 Hz
@@ -160,3 +162,38 @@ def test_sigint_during_deploy_disables_the_rig_and_flushes_the_log(tmp_path):
     assert "stopped: interrupted" in out
     run = read_csv(log)
     assert len(run["t"]) > 50 and np.all(np.isfinite(run["theta"]))
+
+
+@pytest.mark.parametrize("catch_up", ["pause", "replay"])
+def test_a_stall_of_the_rig_process_pauses_its_clock_or_is_replayed(catch_up):
+    """The machine stops the virtual rig's process for 0.2 s (SIGSTOP) while the host commands it at 100 Hz.
+    Default: the rig clock (plant and firmware) stands still through the stall, which is listed, and the
+    firmware sees no gap in the commands. With max_catch_up_us=None the stall is replayed as ticks without
+    bytes, and the watchdog trips: what a board would do if the host, not the rig, had stalled."""
+    kwargs = {} if catch_up == "pause" else {"max_catch_up_us": None}
+    with VirtualRig(watchdog_ms=50, prefix=RT, **kwargs) as vr, realtime():
+        rig = Rig(vr.spec, reply_timeout=0.05)
+        rig.enable()
+        pid = vr._proc.pid
+        t_end = time.perf_counter() + 0.6
+        stopped = resumed = False
+        while time.perf_counter() < t_end:
+            left = t_end - time.perf_counter()
+            if not stopped and left < 0.45:
+                os.kill(pid, signal.SIGSTOP)
+                stopped, t_stop = True, time.perf_counter()
+            if stopped and not resumed and time.perf_counter() - t_stop > 0.2:
+                os.kill(pid, signal.SIGCONT)
+                resumed = True
+            rig.send(P.FrameType.COMMAND, command_mV=500)
+            time.sleep(0.01)
+        state = rig.poll(0.2)
+        loop = vr.state()
+        rig.close()
+    assert state is not None
+    if catch_up == "pause":
+        assert not state.faulted and state.enabled, fault_names(state.faults)
+        assert loop["paused_us"] >= 150_000 and max(late for _, late in loop["stalls"]) >= 150_000, loop
+    else:
+        assert state.faulted and state.faults & P.Fault.WATCHDOG
+        assert loop["paused_us"] == 0

@@ -16,7 +16,11 @@ The first stdout line is the rig spec to connect to (``serial:/dev/pts/N`` on a 
 
 Pacing: absolute perf_counter deadlines, a select() sleep, then a spin over the last `spin_us`; a late
 loop runs the missed ticks at once (the plant and the firmware see the rig clock, tick k at k tick_us,
-whatever the wall clock did). `speed` > 1 runs the rig clock that many times faster than the wall
+whatever the wall clock did), up to `max_catch_up_us`. A longer stall is this process not running (the
+machine paused it: a busy test machine or VM does, for 40-190 ms every couple of minutes here), which a
+board never does: the rig clock, plant and firmware, pauses with it instead of replaying the stall with
+no bytes (which would trip the firmware's watchdog for a pause of the simulator, not of the host); such
+stalls are counted and listed (`RigLoop.stalls`, the operator's "state" and "stop" replies). `speed` > 1 runs the rig clock that many times faster than the wall
 clock (the host must pace at the same factor, `--time-scale` of `furuta-gym record`); `lockstep` N
 runs N ticks per host frame instead, as fast as the host sends (`record --time-scale inf`).
 
@@ -75,7 +79,8 @@ class VirtualRigConfig:
     speed: rig clock / wall clock; lockstep: N > 0 runs N ticks per chunk of bytes received instead of
     real time (see `RigLoop.run`); tick_us, watchdog_ms, arm_limit_rad: firmware configuration;
     pwm_bits, deadband [V], latency [ticks]: the amplifier (`AmplifierConfig`); spin_us: busy-wait
-    before each deadline [us]; corrupt_tx: fraction of transmitted chunks corrupted; truth: side file
+    before each deadline [us]; max_catch_up_us: the longest stall of this process replayed as missed ticks
+    [us] (a longer one pauses the rig clock; None: replay every stall); corrupt_tx: fraction of transmitted chunks corrupted; truth: side file
     path; udp: "HOST:PORT" to serve over UDP instead of a pty.
     """
 
@@ -91,6 +96,7 @@ class VirtualRigConfig:
     latency: int = 0
     lockstep: int = 0
     spin_us: float = 150.0
+    max_catch_up_us: int | None = 10_000
     corrupt_tx: float = 0.0
     truth: str | None = None
     udp: str | None = None
@@ -277,6 +283,7 @@ class RigLoop:
         self.overdue_ticks = 0  # ticks run late, to catch up after the loop woke late (a stall of this process)
         self.max_late_us = 0  # the latest a tick ran after its due time [us of wall clock]
         self.stalls: list[tuple[int, int]] = []  # (rig t_us, late_us) of the first 100 stalls > STALL_US
+        self.paused_us = 0  # wall-clock time the rig clock stood still through stalls > max_catch_up_us
 
     def tick(self, rx: bytes) -> None:
         """Run one firmware tick on the rig clock: receive, read encoders, fr_tick, transmit, step the plant."""
@@ -354,10 +361,14 @@ class RigLoop:
                 behind = int((now - due) / tick_wall)  # ticks overdue besides this one
                 if behind:
                     late_us = int((now - due) * 1e6)
-                    self.overdue_ticks += behind
                     self.max_late_us = max(self.max_late_us, late_us)
                     if late_us > STALL_US and len(self.stalls) < 100:
                         self.stalls.append((self.k * c.tick_us, late_us))
+                    if c.max_catch_up_us is not None and late_us > c.max_catch_up_us:
+                        t0 += now - due  # the rig clock stood still through the stall: this tick is due now
+                        self.paused_us += late_us
+                        behind = 0
+                    self.overdue_ticks += behind
                 for _ in range(behind):
                     self.tick(b"")
                 self.tick(self.link.read())
@@ -416,6 +427,7 @@ class RigLoop:
             corrupted=self.corrupted,
             overdue_ticks=self.overdue_ticks,
             max_late_us=self.max_late_us,
+            paused_us=self.paused_us,
             stalls=self.stalls,
         )
 
@@ -484,6 +496,8 @@ class VirtualRig:
             str(c.lockstep),
             "--spin-us",
             repr(c.spin_us),
+            "--max-catch-up-ms",
+            "none" if c.max_catch_up_us is None else repr(c.max_catch_up_us / 1000),
             "--corrupt-tx",
             repr(c.corrupt_tx),
         ]
@@ -599,10 +613,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="not real time: run N ticks per host frame (deterministic; record --time-scale inf)",
     )
     p.add_argument("--spin-us", type=float, default=150.0, help="busy-wait before each tick's deadline [us]")
+    p.add_argument(
+        "--max-catch-up-ms",
+        type=_catch_up_ms,
+        default=10.0,
+        help="a stall of the rig process up to this long is replayed as missed ticks; a longer one pauses "
+        "the rig clock ('none': replay every stall, as a board would see a host pause) [ms]",
+    )
     p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds of rig time (default: ^C)")
     p.add_argument("--control", action="store_true", help="read operator requests (JSON lines) on stdin; EOF stops")
     p.set_defaults(func=run_cli)
     return p
+
+
+def _catch_up_ms(text: str) -> float | None:
+    if text.lower() == "none":
+        return None
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 ms or 'none', got {text!r}")
+    return value
 
 
 def run_cli(args: argparse.Namespace) -> int:
@@ -619,6 +649,7 @@ def run_cli(args: argparse.Namespace) -> int:
         latency=args.latency,
         lockstep=args.lockstep,
         spin_us=args.spin_us,
+        max_catch_up_us=None if args.max_catch_up_ms is None else int(round(args.max_catch_up_ms * 1000)),
         corrupt_tx=args.corrupt_tx,
         truth=args.truth,
         udp=args.udp,

@@ -27,9 +27,10 @@ from ..actuator import motor_torque
 from ..controllers import lqr_gain
 from ..model import DEFAULT_TIMESTEP
 from ..params import FurutaParams, as_params
+from ..sensors import quantize
 from .known import torque_per_volt
 from .logs import Log
-from .synth import quantize, rig_model
+from .synth import rig_model
 
 #: LQR weights of the default balance gain: [theta, theta_dot, alpha, alpha_dot] and torque.
 LQR_Q = (4.0, 0.05, 40.0, 0.2)

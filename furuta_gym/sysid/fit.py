@@ -75,10 +75,12 @@ MIN_SPEED = 0.15
 EDGE = 0.25
 
 
-def is_arm_held(log: Log, cpr: int = 4096) -> bool:
-    """Whether `log` is an arm-held free decay: tagged so, or zero command and an arm that never moves."""
+def is_arm_held(log: Log, cpr: int | None = None) -> bool:
+    """Whether `log` is an arm-held free decay: tagged so, or zero command and an arm that never moves
+    (by fewer than MIN_MOTION_COUNTS of `cpr` counts/rev, default `FurutaParams().encoder_cpr`)."""
     if log.experiment is not None:
         return log.experiment == "free_decay"
+    cpr = FurutaParams().encoder_cpr if cpr is None else cpr
     return bool(np.all(log.voltage == 0) and np.ptp(log.theta) < MIN_MOTION_COUNTS * 2 * np.pi / cpr)
 
 
@@ -440,7 +442,7 @@ def fit_quality(params: FurutaParams | str, log: Log, alpha_offset: float = 0.0)
     """NRMSE fit [%] of simulated theta and alpha over a whole log (open loop from its first state)."""
     sim = simulate_log(params, log, alpha_offset)
     out = {"alpha": nrmse_fit(wrap_hanging(log.alpha), wrap_hanging(sim[:, 1]))}
-    if not is_arm_held(log):
+    if not is_arm_held(log, as_params(params).encoder_cpr):
         out["theta"] = nrmse_fit(log.theta, sim[:, 0])
     return out
 

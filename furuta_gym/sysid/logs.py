@@ -18,6 +18,8 @@ from typing import Literal
 
 import numpy as np
 
+from ..params import FurutaParams
+
 REQUIRED = ("t", "voltage", "theta", "alpha")
 #: A log shorter than this cannot be filtered and differentiated [samples] / [s].
 MIN_SAMPLES = 200
@@ -155,15 +157,18 @@ def load_log(path: str | Path, counts_per_rev: int | None = None, alpha_ref: Alp
     if alpha_ref == "hanging":
         alpha = alpha + np.pi
     log = Log(t, data[:, 1], theta, alpha, name=path.stem, meta=meta)
-    check_log(log, lines=lines)
+    check_log(log, lines=lines, cpr=counts_per_rev)
     return log
 
 
-def check_log(log: Log, lines: list[int] | None = None, cpr: int = 4096) -> Log:
+def check_log(log: Log, lines: list[int] | None = None, cpr: int | None = None) -> Log:
     """Raise ValueError if `log` is unusable: non-finite, unsorted, gappy, too short or not excited.
 
-    cpr: encoder resolution [counts/rev] that sets the excitation threshold (MIN_MOTION_COUNTS).
+    cpr: encoder resolution [counts/rev] that sets the excitation threshold (MIN_MOTION_COUNTS); default
+    `FurutaParams().encoder_cpr`.
     """
+    if cpr is None:
+        cpr = FurutaParams().encoder_cpr
     where = lambda k: f"line {lines[k]}" if lines else f"sample {k}"
     arrays = {"t": log.t, "voltage": log.voltage, "theta": log.theta, "alpha": log.alpha}
     n = len(log.t)

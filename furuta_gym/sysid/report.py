@@ -107,7 +107,7 @@ def plot(result: Identification, path: str | Path) -> Path:
         sim = simulate_log(result.params, log, result.alpha_offset)
         q = result.quality.get(log.name, {})
         t = log.t - log.t[0]
-        if is_arm_held(log):
+        if is_arm_held(log, result.params.encoder_cpr):
             row[0].text(0.5, 0.5, "arm held (free decay)", ha="center", va="center", transform=row[0].transAxes)
         else:
             row[0].plot(t, log.theta, "k", lw=1, label="measured")

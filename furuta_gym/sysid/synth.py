@@ -17,6 +17,7 @@ import numpy as np
 from ..actuator import motor_torque
 from ..model import DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, build_model
 from ..params import FurutaParams, as_params
+from ..sensors import quantize
 from .logs import Log
 
 #: Rotor armature that stands in for a hand or clamp holding the arm [kg m^2]: the coupling it
@@ -66,12 +67,6 @@ def simulate(
         d.ctrl[0] = 0.0 if arm_held else float(motor_torque(v, d.qvel[0], p)[1])
         mujoco.mj_step(m, d, nsub)
     return out
-
-
-def quantize(angle: np.ndarray, cpr: int) -> np.ndarray:
-    """Angle [rad] read by an encoder with `cpr` counts/rev: floor to a whole count."""
-    q = 2 * np.pi / cpr
-    return np.floor(angle / q) * q
 
 
 def synth_log(
