@@ -149,3 +149,54 @@ def test_run_log_is_on_disk_every_flush_rows_before_close(tmp_path):
     log.close()
     rows = np.loadtxt(path, delimiter=",", comments="#", skiprows=2)
     assert rows.shape == (n, 5) and np.allclose(rows[-1], [(n - 1) * 0.01, 0.5, 0.0, 3.0, 0.1])
+
+
+class _CoreLink(Transport):
+    """The firmware core behind a transport, ticked once per host frame; drops the replies to the frame
+    types in `drop_first` once each (a reply lost on the wire)."""
+
+    spec = "core"
+
+    def __init__(self, drop_first=()):
+        from furuta_gym.rig.firmware import FirmwareCore
+
+        self.core, self.t_us, self.rx, self.drop = FirmwareCore(), 0, b"", set(drop_first)
+        self.received = []
+
+    def write(self, data):
+        self.received.append(P.FrameType(P.decode(bytes(data)).type))
+        self.t_us += 1000
+        self.core.receive(bytes(data), self.t_us)
+        self.core.tick(0, 0, self.t_us)
+        tx = self.core.transmit()
+        if self.received[-1] in self.drop:
+            self.drop.discard(self.received[-1])
+            tx = b""
+        self.rx += tx
+
+    def read(self, timeout):
+        out, self.rx = self.rx, b""
+        if not out:
+            time.sleep(timeout)
+        return out
+
+    def close(self):
+        pass
+
+
+def test_enable_whose_reply_is_lost_asks_with_poll_within_the_reply_timeout():
+    """The watchdog starts with ENABLE: a lost reply must not be waited for as long as a setup request
+    (100 ms, beyond a 50 ms watchdog), and a second ENABLE is not sent when the first took."""
+    link = _CoreLink(drop_first=[P.FrameType.ENABLE])
+    rig = Rig(link, reply_timeout=0.005)
+    t = time.perf_counter()
+    state = rig.enable()
+    assert time.perf_counter() - t < 0.05
+    assert state.enabled
+    assert link.received[-2:] == [P.FrameType.ENABLE, P.FrameType.POLL]
+    # a refused ENABLE names the faults latched now
+    link.t_us += 60_000
+    link.core.tick(0, 0, link.t_us)  # 60 ms without a COMMAND: the watchdog trips
+    rig.request(P.FrameType.DISABLE)
+    with pytest.raises(RigError, match=r"FAULTED; latched faults \['watchdog'\]"):
+        rig.enable()

@@ -304,12 +304,17 @@ class Rig:
         for _ in range(3):
             reply = self.request(type_, timeout, **fields)
             if reply is not None:
-                break
-        else:
-            raise RigError(f"{self.spec}: no reply to {type_.name} (3 tries)")
+                return self._accepted(type_, reply)
+        raise RigError(f"{self.spec}: no reply to {type_.name} (3 tries)")
+
+    def _accepted(self, type_: P.FrameType, reply: P.Frame) -> RigState:
+        """The STATE answering a `type_` request; RigError if the rig refused it (NACK) or answered otherwise."""
         if reply.type == P.FrameType.NACK:
             reason = P.NackReason(reply["reason"]).name
-            faults = fault_names(self.last_state.faults) if self.last_state is not None else []
+            faults: Any = None
+            if reason == "FAULTED":  # the latched faults as they are now (the last STATE may predate them)
+                now = self.poll(max(self.reply_timeout, SETUP_TIMEOUT))
+                faults = fault_names(now.faults) if now is not None else "unknown (no STATE)"
             raise RigError(
                 f"{self.spec}: the rig refused {type_.name} ({reason}"
                 + (f"; latched faults {faults}, send CLEAR_FAULT first" if reason == "FAULTED" else "")
@@ -321,8 +326,20 @@ class Rig:
         return state
 
     def enable(self) -> RigState:
-        """Enable the output (RigError if refused: a latched fault, or the arm beyond its limit)."""
-        return self._checked(P.FrameType.ENABLE)
+        """Enable the output (RigError if refused: a latched fault, or the arm beyond its limit).
+
+        The firmware's watchdog starts with the ENABLE, so a lost reply is not waited for long: after
+        reply_timeout a POLL asks whether the ENABLE took (a second ENABLE only if it did not), and the
+        caller's first COMMAND can follow well within the watchdog.
+        """
+        for _ in range(3):
+            reply = self.request(P.FrameType.ENABLE, self.reply_timeout)
+            if reply is not None:
+                return self._accepted(P.FrameType.ENABLE, reply)
+            state = self.poll(self.reply_timeout)
+            if state is not None and state.enabled:
+                return state
+        raise RigError(f"{self.spec}: no reply to ENABLE (3 tries, each followed by a POLL)")
 
     def disable(self, tries: int = 3) -> bool:
         """Disable the output (always accepted); True once a STATE confirms it. Never raises on a link error."""
