@@ -36,8 +36,8 @@ def identified(name: str) -> fit.Estimate:
 def test_round_trip_lumped_constants_and_friction(name):
     rig, _ = RIGS[name]
     got = identified(name).as_dict()
-    for k, v in truth(rig).items():
-        tol = 0.02 if k.startswith("C") else 0.15
+    for k, v in truth(rig).items():  # the accuracy issue 16 holds this fit to (achieved: 0.36 % and 4.4 % at worst)
+        tol = 0.004 if k.startswith("C") else 0.05
         assert abs(got[k] / v - 1) < tol, f"{name}: {k} identified {got[k]:.6g}, true {v:.6g}"
     # the floor-quantizing counter reads half a count low: alpha_offset recovers it
     q = 2 * np.pi / rig.encoder_cpr
@@ -66,7 +66,7 @@ def test_confidence_intervals_cover_truth_for_constants():
     for k in ("C1", "C2", "C3", "C4"):
         lo, hi = ci[k]
         assert lo < truth(rig)[k] < hi, (k, lo, hi, truth(rig)[k])
-        assert (hi - lo) / truth(rig)[k] < 0.05, (k, lo, hi)
+        assert (hi - lo) / truth(rig)[k] < 0.02, (k, lo, hi)  # achieved 0.5-0.9 %
 
 
 def test_output_error_refines_least_squares():

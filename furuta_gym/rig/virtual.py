@@ -17,12 +17,14 @@ The first stdout line is the rig spec to connect to (``serial:/dev/pts/N`` on a 
 Pacing: absolute perf_counter deadlines, a select() sleep, then a spin over the last `spin_us`; a late
 loop runs the missed ticks at once (the plant and the firmware see the rig clock, tick k at k tick_us,
 whatever the wall clock did), up to `max_catch_up_us`. A longer stall is this process not running (the
-machine paused it: a busy test machine or VM does, for 40-190 ms every couple of minutes here), which a
-board never does: the rig clock, plant and firmware, pauses with it instead of replaying the stall with
-no bytes (which would trip the firmware's watchdog for a pause of the simulator, not of the host); such
-stalls are counted and listed (`RigLoop.stalls`, the operator's "state" and "stop" replies). `speed` > 1 runs the rig clock that many times faster than the wall
-clock (the host must pace at the same factor, `--time-scale` of `furuta-gym record`); `lockstep` N
-runs N ticks per host frame instead, as fast as the host sends (`record --time-scale inf`).
+machine paused it: this VM does, for 40-190 ms every couple of minutes), which a board never does: the
+rig clock (plant and firmware) stands still through it instead of replaying it as ticks without bytes,
+which would trip the firmware's watchdog for a pause of the simulator, not of the host. Such stalls are
+counted and listed (`RigLoop.stalls`, the operator's "state" and "stop" replies).
+
+`speed` > 1 runs the rig clock that many times faster than the wall clock (the host must pace at the
+same factor, `--time-scale` of `furuta-gym record`); `lockstep` N runs N ticks per host frame
+instead, as fast as the host sends (`record --time-scale inf`).
 
 Not part of the protocol (test and operator aids): `truth`, a CSV side file with the plant's true
 state per tick (t_us, theta, alpha, theta_dot, alpha_dot, theta_count, alpha_count, applied_mV, mode,
@@ -79,9 +81,9 @@ class VirtualRigConfig:
     speed: rig clock / wall clock; lockstep: N > 0 runs N ticks per chunk of bytes received instead of
     real time (see `RigLoop.run`); tick_us, watchdog_ms, arm_limit_rad: firmware configuration;
     pwm_bits, deadband [V], latency [ticks]: the amplifier (`AmplifierConfig`); spin_us: busy-wait
-    before each deadline [us]; max_catch_up_us: the longest stall of this process replayed as missed ticks
-    [us] (a longer one pauses the rig clock; None: replay every stall); corrupt_tx: fraction of transmitted chunks corrupted; truth: side file
-    path; udp: "HOST:PORT" to serve over UDP instead of a pty.
+    before each deadline [us]; max_catch_up_us: the longest stall of this process replayed as missed
+    ticks [us] (a longer one pauses the rig clock; None: replay every stall); corrupt_tx: fraction of
+    transmitted chunks corrupted; truth: side file path; udp: "HOST:PORT" to serve over UDP instead of a pty.
     """
 
     params: Any = "seed-rig"
@@ -555,8 +557,9 @@ class VirtualRig:
         return self._ask("state")
 
     def stop(self) -> dict[str, Any]:
-        """Stop the loop (the truth file is flushed and closed); returns its loop stats if it answered: ticks, corrupted,
-        overdue_ticks (ticks run late to catch up after a stall of the rig process), max_late_us."""
+        """Stop the loop (the truth file is flushed and closed); returns its loop stats if it answered:
+        ticks, corrupted, overdue_ticks (ticks run late to catch up), max_late_us, paused_us (the rig clock
+        stood still), stalls ((t_us, late_us) of stalls > STALL_US)."""
         if self._proc is None:
             return {}
         proc, self._proc = self._proc, None
