@@ -51,12 +51,14 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence, cast
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 import furuta_gym  # noqa: F401  (registers the environments)
@@ -645,7 +647,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if not args.no_plots:
         files += plot(result["episodes"], out)
     if not args.no_video:
-        files.append(video(policy, args.env, args.seed, out, fmt=args.video_format))
+        try:
+            files.append(video(policy, args.env, args.seed, out, fmt=args.video_format))
+        except mujoco.FatalError as exc:  # no OpenGL here: the figures are written, only the video is missing
+            print(
+                f"warning: no video ({exc}); on a machine without a display set MUJOCO_GL=egl (or osmesa) "
+                "before starting Python, or pass --no-video",
+                file=sys.stderr,
+            )
     print(markdown(report))
     print("wrote " + ", ".join(str(f) for f in files))
     return report
