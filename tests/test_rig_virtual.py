@@ -197,3 +197,13 @@ def test_a_stall_of_the_rig_process_pauses_its_clock_or_is_replayed(catch_up):
     else:
         assert state.faulted and state.faults & P.Fault.WATCHDOG
         assert loop["paused_us"] == 0
+
+
+def test_deploy_shorter_than_the_success_window(tmp_path):
+    """A run shorter than the task's success_seconds (2 s) is judged over the whole run, not refused."""
+    from furuta_gym.rig.deploy import deploy
+
+    with VirtualRig(prefix=RT) as vr, realtime():
+        summary = deploy("energy", vr.spec, 0.5, tmp_path / "run.csv")
+    assert summary["stop_reason"] == "end of episode" and summary["faults"] == [], summary
+    assert summary["steps"] >= 45 and len(read_csv(tmp_path / "run.csv")["t"]) == summary["steps"]

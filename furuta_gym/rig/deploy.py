@@ -90,13 +90,19 @@ def deploy(
     **policy_kwargs: Any,
 ) -> dict[str, Any]:
     """Run `policy_spec` on `rig` for one episode of `seconds`; returns the summary (see `format_summary`)."""
+    from ..envs.base import env_class
     from ..envs.furuta_real_v0 import FurutaRealEnv
     from ..policies import load_policy
     from .runlog import FLUSH_ROWS, RunLog
 
-    env = FurutaRealEnv(
-        rig, sim_env, {**(sim_kwargs or {}), "episode_seconds": float(seconds)}, watchdog_ms=watchdog_ms
-    )
+    if not seconds > 0:
+        raise ValueError(f"seconds must be > 0, got {seconds!r}")
+    kwargs: dict[str, Any] = {**(sim_kwargs or {}), "episode_seconds": float(seconds)}
+    sim_cls, registered = env_class(sim_env)
+    success_seconds = sim_cls.config(**{**registered, **(sim_kwargs or {})})["task"].success_seconds
+    if success_seconds > seconds:  # a deployment shorter than the success window judges the whole run
+        kwargs["success_seconds"] = float(seconds)
+    env = FurutaRealEnv(rig, sim_env, kwargs, watchdog_ms=watchdog_ms)
     log = None
     rows: list[tuple[float, float, float, float]] = []  # (t_host, alpha, period_error, t_rig_us)
     stop_reason: str | None = None
@@ -124,6 +130,14 @@ def deploy(
                     "sim_kwargs": json.dumps(sim_kwargs or {}),
                 },
                 flush_every=FLUSH_ROWS,
+            )
+        cfg = env.task.task
+        if cfg.start == "upright":  # the operator's part of the reset: say it, or the wait looks like a hang
+            print(
+                f"hold the pendulum within {cfg.init_alpha_range:g} rad of upright, still, until the run starts "
+                f"(timeout {env.settle_timeout:g} s)",
+                file=sys.stderr,
+                flush=True,
             )
         obs, info = env.reset()  # it also freezes the garbage collector's view of the setup
         V_max, dt = env.nominal_params.V_cmd_max, env.dt
