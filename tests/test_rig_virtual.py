@@ -206,4 +206,5 @@ def test_deploy_shorter_than_the_success_window(tmp_path):
     with VirtualRig(prefix=RT) as vr, realtime():
         summary = deploy("energy", vr.spec, 0.5, tmp_path / "run.csv")
     assert summary["stop_reason"] == "end of episode" and summary["faults"] == [], summary
-    assert summary["steps"] >= 45 and len(read_csv(tmp_path / "run.csv")["t"]) == summary["steps"]
+    # 50 periods: the log holds the start and the state after each step
+    assert summary["steps"] == 50 and len(read_csv(tmp_path / "run.csv")["t"]) == summary["steps"] + 1

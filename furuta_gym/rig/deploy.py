@@ -162,7 +162,8 @@ def deploy(
             obs, _, terminated, truncated, info = env.step(np.array([a], np.float32))
             k += 1
             faults.update(info["faults"])
-            if terminated or truncated:
+            if terminated or truncated:  # the last sample too (the summary counts the states after each step)
+                rows.append((time.perf_counter() - t_host0, info["alpha"], info["period_error"], info["t_rig_us"]))
                 stop_reason = info["stop_reason"] or (
                     "arm limit" if info["out_of_limit"] else "end of episode" if truncated else "terminated"
                 )
