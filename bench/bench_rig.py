@@ -17,7 +17,7 @@
 `--soak-watchdog-ms` sets the soak's watchdog (default 50). `--rig-catch-up-ms` is the virtual rig's
 `--max-catch-up-ms` (default 10: a longer stall of the rig process pauses its clock; -1 replays every
 stall, so that a machine's pause of the rig process shows as a watchdog fault). Every stall > 20 ms of
-either side is listed with its rig time: host gaps between intact COMMANDs > 40 ms, rig-loop stalls.
+either side is listed with its rig time: host gaps between intact COMMANDs > 25 ms, rig-loop stalls.
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ from furuta_gym.rig.transport import CorruptingTransport, Transport, open_transp
 from furuta_gym.rig.virtual import VirtualRig
 
 PERIOD = 0.01
+#: Gaps between intact COMMANDs longer than this [s] are listed with their rig time (2.5 host periods).
+HOST_GAP = 0.025
 
 
 def pct(x, q):
@@ -179,7 +181,7 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
     gaps, gap_t_us = np.diff(times[:, 0]), times[1:, 1]
     ok = np.isfinite(gaps)
     gaps, gap_t_us = gaps[ok], gap_t_us[ok]
-    stalls = [(round(t * 1e-6, 2), round(g * 1e3, 1)) for t, g in zip(gap_t_us, gaps) if g > 0.04]
+    stalls = [(round(t * 1e-6, 2), round(g * 1e3, 1)) for t, g in zip(gap_t_us, gaps) if g > HOST_GAP]
     env.close()  # disables the rig first: an operator request to a rig still enabled would trip its watchdog
     loop = vr.state()
     rig_loop = {k: loop[k] for k in ("ticks", "overdue_ticks", "max_late_us", "paused_us")}
@@ -200,7 +202,7 @@ def run_policy(vr: VirtualRig, seconds: float, corrupt: float = 0.0, seed: int =
         "faults": faults,
         "fault_times_s": [round(t_us * 1e-6, 3) for _, t_us in rig.faults_seen],
         "intact_command_gap_max_ms": float(gaps.max()) * 1e3 if gaps.size else None,
-        "host_gaps_gt_40ms_s_ms": stalls,  # (rig time of the STATE before [s], gap between intact COMMANDs [ms])
+        "host_gaps_gt_25ms_s_ms": stalls,  # (rig time of the STATE before [s], gap between intact COMMANDs [ms])
         "rig_loop": rig_loop,
         "counters": env.counters(),
         "upright_last_2s": bool(np.all(np.abs((np.array(alpha[-200:]) + np.pi) % (2 * np.pi) - np.pi) < 0.1)),
