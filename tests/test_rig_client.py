@@ -157,10 +157,11 @@ class _CoreLink(Transport):
 
     spec = "core"
 
-    def __init__(self, drop_first=()):
+    def __init__(self, drop_first=(), drop_always=()):
         from furuta_gym.rig.firmware import FirmwareCore
 
         self.core, self.t_us, self.rx, self.drop = FirmwareCore(), 0, b"", set(drop_first)
+        self.drop_always = set(drop_always)
         self.received = []
 
     def write(self, data):
@@ -169,7 +170,7 @@ class _CoreLink(Transport):
         self.core.receive(bytes(data), self.t_us)
         self.core.tick(0, 0, self.t_us)
         tx = self.core.transmit()
-        if self.received[-1] in self.drop:
+        if self.received[-1] in self.drop or self.received[-1] in self.drop_always:
             self.drop.discard(self.received[-1])
             tx = b""
         self.rx += tx
@@ -200,3 +201,13 @@ def test_enable_whose_reply_is_lost_asks_with_poll_within_the_reply_timeout():
     rig.request(P.FrameType.DISABLE)
     with pytest.raises(RigError, match=r"FAULTED; latched faults \['watchdog'\]"):
         rig.enable()
+
+
+def test_enable_that_is_never_answered_leaves_the_rig_disabled():
+    """ENABLE takes but no reply (nor the POLL's) ever comes: RigError, and a DISABLE went out after it."""
+    link = _CoreLink(drop_always=[P.FrameType.ENABLE, P.FrameType.POLL])
+    rig = Rig(link, reply_timeout=0.002)
+    with pytest.raises(RigError, match="no reply to ENABLE.*DISABLE sent"):
+        rig.enable()
+    assert link.received[-1] == P.FrameType.DISABLE
+    assert link.core.mode == P.Mode.DISABLED and link.core.applied_mV == 0

@@ -339,7 +339,8 @@ class Rig:
             state = self.poll(self.reply_timeout)
             if state is not None and state.enabled:
                 return state
-        raise RigError(f"{self.spec}: no reply to ENABLE (3 tries, each followed by a POLL)")
+        self.disable()  # an ENABLE may have taken unseen: leave the output off, not to the watchdog alone
+        raise RigError(f"{self.spec}: no reply to ENABLE (3 tries, each followed by a POLL); DISABLE sent")
 
     def disable(self, tries: int = 3) -> bool:
         """Disable the output (always accepted); True once a STATE confirms it. Never raises on a link error."""
