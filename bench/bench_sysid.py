@@ -20,14 +20,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from furuta_gym import as_params  # noqa: E402
-from furuta_gym.sysid import closedloop, fit, pem  # noqa: E402
-from furuta_gym.sysid.known import torque_per_volt  # noqa: E402
+from furuta_gym import as_params
+from furuta_gym.sysid import closedloop, fit, pem
+from furuta_gym.sysid.known import torque_per_volt
 
 C = ("C1", "C2", "C3", "C4")
 

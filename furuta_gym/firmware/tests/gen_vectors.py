@@ -81,7 +81,6 @@ def _streams(P) -> list[dict]:
 
 
 def make_json() -> dict:
-    sys.path.insert(0, str(HERE.parents[2]))
     from furuta_gym.rig import protocol as P
 
     good = [{"name": n, "type": int(P.FrameType[t]), "type_name": t, "seq": s, "fields": f,
