@@ -406,6 +406,22 @@ class FurutaTask:
         return obs
 
 
+class TaskOwner:
+    """Views of the rig facts a plant's `task` owns, for the plants (single env, batched env)."""
+
+    task: FurutaTask
+
+    @property
+    def nominal_params(self) -> FurutaParams:
+        """The rig before randomization (the task's `nominal`)."""
+        return self.task.nominal
+
+    @property
+    def randomization(self) -> DomainRandomization:
+        """The domain randomization drawn at each reset (the task's)."""
+        return self.task.randomization
+
+
 def terms(values: np.ndarray, flags: np.ndarray) -> dict[str, np.ndarray]:
     """The info entries of `FurutaTask.finish_period`'s values and flags as a dict of (n,) columns (views)."""
     out = {name: values[:, INFO_VALUE_START + j] for j, name in enumerate(INFO_VALUE_COLUMNS)}

@@ -38,7 +38,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 from .envs.base import build_task, env_class
 from .model import BADQACC, apply_params, build_model
 from .params import FurutaParams
-from .task import STATE_KEYS, TORQUE, action_space, observation_space, state_info, terms
+from .task import STATE_KEYS, TORQUE, TaskOwner, action_space, observation_space, state_info, terms
 
 
 def available_cores() -> int:
@@ -55,7 +55,7 @@ def _count(value: Any, name: str) -> int:
     return int(value)
 
 
-class FurutaVecEnv(VecEnv):
+class FurutaVecEnv(TaskOwner, VecEnv):
     """`num_envs` rigs of `env_id` in one `mujoco.batch.Batch`; a Stable-Baselines3 `VecEnv`.
 
     num_threads: physics threads (default: every core this process may use); results do not
@@ -90,8 +90,6 @@ class FurutaVecEnv(VecEnv):
                 "mujoco.Renderer on get_model(i) and get_data(i)"
             )
         self.env_id, self.infos_mode = env_id, infos
-        self.nominal_params: FurutaParams = cfg["params"]
-        self.randomization = cfg["randomization"]
         self.timestep, self.frame_skip = cfg["timestep"], cfg["frame_skip"]
         self.control_period = self.timestep * self.frame_skip
         self.task = build_task(cfg, n)

@@ -16,7 +16,7 @@ from gymnasium.utils import EzPickle
 from ..actuator import AmplifierConfig
 from ..model import ASSET_PATH, BADQACC, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
 from ..params import FurutaParams, as_params
-from ..randomization import DomainRandomization, as_randomization
+from ..randomization import as_randomization
 from ..rewards import RewardConfig
 from ..sensors import SensorConfig
 from ..task import (
@@ -27,6 +27,7 @@ from ..task import (
     TORQUE,
     FurutaTask,
     TaskConfig,
+    TaskOwner,
     action_space,
     observation_space,
     state_info,
@@ -102,7 +103,7 @@ def build_task(cfg: dict[str, Any], num_envs: int) -> FurutaTask:
 _INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
 
 
-class FurutaEnv(MujocoEnv, EzPickle):
+class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
     """Base class; see `FurutaSwingUpEnv` (Furuta-v0) and `FurutaBalanceEnv` (FurutaBalance-v0)."""
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 100}
@@ -116,11 +117,9 @@ class FurutaEnv(MujocoEnv, EzPickle):
     def __init__(self, **kwargs: Any) -> None:
         EzPickle.__init__(self, **kwargs)
         cfg = self.config(**kwargs)
-        self.nominal_params: FurutaParams = cfg["params"]
-        self.params: FurutaParams = self.nominal_params
-        self.randomization: DomainRandomization = cfg["randomization"]
-        self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
         self.task = build_task(cfg, 1)
+        self.params: FurutaParams = self.nominal_params
+        self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.period))}
         MujocoEnv.__init__(
             self,
