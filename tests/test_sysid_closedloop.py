@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from furuta_gym import as_params
-from furuta_gym.sysid import closedloop, diagnose, fit, pem, synth
+from furuta_gym.sysid import closedloop, diagnose, fit, pem, signals, synth
 from furuta_gym.sysid.logs import Log
 
 RIGS = closedloop.study_rigs()
@@ -95,6 +95,30 @@ def test_held_out_closed_loop_k_step_fit(name):
 
     text = table(res)
     assert "NOT MEANINGFUL" in text and "0.25 s ahead" in text and "torque scale: not identified" in text
+    assert "(ceiling " in text and res.kstep_ceiling.keys() == res.kstep.keys()
+
+
+@pytest.mark.parametrize("name", sorted(RIGS))
+def test_k_step_ceiling_bounds_every_model(name):
+    """The noise ceiling: an estimate of the log's own encoder noise, and what a perfect prediction scores."""
+    rig, base = RIGS[name]
+    held = closedloop.balance_log(rig, 5.0, seed=9, name="held-out")
+    noisy = closedloop.balance_log(rig, 5.0, seed=9, noise_counts=1.0)
+    q = 2 * np.pi / 2048
+    for lg, counts in ((held, 0.3), (noisy, 1.0)):  # quantization (1/12 count^2) plus Gaussian noise
+        true = np.sqrt(counts**2 + 1 / 12) * q
+        for angle in (lg.theta, lg.alpha):
+            assert signals.noise_std(angle, lg.dt) == pytest.approx(true, rel=0.2 if name == "qube" else 0.05)
+    truth = np.array(
+        [rig.C1, rig.C2, rig.C3, rig.C4, rig.B_theta, rig.Tf_theta, rig.B_alpha, rig.Tf_alpha, np.pi / 2048]
+    )
+    best = pem.kstep_fit(truth, base, held)
+    ceiling = pem.kstep_ceiling(base, held)
+    for h in pem.HORIZONS:
+        for angle in ("theta", "alpha"):
+            assert best[h][angle] <= ceiling[h][angle] + 1.0, (h, angle, best, ceiling)
+    if name != "qube":  # a balanced heavy pendulum moves a few counts: alpha at 0.25 s cannot reach 90 %
+        assert ceiling[0.25]["alpha"] < 92, ceiling
 
 
 @pytest.mark.parametrize("name", ["seed", "heavy"])

@@ -454,7 +454,8 @@ class Identification:
     estimate: in N m units of the torque scale found (`torque_scale` times the base's, 1 when it is
     not identified: then every constant is relative to the base's K_T K_A). quality: open-loop
     simulation NRMSE fit [%] of each whole log, meaningful only where `open_loop_valid`; kstep:
-    k-step-ahead prediction fit [%] per log, horizon [s] and angle; warnings: one line per problem;
+    k-step-ahead prediction fit [%] per log, horizon [s] and angle, and kstep_ceiling what a perfect
+    prediction would score there against the log's noisy readings; warnings: one line per problem;
     sensitivity: the estimate at each derivative-filter cutoff tried [Hz].
     """
 
@@ -467,6 +468,7 @@ class Identification:
     closed_loop: dict[str, bool] = field(default_factory=dict)
     open_loop_valid: dict[str, bool] = field(default_factory=dict)
     kstep: dict[str, dict[float, dict[str, float]]] = field(default_factory=dict)
+    kstep_ceiling: dict[str, dict[float, dict[str, float]]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     torque_scale: float = 1.0
     torque_scale_std: float | None = None
@@ -647,27 +649,29 @@ def identify(
                     "depends on the filter, so the interval understates its error"
                 )
     params = scale_torque(params_from_constants(base, *np.maximum(est.values[:8], 0.0)), k)
-    q, ks, valid = {}, {}, {}
+    q, ks, ceil, valid = {}, {}, {}, {}
     if quality:
         for log, hl in zip(logs, held):
             valid[log.name] = not closed[log.name]
             q[log.name] = fit_quality(params, log, est.values[8])
             ks[log.name] = pem.kstep_fit(est_rel.values, base, log, horizons, held=hl, cutoff=cutoff)
+            ceil[log.name] = pem.kstep_ceiling(base, log, horizons, held=hl, cutoff=cutoff)
     return Identification(
         params,
         est,
         ls,
         q,
         list(logs),
-        method,
-        closed,
-        valid,
-        ks,
-        warnings,
-        k,
-        k_std,
-        source,
-        kn,
-        sens if len(sens) > 1 else {},
-        base,
+        method=method,
+        closed_loop=closed,
+        open_loop_valid=valid,
+        kstep=ks,
+        kstep_ceiling=ceil,
+        warnings=warnings,
+        torque_scale=k,
+        torque_scale_std=k_std,
+        torque_scale_source=source,
+        known=kn,
+        sensitivity=sens if len(sens) > 1 else {},
+        base=base,
     )

@@ -35,7 +35,7 @@ from ..actuator import motor_torque
 from ..params import FurutaParams, as_params
 from .logs import Log
 from .shooting import MAX_SUBSTEP, SIGN_EPS, motor_model, simulate_batch
-from .signals import DEFAULT_CUTOFF, derivatives, nrmse_fit
+from .signals import DEFAULT_CUTOFF, derivatives, noise_std, nrmse_fit
 
 #: Default window length [s], k-step horizons reported [s], observer span for the k-step fit [s].
 DEFAULT_HORIZON = 0.25
@@ -465,6 +465,21 @@ def prediction_error_fit(
 
 
 # ------------------------------------------------------------------------------------- k-step fit
+def _kstep_windows(
+    log: Log,
+    base: FurutaParams,
+    H: float,
+    held: bool,
+    observe: float,
+    stride: float,
+    max_starts: int | None,
+    cutoff: float,
+) -> tuple[Windows, int]:
+    """The k-step fit's windows (observe + H s from each start) and the observer's sample count."""
+    win = make_windows([log], base, observe + H, cutoff, [held], stride=stride, max_windows=max_starts)
+    return win, int(round(observe / win.dt))
+
+
 def kstep_fit(
     values: np.ndarray,
     base: FurutaParams | str,
@@ -481,14 +496,13 @@ def kstep_fit(
     At start times t0 every `stride` s (at most `max_starts`, spread evenly) the model state at t0 - `observe` is fitted to the samples in
     [t0 - observe, t0] only (a least-squares observer, no later data), then the model runs on with
     the logged command; the prediction of each angle `horizon` s after t0 is compared with the log.
+    The log's own noise bounds what any model can score: see `kstep_ceiling`.
     """
     base = as_params(base)
     from .split import beta
 
-    H = max(horizons)
-    win = make_windows([log], base, observe + H, cutoff, [held], stride=stride, max_windows=max_starts)
+    win, nobs = _kstep_windows(log, base, max(horizons), held, observe, stride, max_starts, cutoff)
     sh = Shooter(win, 2 * np.pi / base.encoder_cpr)
-    nobs = int(round(observe / win.dt))
     mask = np.zeros(win.u.shape[1] + 1)
     mask[: nobs + 1] = 1.0
     X0 = win.x0.copy()
@@ -503,4 +517,34 @@ def kstep_fit(
         if not held:
             q = {"theta": nrmse_fit(win.theta[:, k], sim[:, k, 0]), **q}
         out[float(h)] = q
+    return out
+
+
+def kstep_ceiling(
+    base: FurutaParams | str,
+    log: Log,
+    horizons: Sequence[float] = HORIZONS,
+    held: bool = False,
+    observe: float = OBSERVE,
+    stride: float = 0.02,
+    max_starts: int | None = 60,
+    cutoff: float = DEFAULT_CUTOFF,
+) -> dict[float, dict[str, float]]:
+    """The k-step fit [%] that a perfect prediction of the true angles would score on `log`, per
+    horizon [s] and angle: 100 (1 - sqrt(N) sigma_n / ||y - mean(y)||) over `kstep_fit`'s N samples y,
+    sigma_n the log's measurement noise (`signals.noise_std`: encoder quantization plus sensor
+    noise). A balanced pendulum moves a few counts, so its alpha ceiling can sit near 90 %."""
+    base = as_params(base)
+    win, nobs = _kstep_windows(log, base, max(horizons), held, observe, stride, max_starts, cutoff)
+    angles = {"theta": (log.theta, win.theta), "alpha": (np.unwrap(log.alpha), win.alpha)}
+    if held:
+        del angles["theta"]
+    out: dict[float, dict[str, float]] = {}
+    for h in horizons:
+        k = nobs + int(round(h / win.dt))
+        out[float(h)] = {}
+        for name, (whole, at) in angles.items():
+            y = at[:, k]
+            den = np.linalg.norm(y - y.mean())
+            out[float(h)][name] = float(100.0 * (1.0 - np.sqrt(len(y)) * noise_std(whole, log.dt) / den))
     return out

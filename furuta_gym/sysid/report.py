@@ -46,7 +46,8 @@ def table(result: Identification) -> str:
     if result.quality or result.kstep:
         lines.append(
             "fit per log, NRMSE fit % (100 = perfect): open-loop simulation of the whole log, and "
-            "k-step-ahead prediction (state fitted to the previous 0.1 s, then the model alone)"
+            "k-step-ahead prediction (state fitted to the previous 0.1 s, then the model alone; ceiling: "
+            "what a perfect prediction scores against this log's encoder noise)"
         )
         for log in result.quality:
             q = result.quality[log]
@@ -56,9 +57,12 @@ def table(result: Identification) -> str:
             lines.append(f"  {log:24s} open-loop sim: {ol}  [{tag}]")
             for h, kq in result.kstep.get(log, {}).items():
                 mark = "" if not valid else "  (open-loop sim is the stronger test here)"
+                ceil = result.kstep_ceiling.get(log, {}).get(h, {})
                 lines.append(
                     f"  {'':24s} {h:g} s ahead:    "
-                    + "  ".join(f"{a} {v:6.1f}" for a, v in kq.items())
+                    + "  ".join(
+                        f"{a} {v:6.1f}" + (f" (ceiling {ceil[a]:.1f})" if a in ceil else "") for a, v in kq.items()
+                    )
                     + (mark if h == max(result.kstep[log]) else "")
                 )
     if result.sensitivity:
@@ -88,7 +92,13 @@ def yaml_header(result: Identification) -> str:
         valid = "" if result.open_loop_valid.get(log, True) else " (not meaningful: closed loop)"
         lines.append(f"#   fit {log}: open-loop " + ", ".join(f"{a} {v:.1f} %" for a, v in q.items()) + valid)
         for h, kq in result.kstep.get(log, {}).items():
-            lines.append(f"#     {h:g} s ahead: " + ", ".join(f"{a} {v:.1f} %" for a, v in kq.items()))
+            ceil = result.kstep_ceiling.get(log, {}).get(h, {})
+            lines.append(
+                f"#     {h:g} s ahead: "
+                + ", ".join(
+                    f"{a} {v:.1f} %" + (f" (ceiling {ceil[a]:.1f} %)" if a in ceil else "") for a, v in kq.items()
+                )
+            )
     for w in result.warnings:
         lines.append(f"# warning: {w}")
     return "\n".join(lines) + "\n"

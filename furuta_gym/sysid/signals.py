@@ -26,6 +26,15 @@ def derivatives(x: np.ndarray, dt: float, cutoff: float = DEFAULT_CUTOFF) -> tup
     return xf, xd, xdd
 
 
+def noise_std(x: np.ndarray, dt: float, cutoff: float | None = None) -> float:
+    """Measurement-noise std of a sampled angle [rad]: the RMS of what a zero-phase low-pass at
+    `cutoff` [Hz] (default min(50, 0.2 / dt)) removes, divided by sqrt(1 - 2 cutoff dt), the share of
+    white noise above the cutoff. Motion faster than the cutoff counts as noise (an overestimate)."""
+    fc = min(50.0, 0.2 / dt) if cutoff is None else cutoff
+    x = np.asarray(x, dtype=float)
+    return float(np.std(x - lowpass(x, dt, fc)) / np.sqrt(1.0 - 2.0 * fc * dt))
+
+
 def wrap_hanging(alpha: np.ndarray) -> np.ndarray:
     """Pendulum angle from hanging, alpha - pi wrapped to [-pi, pi) [rad]."""
     return np.mod(np.asarray(alpha, dtype=float), 2 * np.pi) - np.pi
