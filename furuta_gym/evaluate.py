@@ -64,7 +64,7 @@ import numpy as np
 import furuta_gym  # noqa: F401  (registers the environments)
 
 from .params import FurutaParams
-from .policies import ALGOS, Policy, PolicyBatch, load_policy
+from .policies import ALGOS, Policy, PolicyBatch, load_policy, policy_env
 from .rewards import wrap_angle
 from .stats import command_smoothness, format_rate, wilson_interval
 from .vector import FurutaVecEnv, make_vec
@@ -499,7 +499,11 @@ def video(
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The benchmark's command-line options (shared by `python -m furuta_gym.evaluate` and `furuta-gym evaluate`)."""
     parser.add_argument("policy", help="SB3 .zip, .onnx, built-in controller (lqr, energy) or module:factory")
-    parser.add_argument("--env", default="Furuta-v0", help="environment id (default Furuta-v0)")
+    parser.add_argument(
+        "--env",
+        default=None,
+        help="environment id (default: the policy's training env from its config.yaml, else Furuta-v0)",
+    )
     parser.add_argument(
         "--episodes", type=int, default=DEFAULT_EPISODES, help=f"randomized episodes (default {DEFAULT_EPISODES})"
     )
@@ -587,6 +591,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """
     t0 = time.perf_counter()
     out = Path(args.out)
+    if args.env is None:
+        args.env = policy_env(args.policy)
     probe = gym.make(args.env)
     policy, desc = load_policy(args.policy, probe, args.algo, args.vecnormalize, args.onnx_actions)
     probe.close()

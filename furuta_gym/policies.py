@@ -184,6 +184,21 @@ def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
     return path
 
 
+def policy_env(spec: str, default: str = "Furuta-v0") -> str:
+    """The env id a POLICY argument was trained on: the `env` of the training run's `config.yaml`
+    beside an SB3 zip (shipped policies have one), else `default` (controllers, ONNX, factories)."""
+    if spec == "shipped" or spec.startswith("shipped:"):
+        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
+    config = Path(spec).parent / "config.yaml"
+    if Path(spec).suffix == ".zip" and config.is_file():
+        import yaml
+
+        env = (yaml.safe_load(config.read_text()) or {}).get("env")
+        if isinstance(env, str):
+            return env
+    return default
+
+
 def vecnormalize_beside(model: str | Path) -> Path | None:
     """The `vecnormalize.pkl` that training saves beside an SB3 model zip, if there is one."""
     stats = Path(model).parent / "vecnormalize.pkl"

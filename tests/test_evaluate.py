@@ -225,6 +225,17 @@ def test_algorithm_detected_from_zip(tmp_path):
             assert policies.sb3_algorithm(path) == algo
 
 
+def test_policy_env_from_the_training_run(tmp_path):
+    run = tmp_path / "Furuta-v1_sac_s0"
+    run.mkdir()
+    (run / "model.zip").write_bytes(b"")
+    assert policies.policy_env(str(run / "model.zip")) == "Furuta-v0"  # no config.yaml: the default
+    (run / "config.yaml").write_text("algo: sac\nenv: Furuta-v1\nseed: 0\n")
+    assert policies.policy_env(str(run / "model.zip")) == "Furuta-v1"
+    assert policies.policy_env("shipped:furuta-v0-sac") == "Furuta-v0"
+    assert policies.policy_env("lqr", default="FurutaBalance-v0") == "FurutaBalance-v0"
+
+
 def test_sb3_zip_with_vecnormalize_stats(tmp_path):
     """A real (untrained) PPO zip and VecNormalize stats go through the SB3 adapter and the benchmark."""
     from stable_baselines3 import PPO

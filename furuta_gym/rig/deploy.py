@@ -43,7 +43,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--rig", required=True, help="serial:PATH or udp:HOST:PORT")
     p.add_argument("--seconds", type=float, default=10.0, help="episode length [s] (default 10)")
     p.add_argument("--log", type=Path, default=None, help="CSV log (sysid format plus estimates and flags)")
-    p.add_argument("--sim-env", default="Furuta-v0", help="the simulated env the policy was trained on")
+    p.add_argument(
+        "--sim-env",
+        default=None,
+        help="the simulated env the policy was trained on (default: from an SB3 run's config.yaml, else Furuta-v0)",
+    )
     p.add_argument("--env-kwargs", default="{}", help="that env's keyword arguments, as JSON")
     p.add_argument("--watchdog-ms", type=int, default=50, help="firmware command watchdog [ms] (default 50)")
     p.add_argument("--algo", default=None, help="SB3 algorithm if it cannot be told from the zip")
@@ -54,6 +58,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..policies import policy_env
+
     kwargs = json.loads(args.env_kwargs)
     if not isinstance(kwargs, dict):
         raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
@@ -62,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         args.rig,
         args.seconds,
         args.log,
-        args.sim_env,
+        args.sim_env or policy_env(args.policy),
         kwargs,
         args.watchdog_ms,
         algo=args.algo,
