@@ -2,7 +2,7 @@
 
 Also `furuta-gym train ...` and `python -m furuta_gym.train ...` (same options):
 
-    python train/train.py                                # the defaults: DEFAULT_ALGO on Furuta-v0, `default` randomization
+    python train/train.py                                # the defaults: DEFAULT_ALGO on DEFAULT_ENV (Furuta-v1), `default` randomization
     python train/train.py --algo ppo --env FurutaBalance-v0 --n-timesteps 200000
     python train/train.py --hyperparams learning_rate=3e-4 batch_size=512 --env-kwargs latency=1
     python train/train.py --resume runs/Furuta-v0_sac_s0/checkpoints/rl_model_40000_steps.zip
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
 from importlib import resources
 from pathlib import Path
@@ -30,11 +31,28 @@ from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 
 DEFAULT_ALGO = "sac"
-DEFAULT_ENV = "Furuta-v0"
+DEFAULT_ENV = "Furuta-v1"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
 #: Hyper-parameter keys that configure the run (steps, envs, normalization); all others go to the algorithm.
-NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec")
+NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec", "select")
+
+
+def selection_points(select: dict[str, Any] | None, n_timesteps: int) -> list[int]:
+    """The env steps at which `select` (YAML: start, every, episodes, seed) validates the policy, the last
+    being n_timesteps; none when the run ends before `start` (as a short `--n-timesteps` run does)."""
+    if not select:
+        return []
+    unknown = set(select) - {"start", "every", "episodes", "seed"}
+    if unknown:
+        raise ValueError(f"select: unknown keys {sorted(unknown)}; use start, every, episodes, seed")
+    start, every, episodes = int(select.get("start", n_timesteps)), int(select.get("every", 0)), select.get("episodes")
+    if start <= 0 or every < 0 or not (isinstance(episodes, int) and episodes > 0):
+        raise ValueError(f"select needs start > 0, every >= 0 and episodes > 0, got {select}")
+    points = sorted(
+        {p for p in (range(start, n_timesteps, every) if every else [start]) if p < n_timesteps} | {n_timesteps}
+    )
+    return points if len(points) > 1 else []  # a run shorter than `start` has nothing to choose from
 
 
 def algorithms() -> dict[str, Any]:
@@ -148,6 +166,50 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return p
 
 
+def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: list[int]):
+    """An SB3 callback that, at each of `points` env steps, saves the model to `run/selection/<steps>/` and
+    runs the benchmark's randomized set (`evaluate.benchmark`, as the final benchmark runs it) on
+    `select["episodes"]` rigs of seed `select["seed"]` (default 1: other rigs than the benchmark's seed 0), recording each rate in
+    `run/selection/selection.json`; `best()` is the folder of the highest success rate (the later on ties)."""
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from .evaluate import benchmark
+    from .policies import load_policy
+
+    class ValidationSelection(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.todo: list[int] = list(points)
+            self.results: list[dict[str, int]] = []
+
+        def _on_step(self) -> bool:
+            while self.todo and self.num_timesteps >= self.todo[0]:
+                self.validate(self.todo.pop(0))
+            return True
+
+        def validate(self, steps: int) -> None:
+            folder = run / "selection" / str(steps)
+            folder.mkdir(parents=True, exist_ok=True)
+            self.model.save(str(folder / "model.zip"))
+            normalize = self.model.get_vec_normalize_env()
+            if normalize is not None:
+                normalize.save(str(folder / "vecnormalize.pkl"))
+            probe = gym.make(env_id)
+            policy, _ = load_policy(str(folder / "model.zip"), probe.unwrapped)
+            probe.close()
+            n, seed = int(select["episodes"]), int(select.get("seed", 1))
+            summary = benchmark(policy, env_id, n, 0, seed, traces=0)["summary"]["randomized"]
+            self.results.append({"steps": steps, "successes": summary["successes"], "episodes": n, "seed": seed})
+            (run / "selection" / "selection.json").write_text(json.dumps(self.results, indent=1))
+
+        def best(self) -> Path:
+            top = max(self.results, key=lambda r: (r["successes"], r["steps"]))
+            return run / "selection" / str(top["steps"])
+
+    return ValidationSelection()
+
+
 def train(args: argparse.Namespace) -> Path:
     """Run one training job; return its run folder."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
@@ -216,6 +278,10 @@ def train(args: argparse.Namespace) -> Path:
         remaining = n_timesteps
 
     callbacks: list[Any] = []
+    points = selection_points(hp.get("select"), n_timesteps)
+    selection = _selection_callback(run, args.env, hp["select"], points) if points else None
+    if selection is not None:
+        callbacks.append(selection)
     if args.save_freq:
         callbacks.append(
             CheckpointCallback(
@@ -246,14 +312,25 @@ def train(args: argparse.Namespace) -> Path:
         tb_log_name=args.algo,
     )
     wall = time.perf_counter() - t0
-    model.save(str(run / "model.zip"))
-    if normalize:
-        venv.save(str(run / "vecnormalize.pkl"))
-    summary = {
+    summary: dict[str, Any] = {
         "timesteps": int(model.num_timesteps),
         "train_seconds": round(wall, 1),
         "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
     }
+    if selection is not None:  # run/model.zip is the validated best; the last weights stay beside it
+        if selection.todo:  # (a resumed run that ended before a point)
+            selection.validate(int(model.num_timesteps))
+        model.save(str(run / "last_model.zip"))
+        best = selection.best()
+        shutil.copyfile(best / "model.zip", run / "model.zip")
+        if normalize:
+            shutil.copyfile(best / "vecnormalize.pkl", run / "vecnormalize.pkl")
+        summary["selected"] = {"steps": int(best.name), "validation": selection.results}
+        print(f"selected the policy at {best.name} steps (validation: {selection.results})")
+    else:
+        model.save(str(run / "model.zip"))
+        if normalize:
+            venv.save(str(run / "vecnormalize.pkl"))
     (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
     print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
     venv.close()

@@ -13,6 +13,7 @@ import yaml
 import furuta_gym  # noqa: F401
 from furuta_gym.export import export_onnx
 from furuta_gym.policies import ALGOS, sb3_algorithm
+from furuta_gym.train import DEFAULT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = {
@@ -47,7 +48,7 @@ def train(tmp_path, algo, steps, *extra):
     ]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    return tmp_path / f"Furuta-v0_{algo}_s0"
+    return tmp_path / f"{DEFAULT_ENV}_{algo}_s0"
 
 
 @pytest.mark.parametrize("algo", ["sac", "tqc", "ppo", "crossq"])
@@ -97,6 +98,35 @@ def test_linear_schedule_and_training_env_kwargs(tmp_path):
 
     model = SAC.load(run / "model.zip")  # the schedule is saved with the model
     assert model.lr_schedule(0.5) == pytest.approx(5e-4)
+
+
+def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
+    from furuta_gym.train import selection_points
+
+    assert selection_points({"start": 110000, "every": 10000, "episodes": 100}, 150000) == [
+        110000,
+        120000,
+        130000,
+        140000,
+        150000,
+    ]
+    assert selection_points({"start": 110000, "every": 10000, "episodes": 100}, 300) == []  # a short run: none
+    assert selection_points(None, 300) == []
+    for bad in ({"start": 0, "episodes": 5}, {"start": 10, "episodes": 0}, {"start": 10, "episodes": 5, "n": 1}):
+        with pytest.raises(ValueError, match="select"):
+            selection_points(bad, 300)
+    select = "select={start: 150, every: 150, episodes: 2, seed: 3}"
+    run = train(
+        tmp_path, "sac", 450, "--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32", select
+    )
+    summary = json.loads((run / "train_summary.json").read_text())
+    validation = summary["selected"]["validation"]
+    assert [v["steps"] for v in validation] == [150, 300, 450] and all(v["episodes"] == 2 for v in validation)
+    best = max(validation, key=lambda v: (v["successes"], v["steps"]))
+    assert summary["selected"]["steps"] == best["steps"]
+    chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
+    assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
+    assert json.loads((run / "selection" / "selection.json").read_text()) == validation
 
 
 def test_bad_override_is_a_clear_error(tmp_path):
