@@ -1,11 +1,11 @@
-# The 5-seed table of the default training command (SAC on Furuta-v1, `default` randomization,
-# furuta_gym/hyperparams/sac.yml: 150,000 steps, validation selection), each policy on the default
-# benchmark's swing-up set (500 randomized + 100 nominal episodes, seed 0; the balance twin skipped).
-# About 9 min per trial alone on 2 cores:
+# The 5-seed table of the default training command (SAC on Furuta-v0, `default` randomization,
+# furuta_gym/hyperparams/sac.yml: 150,000 steps), each policy on the default benchmark's swing-up set
+# (500 randomized + 100 nominal episodes, seed 0; the balance twin skipped). About 12 min per trial alone
+# on 2 cores:
 #     furuta-gym sweep seeds --out sweeps/seeds            # locally, 1 CPU per trial
 #     furuta-gym sweep seeds --address auto                # on a Ray cluster
 name: seeds
-env: Furuta-v1
+env: Furuta-v0
 algo: sac
 axes:
   seed: [0, 1, 2, 3, 4]
