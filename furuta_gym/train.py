@@ -2,7 +2,7 @@
 
 Also `furuta-gym train ...` and `python -m furuta_gym.train ...` (same options):
 
-    python train/train.py                                # the defaults: DEFAULT_ALGO on DEFAULT_ENV (Furuta-v1), `default` randomization
+    python train/train.py                                # the defaults: DEFAULT_ALGO on Furuta-v0, `default` randomization
     python train/train.py --algo ppo --env FurutaBalance-v0 --n-timesteps 200000
     python train/train.py --hyperparams learning_rate=3e-4 batch_size=512 --env-kwargs latency=1
     python train/train.py --resume runs/Furuta-v0_sac_s0/checkpoints/rl_model_40000_steps.zip
@@ -31,7 +31,7 @@ from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 
 DEFAULT_ALGO = "sac"
-DEFAULT_ENV = "Furuta-v1"
+DEFAULT_ENV = "Furuta-v0"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
 #: Hyper-parameter keys that configure the run (steps, envs, normalization); all others go to the algorithm.

@@ -1,5 +1,5 @@
 # RL Zoo-style hyper-parameters for CrossQ (sb3-contrib): batch-renormalized critics, no target networks.
-Furuta-v0: &furuta_v0
+Furuta-v0:
   n_timesteps: 100000
   policy: MlpPolicy
   n_envs: 1
@@ -17,12 +17,3 @@ Furuta-v0: &furuta_v0
   policy_kwargs:
     net_arch: {pi: [128, 128], qf: [256, 256]}
     renorm_warmup_steps: 10000
-
-# Furuta-v1 (the default env, previous command observed): the Furuta-v0 settings, with v1's two reward
-# factors off as in sac.yml (untried with this algorithm).
-Furuta-v1:
-  <<: *furuta_v0
-  env_kwargs:
-    randomization: default
-    precision_margin: 0.0
-    change_margin: 0.0

@@ -1,5 +1,5 @@
 # RL Zoo-style hyper-parameters for PPO; vec: batched uses furuta_gym.make_vec (mujoco.batch).
-Furuta-v0: &furuta_v0
+Furuta-v0:
   n_timesteps: 2000000
   policy: MlpPolicy
   n_envs: 32
@@ -18,15 +18,6 @@ Furuta-v0: &furuta_v0
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.0
-
-# Furuta-v1 (the default env, previous command observed): the Furuta-v0 settings, with v1's two reward
-# factors off as in sac.yml (untried with this algorithm).
-Furuta-v1:
-  <<: *furuta_v0
-  env_kwargs:
-    randomization: default
-    precision_margin: 0.0
-    change_margin: 0.0
 
 FurutaBalance-v0:
   n_timesteps: 300000

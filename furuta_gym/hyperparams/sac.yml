@@ -28,22 +28,14 @@ Furuta-v0: &furuta_v0
     net_arch: [128, 128]
     optimizer_kwargs: {fused: true}
 
-# Furuta-v1, the default command's env (previous command observed). Measured on the default benchmark
-# (README, issue 14 table): with Furuta-v0's settings and v1's own reward factors, 81.0 % [77.3, 84.2] of
-# 500 randomized rigs (smooth, but the arm drifts to its limit); so these settings switch the two factors
-# off (precision_margin, change_margin 0: Furuta-v0's reward, v1's observation), do half the gradient
-# steps (gradient_steps 4 per 8 env steps: 95.8 % and 93.4 % on seeds 0 and 1 in ~0.6x the time), and
-# `select`: at 110k, 120k, ... 150k steps the policy runs the benchmark's randomized set on 100 rigs of
-# seed 1 (not the benchmark's rigs) and the best is kept as model.zip (the last weights: last_model.zip);
-# the final weights of seed 0 had scored 95.0 % there against 99.0 % at 140k.
-Furuta-v1:
-  <<: *furuta_v0
-  env_kwargs:
-    randomization: default
-    precision_margin: 0.0
-    change_margin: 0.0
-  gradient_steps: 4
-  select: {start: 110000, every: 10000, episodes: 100, seed: 1}
+# Furuta-v1 (previous command observed, precise and small_change reward factors): Furuta-v0's settings.
+# Measured (seed 0, the default benchmark): 81.0 % [77.3, 84.2] of 500 randomized, 100 % of 100 nominal;
+# smooth, tight balance, but the arm drifts to its limit (README, issue 14 table). With the two factors off
+# and half the gradient steps (--env-kwargs precision_margin=0 change_margin=0, --hyperparams
+# gradient_steps=4), seeds 0..3 gave 95.8, 93.4, ~93 and ~80 %: not the default. Validation selection
+# (`select`, a non-algorithm key, e.g. --hyperparams "select={start: 110000, every: 10000, episodes: 100}")
+# keeps the checkpoint that does best on 100 other randomized rigs.
+Furuta-v1: *furuta_v0
 
 FurutaBalance-v0:
   n_timesteps: 40000
