@@ -32,7 +32,8 @@ Furuta-v0: &furuta_v0
 # Measured (seed 0, the default benchmark): 81.0 % [77.3, 84.2] of 500 randomized, 100 % of 100 nominal;
 # smooth, tight balance, but the arm drifts to its limit (README, issue 14 table). With the two factors off
 # and half the gradient steps (--env-kwargs precision_margin=0 change_margin=0, --hyperparams
-# gradient_steps=4), seeds 0..3 gave 95.8, 93.4, ~93 and ~80 %: not the default. Validation selection
+# gradient_steps=4), seeds 0..3 gave 95.8, 93.4, 95.2 and 75.6 % of the benchmark's 500 randomized rigs
+# (seeds 2, 3 with validation selection): not the default. Validation selection
 # (`select`, a non-algorithm key, e.g. --hyperparams "select={start: 110000, every: 10000, episodes: 100}")
 # keeps the checkpoint that does best on 100 other randomized rigs.
 Furuta-v1: *furuta_v0
