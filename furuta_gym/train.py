@@ -183,8 +183,11 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             self.todo: list[int] = list(points)
             self.results: list[dict[str, int]] = []
 
+        def _on_training_start(self) -> None:  # a resumed run: the points already passed are not validated
+            self.todo = [p for p in self.todo if p > self.num_timesteps]
+
         def _on_step(self) -> bool:
-            while self.todo and self.num_timesteps >= self.todo[0]:
+            if self.todo and self.num_timesteps >= self.todo[0]:
                 self.validate(self.todo.pop(0))
             return True
 
@@ -318,7 +321,7 @@ def train(args: argparse.Namespace) -> Path:
         "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
     }
     if selection is not None:  # run/model.zip is the validated best; the last weights stay beside it
-        if selection.todo:  # (a resumed run that ended before a point)
+        if selection.todo or not selection.results:  # (a resumed run that ended before a point)
             selection.validate(int(model.num_timesteps))
         model.save(str(run / "last_model.zip"))
         best = selection.best()
