@@ -171,11 +171,7 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
     runs the benchmark's randomized set (`evaluate.benchmark`, as the final benchmark runs it) on
     `select["episodes"]` rigs of seed `select["seed"]` (default 1: other rigs than the benchmark's seed 0), recording each rate in
     `run/selection/selection.json`; `best()` is the folder of the highest success rate (the later on ties)."""
-    import random
-
     import gymnasium as gym
-    import numpy as np
-    import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
     from .evaluate import benchmark
@@ -196,16 +192,6 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             return True
 
         def validate(self, steps: int) -> None:
-            """Score the current weights; the global RNGs are restored after, so training goes on as without it."""
-            states = random.getstate(), np.random.get_state(), torch.get_rng_state()
-            try:
-                self._validate(steps)
-            finally:
-                random.setstate(states[0])
-                np.random.set_state(states[1])
-                torch.set_rng_state(states[2])
-
-        def _validate(self, steps: int) -> None:
             folder = run / "selection" / str(steps)
             folder.mkdir(parents=True, exist_ok=True)
             self.model.save(str(folder / "model.zip"))

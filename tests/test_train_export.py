@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -128,23 +127,6 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
     assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
-    # validating does not change training: the last weights are those of the same run without `select`
-    plain = train(
-        tmp_path,
-        "sac",
-        450,
-        "--hyperparams",
-        "learning_starts=100",
-        "buffer_size=1000",
-        "batch_size=32",
-        "--run-name",
-        "plain",
-    )
-    del plain
-    weights = [
-        zipfile.ZipFile(p).read("policy.pth") for p in (run / "last_model.zip", tmp_path / "plain" / "model.zip")
-    ]
-    assert weights[0] == weights[1]
 
 
 def test_bad_override_is_a_clear_error(tmp_path):
