@@ -27,6 +27,11 @@ Furuta-v0: &furuta_v0
   policy_kwargs:
     net_arch: [128, 128]
     optimizer_kwargs: {fused: true}
+  # validation selection: at 110k, 120k, ... 150k steps the policy runs the benchmark's randomized set on
+  # 100 rigs of seed 1 (not the benchmark's rigs); the best becomes model.zip (the last weights:
+  # last_model.zip). Loading each checkpoint re-seeds the global RNGs from the run's seed (SB3's load),
+  # so the training after 110k steps also differs from a run without it; same seed, same result.
+  select: {start: 110000, every: 10000, episodes: 100, seed: 1}
 
 # Furuta-v1 (previous command observed, precise and small_change reward factors): Furuta-v0's settings.
 # Measured (seed 0, the default benchmark): 81.0 % [77.3, 84.2] of 500 randomized, 100 % of 100 nominal;
