@@ -24,6 +24,10 @@ hyperparams:
     - 128
     optimizer_kwargs:
       fused: true
+  select:
+    start: 110000
+    every: 10000
+    episodes: 100
   train_env_kwargs:
     randomization: default
 furuta_gym: 0.1.0
