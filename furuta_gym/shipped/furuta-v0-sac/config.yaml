@@ -28,6 +28,7 @@ hyperparams:
     start: 110000
     every: 10000
     episodes: 100
+    seed: 1
   train_env_kwargs:
     randomization: default
 furuta_gym: 0.1.0
