@@ -108,6 +108,7 @@ class FurutaVecEnv(TaskOwner, VecEnv):
         self.ctrl, self.time = self.batch.bind("ctrl"), self.batch.bind("time")
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self.params: list[FurutaParams] = [self.nominal_params] * n
+        self._per_step = self.randomization.per_step  # read every step: looked up once
         single_observation_space = observation_space(cfg["observation"], cfg["task"].observe_command)
         obs_dim = len(self.task.obs_columns)
         self._obs = np.zeros((n, obs_dim), np.float32)
@@ -159,7 +160,7 @@ class FurutaVecEnv(TaskOwner, VecEnv):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
         act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
         self.ctrl[:, 0] = act[:, TORQUE]
-        if self.randomization.per_step:
+        if self._per_step:
             self._perturb()
         bad_before = self.batch.warning[:, BADQACC, 1].copy()
         self.batch.step(nstep=self.frame_skip)

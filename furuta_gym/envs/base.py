@@ -119,6 +119,7 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
         cfg = self.config(**kwargs)
         self.task = build_task(cfg, 1)
         self.params: FurutaParams = self.nominal_params
+        self._per_step = self.randomization.per_step  # read every step: looked up once
         self._timestep, self._integrator = cfg["timestep"], cfg["integrator"]
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.period))}
         MujocoEnv.__init__(
@@ -177,7 +178,7 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
         act = self.task.actuate(action, self._theta_dot)  # raises on NaN before anything changes
         self._ctrl[0] = act[0, TORQUE]
-        if self.randomization.per_step:
+        if self._per_step:
             self._perturb(self.np_random)
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         if self._bad_qacc.number:
