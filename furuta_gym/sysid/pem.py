@@ -536,15 +536,16 @@ def kstep_ceiling(
     noise). A balanced pendulum moves a few counts, so its alpha ceiling can sit near 90 %."""
     base = as_params(base)
     win, nobs = _kstep_windows(log, base, max(horizons), held, observe, stride, max_starts, cutoff)
-    angles = {"theta": (log.theta, win.theta), "alpha": (np.unwrap(log.alpha), win.alpha)}
-    if held:
-        del angles["theta"]
+    signals = {"alpha": (np.unwrap(log.alpha), win.alpha)}
+    if not held:
+        signals = {"theta": (log.theta, win.theta), **signals}
+    angles = {name: (noise_std(x, log.dt), at) for name, (x, at) in signals.items()}  # once per log
     out: dict[float, dict[str, float]] = {}
     for h in horizons:
         k = nobs + int(round(h / win.dt))
         out[float(h)] = {}
-        for name, (whole, at) in angles.items():
+        for name, (sigma, at) in angles.items():
             y = at[:, k]
             den = np.linalg.norm(y - y.mean())
-            out[float(h)][name] = float(100.0 * (1.0 - np.sqrt(len(y)) * noise_std(whole, log.dt) / den))
+            out[float(h)][name] = float(100.0 * (1.0 - np.sqrt(len(y)) * sigma / den))
     return out
