@@ -64,7 +64,7 @@ import numpy as np
 import furuta_gym  # noqa: F401  (registers the environments)
 
 from .params import FurutaParams
-from .policies import ALGOS, Policy, PolicyBatch, load_policy, policy_env
+from .policies import ALGOS, Policy, PolicyBatch, load_policy_for, policy_env
 from .rewards import wrap_angle
 from .stats import command_smoothness, format_rate, wilson_interval
 from .vector import FurutaVecEnv, make_vec
@@ -593,9 +593,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out = Path(args.out)
     if args.env is None:
         args.env = policy_env(args.policy)
-    probe = gym.make(args.env)
-    policy, desc = load_policy(args.policy, probe, args.algo, args.vecnormalize, args.onnx_actions)
-    probe.close()
+    policy, desc = load_policy_for(args.policy, args.env, args.algo, args.vecnormalize, args.onnx_actions)
     opts = dict(
         episodes=args.episodes,
         nominal_episodes=args.nominal_episodes,
@@ -635,9 +633,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             and (balance_env is not None or args.env == ref_env)
             and desc != {"kind": "controller", "name": ref_name}
         ):
-            probe = gym.make(ref_env)
-            ref_policy, ref_desc = load_policy(ref_name, probe)
-            probe.close()
+            ref_policy, ref_desc = load_policy_for(ref_name, ref_env)
             r = benchmark(ref_policy, ref_env, traces=0, **opts)
             report["reference"] = {
                 "policy": ref_desc,

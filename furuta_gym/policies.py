@@ -246,3 +246,14 @@ def load_policy(
         f"policy {spec!r} is neither a file (.zip, .onnx), a built-in controller "
         f"{sorted(controllers.CONTROLLERS)} nor a 'module:factory'"
     )
+
+
+def load_policy_for(
+    spec: str, env_id: str, algo: str | None = None, vecnormalize: str | None = None, onnx_actions: str = "normalized"
+) -> tuple[Policy, dict[str, Any]]:
+    """`load_policy` for a registered env id: the env is made only to build the policy, then closed."""
+    probe = gym.make(env_id)
+    try:
+        return load_policy(spec, probe, algo, vecnormalize, onnx_actions)
+    finally:
+        probe.close()

@@ -171,11 +171,10 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
     runs the benchmark's randomized set (`evaluate.benchmark`, as the final benchmark runs it) on
     `select["episodes"]` rigs of seed `select["seed"]` (default 1: other rigs than the benchmark's seed 0), recording each rate in
     `run/selection/selection.json`; `best()` is the folder of the highest success rate (the later on ties)."""
-    import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
 
     from .evaluate import benchmark
-    from .policies import load_policy
+    from .policies import load_policy_for
 
     class ValidationSelection(BaseCallback):
         def __init__(self) -> None:
@@ -198,9 +197,7 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             normalize = self.model.get_vec_normalize_env()
             if normalize is not None:
                 normalize.save(str(folder / "vecnormalize.pkl"))
-            probe = gym.make(env_id)
-            policy, _ = load_policy(str(folder / "model.zip"), probe.unwrapped)
-            probe.close()
+            policy, _ = load_policy_for(str(folder / "model.zip"), env_id)
             n, seed = int(select["episodes"]), int(select.get("seed", 1))
             summary = benchmark(policy, env_id, n, 0, seed, traces=0)["summary"]["randomized"]
             self.results.append({"steps": steps, "successes": summary["successes"], "episodes": n, "seed": seed})
