@@ -31,6 +31,8 @@ ALGOS: dict[str, str] = {
     "tqc": "sb3_contrib:TQC",
     "ppo": "stable_baselines3:PPO",
     "crossq": "sb3_contrib:CrossQ",
+    "sbx_sac": "sbx:SAC",
+    "sbx_crossq": "sbx:CrossQ",
 }
 
 #: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
@@ -101,6 +103,8 @@ def sb3_algorithm(path: str | Path) -> str:
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path} is not a Stable-Baselines3 model zip ({exc})") from None
     module = str(data.get("policy_class", {}).get("__module__", ""))
+    if module.startswith("sbx."):  # Stable-Baselines-JAX: sbx.<algo>.policies
+        return "sbx_" + module.split(".")[1]
     for algo in ALGOS:
         if f".{algo}." in module or module.endswith(f".{algo}"):
             return algo
