@@ -4,8 +4,10 @@
 
 Each learner is built from `furuta_gym/hyperparams/<algo>.yml`'s Furuta-v0 settings (1 torch thread,
 as `furuta-gym train` runs), its replay buffer filled with 2,000 steps of random actions; then
-`model.train(gradient_steps=steps)` is timed, the learners taking turns `--repeats` times so a slow
-spell of this shared machine hits them alike. The table gives the median ms per gradient step, its
+`model.train` is timed over `steps` gradient steps, called in chunks of the setting's own
+`gradient_steps` as training calls it (JAX compiles one update per chunk size; its first call is
+made before timing), the learners taking turns `--repeats` times so a slow spell of this shared
+machine hits them alike. The table gives the median ms per gradient step, its
 ratio to the default SAC, and the training time it implies for each setting's own n_timesteps and
 gradient steps per env step (gradient steps only; the env steps add ~0.2 ms each).
 """
@@ -28,6 +30,7 @@ SETTINGS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("SAC [64, 64]", "sac", {"policy_kwargs": {"net_arch": [64, 64], "optimizer_kwargs": {"fused": True}}}),
     ("TQC ([128, 128], 2 critics, batch 256)", "tqc", {}),
     ("CrossQ (pi [128, 128], qf [256, 256], batch 256)", "crossq", {}),
+    ("SBX SAC (JAX, the default's settings)", "sbx_sac", {}),
 )
 
 
@@ -49,11 +52,16 @@ def main() -> None:
     torch.set_num_threads(1)
     models = [(label, *build(algo, overrides)) for label, algo, overrides in SETTINGS]
     times: dict[str, list[float]] = {label: [] for label, _, _ in models}
+    for _label, model, hp in models:  # warm-up: JAX compiles its update here
+        model.train(gradient_steps=int(hp["gradient_steps"]), batch_size=model.batch_size)
     for _ in range(args.repeats):
-        for label, model, _hp in models:
+        for label, model, hp in models:
+            chunk = int(hp["gradient_steps"])
+            calls = max(1, args.steps // chunk)
             t0 = time.perf_counter()
-            model.train(gradient_steps=args.steps, batch_size=model.batch_size)
-            times[label].append((time.perf_counter() - t0) / args.steps * 1e3)
+            for _ in range(calls):
+                model.train(gradient_steps=chunk, batch_size=model.batch_size)
+            times[label].append((time.perf_counter() - t0) / (calls * chunk) * 1e3)
     base = statistics.median(times[models[0][0]])
     print(
         "| learner | ms per gradient step (median of %d) | vs default SAC | gradient steps of a run | implied training [min] |"

@@ -34,9 +34,35 @@ def obs_normalizer(policy: SB3Policy) -> tuple[np.ndarray, np.ndarray, float] | 
     )
 
 
+def jax_actor_module(model: Any):
+    """A torch MLP equal to a Stable-Baselines-JAX SAC actor's deterministic action: the flax Dense layers
+    (`Dense_0` ... hidden, then the mean head; the log-std head is dropped), its activation, then tanh."""
+    import torch
+
+    if type(model.policy.actor).__name__ != "SquashedGaussianActor":
+        raise ValueError(f"ONNX export of a {type(model.policy.actor).__name__} actor is not supported (only SAC's MLP)")
+    activations = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh, "elu": torch.nn.ELU}
+    name = getattr(model.policy.activation_fn, "__name__", "")
+    if name not in activations:
+        raise ValueError(f"ONNX export: unsupported activation {name!r} (use one of {sorted(activations)})")
+    params = model.policy.actor_state.params["params"]
+    layers: list[torch.nn.Module] = []
+    for i in range(len(model.policy.net_arch_pi) + 1):  # hidden layers, then the mean head
+        kernel, bias = (np.asarray(params[f"Dense_{i}"][k], np.float32) for k in ("kernel", "bias"))
+        linear = torch.nn.Linear(*kernel.shape)
+        with torch.no_grad():
+            linear.weight.copy_(torch.from_numpy(kernel.T.copy()))
+            linear.bias.copy_(torch.from_numpy(bias))
+        layers += [linear, activations[name]()]
+    layers[-1] = torch.nn.Tanh()  # the squashed mean
+    return torch.nn.Sequential(*layers)
+
+
 def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] | None, scale: float):
     """A torch Module: raw observation -> deterministic action (times `scale`)."""
     import torch
+
+    jax_actor = jax_actor_module(model) if type(model).__module__.startswith("sbx.") else None
 
     class Exported(torch.nn.Module):
         mean: torch.Tensor
@@ -44,7 +70,8 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
 
         def __init__(self) -> None:
             super().__init__()
-            self.policy = model.policy
+            self.policy = model.policy if jax_actor is None else None
+            self.jax_actor = jax_actor  # a registered submodule, so the export sees its weights as parameters
             mean, std, clip = normalizer if normalizer is not None else (np.zeros(1), np.ones(1), np.inf)
             self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
             self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
@@ -53,7 +80,7 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             x = torch.clamp((obs - self.mean) / self.std, -self.clip, self.clip)
-            action = self.policy._predict(x, deterministic=True)
+            action = self.jax_actor(x) if self.jax_actor is not None else self.policy._predict(x, deterministic=True)
             return torch.clamp(action, -1.0, 1.0) * self.scale
 
     return Exported().eval()

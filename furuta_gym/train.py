@@ -72,14 +72,22 @@ def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
 
 
 def schedule(key: str, value: Any) -> Any:
-    """RL Zoo's `lin_<x>` notation: a schedule falling linearly from x to 0 over training (else `value`)."""
-    if not (isinstance(value, str) and value.startswith("lin_")):
+    """A schedule of RL Zoo's `lin_<x>` notation (falling linearly from x to 0 over training) or
+    `step_<x>_<y>_<f>` (x until the fraction f of training is done, then y); any other value as it is."""
+    if not isinstance(value, str) or not value.startswith(("lin_", "step_")):
         return value
+    kind, *numbers = value.split("_")
     try:
-        start = float(value[4:])
+        values = [float(x) for x in numbers]
     except ValueError:
-        raise ValueError(f"{key}: {value!r} is not a linear schedule lin_<number>") from None
-    return lambda progress_remaining: progress_remaining * start
+        values = []
+    if kind == "lin" and len(values) == 1:
+        start = values[0]
+        return lambda progress_remaining: progress_remaining * start
+    if kind == "step" and len(values) == 3 and 0.0 < values[2] < 1.0:
+        before, after, at = values
+        return lambda progress_remaining: before if 1.0 - progress_remaining < at else after
+    raise ValueError(f"{key}: {value!r} is neither lin_<number> nor step_<number>_<number>_<fraction in (0, 1)>")
 
 
 def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 import furuta_gym  # noqa: F401
-from furuta_gym.export import export_onnx
+from furuta_gym.export import export_onnx, sample_observations
 from furuta_gym.policies import ALGOS, sb3_algorithm
 from furuta_gym.train import DEFAULT_ENV
 
@@ -21,6 +21,7 @@ QUICK = {
     "tqc": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
     "ppo": ["--hyperparams", "n_envs=2", "n_steps=64", "batch_size=64", "n_epochs=1"],
     "crossq": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
+    "sbx_sac": ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"],
 }
 
 
@@ -51,7 +52,7 @@ def train(tmp_path, algo, steps, *extra):
     return tmp_path / f"{DEFAULT_ENV}_{algo}_s0"
 
 
-@pytest.mark.parametrize("algo", ["sac", "tqc", "ppo", "crossq"])
+@pytest.mark.parametrize("algo", ["sac", "tqc", "ppo", "crossq", "sbx_sac"])
 def test_each_algorithm_trains_through_the_entry_point(tmp_path, algo):
     run = train(tmp_path, algo, 300)
     assert (run / "model.zip").is_file() and (run / "checkpoints").is_dir()
@@ -157,6 +158,30 @@ def test_onnx_export_matches_sb3_predict(tmp_path, algo, units):
     sb3_raw, _ = model.predict(obs, deterministic=True)  # without normalization: differs
     scale = 10.0 if units == "volts" else 1.0
     assert abs(float(onnx_a[0, 0]) - scale * float(np.ravel(sb3_raw)[0])) > 1e-4
+
+
+def test_onnx_export_of_a_jax_sac_matches_its_predict(tmp_path):
+    """An SBX (JAX) SAC actor becomes the same torch MLP: ONNX = sbx predict, normalization folded in."""
+    import sbx
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make("Furuta-v0")]))
+    rng = np.random.default_rng(1)
+    venv.obs_rms.mean, venv.obs_rms.var = rng.normal(0, 0.5, 6), rng.uniform(0.5, 4.0, 6)
+    model = sbx.SAC("MlpPolicy", venv, seed=0, policy_kwargs={"net_arch": [32, 16]})
+    model.save(tmp_path / "model.zip")
+    venv.save(tmp_path / "vecnormalize.pkl")
+    assert sb3_algorithm(tmp_path / "model.zip") == "sbx_sac"
+    report = export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl", units="volts")
+    assert report["max_abs_diff"] <= 1e-5 * 10.0 and report["n"] == 1000
+    import onnxruntime as ort
+
+    obs = sample_observations(200, 6, 3)
+    onnx_a = ort.InferenceSession(str(tmp_path / "p.onnx")).run(None, {"observation": obs})[0].ravel()
+    z = ((obs - venv.obs_rms.mean) / np.sqrt(venv.obs_rms.var + 1e-8)).astype(np.float32)
+    sbx_a, _ = model.predict(z, deterministic=True)
+    np.testing.assert_allclose(onnx_a, 10.0 * np.ravel(sbx_a), atol=1e-4)
+    assert np.ptp(onnx_a) > 1e-3  # not a constant graph
 
 
 def test_export_rejects_bad_inputs(tmp_path):
