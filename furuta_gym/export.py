@@ -40,7 +40,9 @@ def jax_actor_module(model: Any):
     import torch
 
     if type(model.policy.actor).__name__ != "SquashedGaussianActor":
-        raise ValueError(f"ONNX export of a {type(model.policy.actor).__name__} actor is not supported (only SAC's MLP)")
+        raise ValueError(
+            f"ONNX export of a {type(model.policy.actor).__name__} actor is not supported (only SAC's MLP)"
+        )
     activations = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh, "elu": torch.nn.ELU}
     name = getattr(model.policy.activation_fn, "__name__", "")
     if name not in activations:

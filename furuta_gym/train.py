@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import random
 import shutil
 import time
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from . import __version__, make_vec
@@ -53,11 +55,6 @@ def selection_points(select: dict[str, Any] | None, n_timesteps: int) -> list[in
         {p for p in (range(start, n_timesteps, every) if every else [start]) if p < n_timesteps} | {n_timesteps}
     )
     return points if len(points) > 1 else []  # a run shorter than `start` has nothing to choose from
-
-
-def algorithms() -> dict[str, Any]:
-    """The SB3 classes of `ALGOS` by name (imports SB3 and torch)."""
-    return {algo: algorithm_class(algo) for algo in ALGOS}
 
 
 def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
@@ -199,6 +196,19 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             return True
 
         def validate(self, steps: int) -> None:
+            """Validate the current weights; the global RNGs (which SB3's `load` re-seeds, and from which
+            the replay buffer samples) are restored after, so training goes on as it would without."""
+            import torch
+
+            states = random.getstate(), np.random.get_state(), torch.get_rng_state()
+            try:
+                self._validate(steps)
+            finally:
+                random.setstate(states[0])
+                np.random.set_state(states[1])
+                torch.set_rng_state(states[2])
+
+        def _validate(self, steps: int) -> None:
             folder = run / "selection" / str(steps)
             folder.mkdir(parents=True, exist_ok=True)
             self.model.save(str(folder / "model.zip"))
@@ -224,7 +234,6 @@ def train(args: argparse.Namespace) -> Path:
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    algos = algorithms()
     hp = load_hyperparams(args.algo, args.env, parse_overrides(args.hyperparams, "--hyperparams"))
     if args.n_timesteps is not None:
         hp["n_timesteps"] = args.n_timesteps
@@ -260,7 +269,7 @@ def train(args: argparse.Namespace) -> Path:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
-    Algo = algos[args.algo]
+    Algo = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
         resume = Path(args.resume)
         if not resume.is_file():

@@ -8,6 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 import yaml
 
 import furuta_gym  # noqa: F401
@@ -82,6 +83,11 @@ def test_linear_schedule_and_training_env_kwargs(tmp_path):
     assert schedule("gamma", 0.99) == 0.99
     with pytest.raises(ValueError, match="learning_rate"):
         schedule("learning_rate", "lin_fast")
+    step = schedule("learning_rate", "step_1e-3_3e-4_0.75")  # x for the first 3/4 of training, then y
+    assert [step(r) for r in (1.0, 0.26, 0.25, 0.0)] == [1e-3, 1e-3, 3e-4, 3e-4]
+    for bad in ("step_1e-3_3e-4", "step_1e-3_3e-4_1.5", "step_a_b_0.5"):
+        with pytest.raises(ValueError, match="step_"):
+            schedule("learning_rate", bad)
     run = train(
         tmp_path,
         "sac",
@@ -128,6 +134,16 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
     assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
+    # validating does not change training: the last weights are those of the same run without `select`
+    plain = train(
+        tmp_path / "plain", "sac", 450, "--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"
+    )
+    from stable_baselines3 import SAC
+
+    last, alone = (
+        SAC.load(p / name).policy.state_dict() for p, name in ((run, "last_model.zip"), (plain, "model.zip"))
+    )
+    assert all(torch.equal(last[k], alone[k]) for k in alone)
 
 
 def test_bad_override_is_a_clear_error(tmp_path):
