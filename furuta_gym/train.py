@@ -32,7 +32,7 @@ import yaml
 from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 
-DEFAULT_ALGO = "sac"
+DEFAULT_ALGO = "sbx_sac"
 DEFAULT_ENV = "Furuta-v0"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
