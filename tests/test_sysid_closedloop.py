@@ -13,11 +13,14 @@ from furuta_gym.sysid.logs import Log
 RIGS = closedloop.study_rigs()
 QUBE, SEED = RIGS["qube"][0], RIGS["seed"][0]
 CONSTANTS = ("C1", "C2", "C3", "C4")
-FIT = dict(max_windows=48, pem_nfev=15)
+FIT = dict(max_windows=160, pem_nfev=15)
 
 
-#: Seconds per balance log (two logs per rig): the heavy-arm rigs need more to pin C1 within 3 %.
-DURATION = {"qube": 6.0, "seed": 10.0, "heavy": 10.0}
+#: Seconds per balance log (two logs per rig) and the reference steps' amplitude [rad]. On a heavy arm
+#: the pendulum's reaction is a few % of the arm's torque: +-1 rad steps see its scale (C2..C4) only
+#: to +-15-30 % (95 %); +-2.5 rad steps (the arm reaches ~1.9 rad) and 20 s pin it within 1 %.
+DURATION = {"qube": 6.0, "seed": 20.0, "heavy": 20.0}
+AMPLITUDE = {"qube": 1.0, "seed": 2.5, "heavy": 2.5}
 
 
 def lab_logs(rig, seeds=(1, 2), duration=6.0, **kw):
@@ -27,7 +30,7 @@ def lab_logs(rig, seeds=(1, 2), duration=6.0, **kw):
 
 @lru_cache(maxsize=None)
 def rig_logs(name: str) -> tuple:
-    return tuple(lab_logs(RIGS[name][0], duration=DURATION[name]))
+    return tuple(lab_logs(RIGS[name][0], duration=DURATION[name], ref_amplitude=AMPLITUDE[name]))
 
 
 @lru_cache(maxsize=None)
@@ -58,18 +61,26 @@ def test_closed_loop_round_trip(name):
     assert res.method == "pem" and all(res.closed_loop.values())
     err = rel_err(res, rig)
     ci = res.estimate.ci95()
-    assert abs(err["C1"]) < 0.03, err
-    if name == "qube":  # the pendulum's reaction on a light arm pins its scale: all four within 3 %
-        assert max(abs(e) for e in err.values()) < 0.03, err
+    assert max(abs(e) for e in err.values()) < 0.03, err
+    if name == "qube":  # the pendulum's reaction on a light arm pins its scale to +-3 % (95 %)
         assert max((ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in CONSTANTS) < 0.03
-    else:  # on a heavy arm balance data barely see the pendulum's scale: wide intervals, and they hold the truth
+    else:  # the heavy arms' wider intervals hold the truth (the QUBE's C1, +-0.3 %, misses it by 0.02 %)
         for k in CONSTANTS:
             assert ci[k][0] < getattr(rig, k) < ci[k][1], (k, ci[k], getattr(rig, k))
-        assert (ci["C3"][1] - ci["C3"][0]) / 2 / rig.C3 > 0.03
     # cutoff-insensitive: the estimates at 4, 8 and 20 Hz agree within 3 %, no sensitivity warning
     allv = np.array([res.sensitivity[c][:4] for c in (4.0, 8.0, 20.0)])
     assert np.max(np.ptp(allv, axis=0) / np.abs(allv.mean(axis=0))) < 0.03
     assert not [w for w in res.warnings if "sensitivity" in w]
+
+
+def test_gentle_steps_leave_the_heavy_arm_scale_wide_and_say_so():
+    """+-1 rad reference steps on the seed rig: C1 is pinned, C2..C4 are not, and the intervals say so."""
+    res = fit.identify(lab_logs(SEED, duration=10.0), "seed-rig", **FIT)
+    ci = res.estimate.ci95()
+    assert abs(rel_err(res, SEED)["C1"]) < 0.03
+    for k in CONSTANTS:
+        assert ci[k][0] < getattr(SEED, k) < ci[k][1], (k, ci[k], getattr(SEED, k))
+    assert (ci["C3"][1] - ci["C3"][0]) / 2 / SEED.C3 > 0.1  # +-10 % or wider
 
 
 @pytest.mark.parametrize("name", sorted(RIGS))
