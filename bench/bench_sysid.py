@@ -1,10 +1,11 @@
 """System identification on closed-loop logs: the three-rig study of the README.
 
-    python bench/bench_sysid.py [--duration 20] [--seeds 1 2]
+    python bench/bench_sysid.py [--duration 20] [--seeds 1 2] [--gentle]
 
 For each rig of `closedloop.study_rigs()` (QUBE-like voltage drive, the seed rig, a heavier
 pendulum), two lab-style balance logs (`closedloop.balance_log`: LQR, pseudo-random reference
-steps, 500 Hz, 2048 counts, 0.3-count noise, +-10 V) of --duration s each are identified with
+steps of `closedloop.STUDY_AMPLITUDE[rig]`, or +-1 rad everywhere with --gentle; 500 Hz, 2048 counts,
+0.3-count noise, +-10 V) of --duration s each are identified with
 `--base` the rig's base preset:
 - the old default (least squares on filtered derivatives, 8 Hz) and its spread over 4/8/20 Hz,
 - prediction error (`--method pem`, the new default for such logs) at 4, 8 and 20 Hz:
@@ -42,14 +43,22 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per balance log (two per rig)")
     ap.add_argument("--seeds", type=int, nargs=2, default=(1, 2), help="noise/reference seeds of the two logs")
+    ap.add_argument("--gentle", action="store_true", help="+-1 rad reference steps on every rig")
     args = ap.parse_args()
     rigs = closedloop.study_rigs()
-    print(f"closed-loop study: 2 balance logs x {args.duration:g} s per rig, 500 Hz, 2048 counts, +-10 V\n")
+    amp = {name: 1.0 if args.gentle else closedloop.STUDY_AMPLITUDE[name] for name in rigs}
+    print(
+        f"closed-loop study: 2 balance logs x {args.duration:g} s per rig, 500 Hz, 2048 counts, +-10 V, "
+        f"reference steps {amp} rad\n"
+    )
     print("least squares on filtered derivatives (the old default), C1..C4 error %:")
     print(f"{'rig':6s} {'4 Hz':>29s} {'8 Hz':>29s} {'20 Hz':>29s}")
     logs_of = {}
     for name, (rig, base) in rigs.items():
-        logs_of[name] = [closedloop.balance_log(rig, args.duration, seed=s, name=f"b{s}") for s in args.seeds]
+        logs_of[name] = [
+            closedloop.balance_log(rig, args.duration, seed=s, name=f"b{s}", ref_amplitude=amp[name])
+            for s in args.seeds
+        ]
         row = []
         for c in (4.0, 8.0, 20.0):
             try:
@@ -72,7 +81,7 @@ def main() -> int:
         inside = "".join("y" if ci[k][0] < getattr(rig, k) < ci[k][1] else "n" for k in C)
         allv = np.array([r.sensitivity[c][:4] for c in sorted(r.sensitivity)])
         spread = np.ptp(allv, axis=0) / np.abs(allv.mean(axis=0))
-        held = closedloop.balance_log(rig, 6.0, seed=99, name="held-out")
+        held = closedloop.balance_log(rig, 6.0, seed=99, name="held-out", ref_amplitude=amp[name])
         ks = pem.kstep_fit(r.estimate.info["relative_values"], r.base, held)
         kstxt = "  ".join(f"{h:g}s {q['theta']:.1f}/{q['alpha']:.1f}" for h, q in ks.items())
         print(

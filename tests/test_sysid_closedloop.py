@@ -16,11 +16,8 @@ CONSTANTS = ("C1", "C2", "C3", "C4")
 FIT = dict(max_windows=160, pem_nfev=15)
 
 
-#: Seconds per balance log (two logs per rig) and the reference steps' amplitude [rad]. On a heavy arm
-#: the pendulum's reaction is a few % of the arm's torque: +-1 rad steps see its scale (C2..C4) only
-#: to +-15-30 % (95 %); +-2.5 rad steps (the arm reaches ~1.9 rad) and 20 s pin it within 1 %.
+#: Seconds per balance log (two logs per rig); the reference steps are `closedloop.STUDY_AMPLITUDE`'s.
 DURATION = {"qube": 6.0, "seed": 20.0, "heavy": 20.0}
-AMPLITUDE = {"qube": 1.0, "seed": 2.5, "heavy": 2.5}
 
 
 def lab_logs(rig, seeds=(1, 2), duration=6.0, **kw):
@@ -30,7 +27,7 @@ def lab_logs(rig, seeds=(1, 2), duration=6.0, **kw):
 
 @lru_cache(maxsize=None)
 def rig_logs(name: str) -> tuple:
-    return tuple(lab_logs(RIGS[name][0], duration=DURATION[name], ref_amplitude=AMPLITUDE[name]))
+    return tuple(lab_logs(RIGS[name][0], duration=DURATION[name], ref_amplitude=closedloop.STUDY_AMPLITUDE[name]))
 
 
 @lru_cache(maxsize=None)

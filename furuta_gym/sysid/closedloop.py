@@ -118,6 +118,13 @@ def balance_log(
     return Log(np.arange(n) * dt, volt, theta, alpha, name=name, meta=meta)
 
 
+#: Reference-step amplitude [rad] of the closed-loop study's logs per rig: on a heavy arm the pendulum's
+#: reaction is a few % of the arm's torque, and +-1 rad steps see its scale (C2..C4) only to +-10-30 %;
+#: +-2.5 rad steps (the arm reaches ~1.9 rad, inside the env's +-pi) pin it within 1 %. The QUBE's light
+#: arm needs no more than 1 rad (at 2.5 rad its pendulum falls).
+STUDY_AMPLITUDE: dict[str, float] = {"qube": 1.0, "seed": 2.5, "heavy": 2.5}
+
+
 def study_rigs() -> dict[str, tuple[FurutaParams, str]]:
     """The closed-loop study's rigs (tests, bench/bench_sysid.py): name -> (true rig, base preset).
 
