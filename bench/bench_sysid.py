@@ -12,7 +12,9 @@ steps of `closedloop.STUDY_AMPLITUDE[rig]`, or +-1 rad everywhere with --gentle;
   errors of C1..C4, their 95 % interval half-widths, whether the interval holds the truth,
   the spread over the cutoffs, and the k-step fit of a held-out 6 s balance log;
 - known parts: the QUBE with a 20 % stronger motor and --known m2 l2 l21 (torque scale found);
-  the heavy-arm rigs with --known m2 l2 l21 K_T (C1..C4 errors).
+  the heavy-arm rigs with --known m2 l2 l21 K_T (C1..C4 errors);
+- how hard to excite a heavy arm: the seed rig, 2 x 10 s logs (48 windows), reference steps of
+  +-1, 2, 3, 4 rad: C1..C4 errors, 95 % half-widths, the largest |alpha|.
 Prints one table per part; every number comes from this run.
 """
 
@@ -104,6 +106,17 @@ def main() -> int:
         known = {"m2": rig.m2, "l2": rig.l2, "l21": rig.l21, "K_T": as_params(base).K_T}
         r = fit.identify(logs_of[name], base, known=known, quality=False)
         print(f"{name}, --known m2 l2 l21 K_T: C1..C4 error % {pct(errs(r.estimate.values, rig))}")
+    print(
+        "\nseed rig, 2 x 10 s, 48 windows, by reference-step amplitude: C1..C4 error %, 95 % half-width %, max |alpha|:"
+    )
+    rig, base = rigs["seed"]
+    for a in (1.0, 2.0, 3.0, 4.0):
+        logs = [closedloop.balance_log(rig, 10.0, seed=s, name=f"b{s}", ref_amplitude=a) for s in args.seeds]
+        r = fit.identify(logs, base, max_windows=48, pem_nfev=15)
+        ci = r.estimate.ci95()
+        half = np.array([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
+        top = max(float(np.max(np.abs(lg.alpha))) for lg in logs)
+        print(f"+-{a:g} rad: err {pct(errs(r.estimate.values, rig))} | +-{pct(half)} | {top:.3f} rad")
     return 0
 
 

@@ -19,20 +19,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import random
 import shutil
 import time
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 
-DEFAULT_ALGO = "sbx_sac"
+DEFAULT_ALGO = "sac"
 DEFAULT_ENV = "Furuta-v0"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
@@ -196,19 +194,6 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             return True
 
         def validate(self, steps: int) -> None:
-            """Validate the current weights; the global RNGs (which SB3's `load` re-seeds, and from which
-            the replay buffer samples) are restored after, so training goes on as it would without."""
-            import torch
-
-            states = random.getstate(), np.random.get_state(), torch.get_rng_state()
-            try:
-                self._validate(steps)
-            finally:
-                random.setstate(states[0])
-                np.random.set_state(states[1])
-                torch.set_rng_state(states[2])
-
-        def _validate(self, steps: int) -> None:
             folder = run / "selection" / str(steps)
             folder.mkdir(parents=True, exist_ok=True)
             self.model.save(str(folder / "model.zip"))

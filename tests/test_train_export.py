@@ -8,7 +8,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import torch
 import yaml
 
 import furuta_gym  # noqa: F401
@@ -134,16 +133,6 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
     assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
-    # validating does not change training: the last weights are those of the same run without `select`
-    plain = train(
-        tmp_path / "plain", "sac", 450, "--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32"
-    )
-    from stable_baselines3 import SAC
-
-    last, alone = (
-        SAC.load(p / name).policy.state_dict() for p, name in ((run, "last_model.zip"), (plain, "model.zip"))
-    )
-    assert all(torch.equal(last[k], alone[k]) for k in alone)
 
 
 def test_bad_override_is_a_clear_error(tmp_path):

@@ -1,12 +1,12 @@
-# The 5-seed table of the default training command (SBX SAC on Furuta-v0, `default` randomization,
-# furuta_gym/hyperparams/sbx_sac.yml: 170,000 steps with validation selection), each policy on the default
+# The 5-seed table of the default training command (SAC on Furuta-v0, `default` randomization,
+# furuta_gym/hyperparams/sac.yml: 150,000 steps with validation selection), each policy on the default
 # benchmark's swing-up set (500 randomized + 100 nominal episodes, seed 0; the balance twin skipped).
-# About 8 min per trial on 2 cores:
+# About 15 min per trial on 2 cores:
 #     furuta-gym sweep seeds --out sweeps/seeds            # locally, 1 CPU per trial
 #     furuta-gym sweep seeds --address auto                # on a Ray cluster
 name: seeds
 env: Furuta-v0
-algo: sbx_sac
+algo: sac
 axes:
   seed: [0, 1, 2, 3, 4]
 benchmark:
