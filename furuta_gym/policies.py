@@ -1,7 +1,7 @@
 """Loading policies: SB3 / ONNX / built-in controller adapters behind one `Policy` protocol.
 
-`load_policy(spec, env)` turns a POLICY argument into a `Policy`: an SB3 zip (PPO/SAC/TQC, detected
-from the zip; VecNormalize statistics from a `vecnormalize.pkl` beside it), an ONNX file (input:
+`load_policy(spec, env)` turns a POLICY argument into a `Policy`: an SB3 zip (PPO/SAC/TQC/CrossQ, or
+SAC of Stable-Baselines-JAX, which saves the same zip format; detected from the zip; VecNormalize statistics from a `vecnormalize.pkl` beside it), an ONNX file (input:
 observation batch (1, obs_dim) float32, output: action (1, 1), normalization folded in), a built-in
 controller name ("lqr", "energy", `furuta_gym.controllers`), "module:factory" (a callable
 `factory(env) -> Policy`), or "shipped" / "shipped:NAME" for a policy shipped in
@@ -25,14 +25,13 @@ import numpy as np
 
 from . import controllers
 
-#: SB3 algorithm name -> "module:class" (imported on use: SB3 imports torch).
+#: SB3-API algorithm name -> "module:class" (imported on use: SB3 imports torch, SBX jax).
 ALGOS: dict[str, str] = {
     "sac": "stable_baselines3:SAC",
     "tqc": "sb3_contrib:TQC",
     "ppo": "stable_baselines3:PPO",
     "crossq": "sb3_contrib:CrossQ",
-    "sbx_sac": "sbx:SAC",
-    "sbx_crossq": "sbx:CrossQ",
+    "sbx_sac": "sbx:SAC",  # Stable-Baselines-JAX
 }
 
 #: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
@@ -104,7 +103,10 @@ def sb3_algorithm(path: str | Path) -> str:
         raise ValueError(f"{path} is not a Stable-Baselines3 model zip ({exc})") from None
     module = str(data.get("policy_class", {}).get("__module__", ""))
     if module.startswith("sbx."):  # Stable-Baselines-JAX: sbx.<algo>.policies
-        return "sbx_" + module.split(".")[1]
+        algo = "sbx_" + module.split(".")[1]
+        if algo not in ALGOS:
+            raise ValueError(f"{path}: an SBX {module.split('.')[1]!r} model; this package loads {tuple(ALGOS)}")
+        return algo
     for algo in ALGOS:
         if f".{algo}." in module or module.endswith(f".{algo}"):
             return algo
