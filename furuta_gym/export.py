@@ -72,7 +72,7 @@ def policy_module(model: Any, normalizer: tuple[np.ndarray, np.ndarray, float] |
 
         def __init__(self) -> None:
             super().__init__()
-            self.policy = model.policy if jax_actor is None else None
+            self.policy: Any = model.policy if jax_actor is None else None
             self.jax_actor = jax_actor  # a registered submodule, so the export sees its weights as parameters
             mean, std, clip = normalizer if normalizer is not None else (np.zeros(1), np.ones(1), np.inf)
             self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))

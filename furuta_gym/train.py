@@ -254,7 +254,7 @@ def train(args: argparse.Namespace) -> Path:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
-    Algo = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
+    Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
         resume = Path(args.resume)
         if not resume.is_file():
