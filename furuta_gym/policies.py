@@ -190,11 +190,18 @@ def shipped_policy(name: str = DEFAULT_SHIPPED) -> Path:
     return path
 
 
+def resolve_shipped(spec: str) -> tuple[str, str | None]:
+    """(the model path, "shipped:NAME") of a "shipped" / "shipped:NAME" POLICY argument; (spec, None) otherwise."""
+    if spec != "shipped" and not spec.startswith("shipped:"):
+        return spec, None
+    name = spec.partition(":")[2] or DEFAULT_SHIPPED
+    return str(shipped_policy(name)), f"shipped:{name}"
+
+
 def policy_env(spec: str, default: str = "Furuta-v0") -> str:
     """The env id a POLICY argument was trained on: the `env` of the training run's `config.yaml`
     beside an SB3 zip (shipped policies have one), else `default` (controllers, ONNX, factories)."""
-    if spec == "shipped" or spec.startswith("shipped:"):
-        spec = str(shipped_policy(spec.partition(":")[2] or DEFAULT_SHIPPED))
+    spec, _ = resolve_shipped(spec)
     config = Path(spec).parent / "config.yaml"
     if Path(spec).suffix == ".zip" and config.is_file():
         import yaml
@@ -217,10 +224,7 @@ def load_policy(
     """(policy, description) for a POLICY argument; ValueError for a missing file or unknown type."""
     if spec in controllers.CONTROLLERS:
         return ControllerPolicy(spec, env), {"kind": "controller", "name": spec}
-    shipped = None
-    if spec == "shipped" or spec.startswith("shipped:"):
-        shipped = f"shipped:{spec.partition(':')[2] or DEFAULT_SHIPPED}"
-        spec = str(shipped_policy(shipped.partition(":")[2]))
+    spec, shipped = resolve_shipped(spec)
     path = Path(spec)
     if path.suffix in (".zip", ".onnx"):
         if not path.is_file():
