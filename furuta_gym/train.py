@@ -29,6 +29,7 @@ import yaml
 
 from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
+from .yamlio import parse_yaml
 
 DEFAULT_ALGO = "sac"
 DEFAULT_ENV = "Furuta-v0"
@@ -62,7 +63,7 @@ def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
         key, sep, value = item.partition("=")
         if not sep or not key:
             raise ValueError(f"{what} override {item!r} must look like key=value")
-        out[key] = yaml.safe_load(value)
+        out[key] = parse_yaml(value)
     return out
 
 
@@ -90,7 +91,7 @@ def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = 
     path = HYPERPARAMS_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"no hyper-parameter file for algorithm {algo!r} ({path})")
-    table = yaml.safe_load(path.read_text())
+    table = parse_yaml(path.read_text())
     if env_id not in table:
         raise ValueError(f"{path.name} has no entry for {env_id!r}; it has {sorted(table)}")
     return {**table[env_id], **(overrides or {})}

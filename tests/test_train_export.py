@@ -135,6 +135,25 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
 
 
+def test_overrides_read_exponent_floats_as_numbers():
+    """YAML 1.1 (PyYAML's default) reads `3e-4` as a string, which SB3 rejects deep inside; the overrides and
+    the hyper-parameter files read it as YAML 1.2 does, and schedules stay strings."""
+    from furuta_gym.train import parse_overrides
+
+    got = parse_overrides(
+        ["learning_rate=3e-4", "n=1E3", "ent=-2e+1", "lr=lin_1e-3", "kw={qf: 1e-3, arch: [64, 64]}", "name=e5"], "hp"
+    )
+    assert got == {
+        "learning_rate": 3e-4,
+        "n": 1e3,
+        "ent": -20.0,
+        "lr": "lin_1e-3",
+        "kw": {"qf": 1e-3, "arch": [64, 64]},
+        "name": "e5",
+    }
+    assert isinstance(got["learning_rate"], float) and isinstance(got["n"], float)
+
+
 def test_bad_override_is_a_clear_error(tmp_path):
     cmd = [sys.executable, str(ROOT / "train" / "train.py"), "--hyperparams", "learning_rate", "--no-benchmark"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
