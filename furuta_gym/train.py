@@ -31,7 +31,7 @@ from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 from .yamlio import parse_yaml
 
-DEFAULT_ALGO = "sac"
+DEFAULT_ALGO = "sbx_sac"
 DEFAULT_ENV = "Furuta-v0"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))

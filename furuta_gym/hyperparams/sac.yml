@@ -2,7 +2,8 @@
 # Keys other than n_timesteps, policy, n_envs, normalize, env_kwargs, train_env_kwargs (the training env
 # alone) and vec are SAC constructor kwargs; a learning rate "lin_<x>" falls linearly from x to 0,
 # "step_<x>_<y>_<f>" is x until the fraction f of training is done, then y.
-# Furuta-v0: the default command's settings. Measured (seed 0, `default` randomization, the benchmark's
+# Furuta-v0: `--algo sac`, the default command's settings until issue 14's fifth round (its seed 0 is the policy
+# shipped as furuta-v0-sac; the default is now sbx_sac.yml). Measured (seed 0, `default` randomization, the benchmark's
 # 100 randomized rigs): gamma 0.98 at 150,000 steps 96 %; gamma 0.99 at 110,000 / 180,000 steps 81 % / 93 %;
 # lin_1e-3 instead of a constant learning rate 49-54 % (96 % at gamma 0.98 and 180,000 steps);
 # (gamma 0.99) net_arch [64, 64] at 220,000 steps 87 %; random start angles (train_env_kwargs
