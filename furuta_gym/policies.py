@@ -36,7 +36,7 @@ ALGOS: dict[str, str] = {
 
 #: Folder of the policies shipped with the package, one sub-folder per policy holding `model.zip`.
 SHIPPED_DIR = Path(str(resources.files("furuta_gym") / "shipped"))
-DEFAULT_SHIPPED = "furuta-v0-sac"
+DEFAULT_SHIPPED = "furuta-v0-sbx-sac"
 
 
 def algorithm_class(algo: str) -> type:
