@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import controllers
+from .yamlio import load_yaml
 
 #: SB3-API algorithm name -> "module:class" (imported on use: SB3 imports torch, SBX jax).
 ALGOS: dict[str, str] = {
@@ -204,9 +205,7 @@ def policy_env(spec: str, default: str = "Furuta-v0") -> str:
     spec, _ = resolve_shipped(spec)
     config = Path(spec).parent / "config.yaml"
     if Path(spec).suffix == ".zip" and config.is_file():
-        import yaml
-
-        env = (yaml.safe_load(config.read_text()) or {}).get("env")
+        env = (load_yaml(config, f"training config {config}") or {}).get("env")
         if isinstance(env, str):
             return env
     return default

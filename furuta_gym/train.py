@@ -25,11 +25,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
-from .yamlio import parse_yaml
+from .yamlio import dump_yaml, load_yaml, parse_yaml
 
 DEFAULT_ALGO = "sbx_sac"
 DEFAULT_ENV = "Furuta-v0"
@@ -91,7 +89,7 @@ def load_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = 
     path = HYPERPARAMS_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"no hyper-parameter file for algorithm {algo!r} ({path})")
-    table = parse_yaml(path.read_text())
+    table = load_yaml(path, f"hyper-parameter file {path.name}")
     if env_id not in table:
         raise ValueError(f"{path.name} has no entry for {env_id!r}; it has {sorted(table)}")
     return {**table[env_id], **(overrides or {})}
@@ -243,7 +241,7 @@ def train(args: argparse.Namespace) -> Path:
         "hyperparams": {**hp, "env_kwargs": env_kwargs, "train_env_kwargs": train_env_kwargs},
         "furuta_gym": __version__,
     }
-    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    dump_yaml(config, run / "config.yaml")
 
     import torch
 
