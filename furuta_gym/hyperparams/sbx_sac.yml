@@ -5,11 +5,12 @@
 # update-to-data ratio 0.5), validation selection at 260k..400k on 100 rigs of benchmark seed 1.
 # Measured (README, issue 14, fifth round; the default benchmark's 500 randomized rigs): seeds 0..4
 # 97.0 / 99.4 / 98.2 / 98.8 / 94.2 %, pooled 97.5 % [96.8, 98.1] of 2500; SB3's sac.yml (`--algo sac`): 98.2 /
-# 97.8 / 92.4 / 98.0 / 94.4 %, pooled 96.2 % [95.3, 96.8], in ~16 min against ~12 min here.
-# Tried: 300,000 transitions (the fourth round's settings: 7 min 13 s, seeds 0..4 93.8 / 98.8 / 100 / 95.0 / 97.0 %,
-# pooled 96.9 %); not more robust: batch 256 at 300,000 (95.8 % pooled); 32 rigs and 600,000 transitions; validation every 10k;
-# the actor's learning rate 3e-4; Furuta-v1's observation; policy_delay 2; layer norm in the critics;
-# gamma 0.99; a start over the whole circle; ensembles of checkpoints (README, fourth and fifth rounds).
+# 97.8 / 92.4 / 98.0 / 94.4 %, pooled 96.2 % [95.3, 96.8]. The command alone, benchmark included: 9 min 36 s
+# here (run twice: 9:36, 9:39, the same weights), ~16 min with sac.yml.
+# Tried: 300,000 transitions (the fourth round's settings: 7 min 13 s, seeds 0..4 93.8 / 98.8 / 100 / 95.0 /
+# 97.0 %, pooled 96.9 %); not more robust: batch 256 at 300,000 (95.8 % pooled); 32 rigs and 600,000
+# transitions; validation every 10k; the actor's learning rate 3e-4; Furuta-v1's observation; policy_delay 2;
+# layer norm in the critics; gamma 0.99; a start over the whole circle; ensembles of checkpoints (README, fourth and fifth rounds).
 Furuta-v0: &furuta_v0
   n_timesteps: 400000
   policy: MlpPolicy
