@@ -39,6 +39,20 @@ OBS_COLUMNS = {
 }  # alpha wrapped to [-pi, pi)
 #: The column `observe_command` (Furuta-v1) appends: the previous clipped action.
 COMMAND_COLUMN = "prev_action"
+#: How each column changes under the rig's mirror symmetry (theta, alpha and the command to their
+#: negatives, which maps a solution of the seed's equations onto another; `dynamics` tests it):
+#: +1 where it stays, -1 where it changes sign. The action's sign changes too.
+MIRROR_SIGNS = {
+    "cos_theta": 1.0,
+    "sin_theta": -1.0,
+    "cos_alpha": 1.0,
+    "sin_alpha": -1.0,
+    "theta": -1.0,
+    "alpha": -1.0,
+    "theta_dot": -1.0,
+    "alpha_dot": -1.0,
+    COMMAND_COLUMN: -1.0,
+}
 _OBS_HIGH = {
     "cos_theta": 1.0,
     "sin_theta": 1.0,

@@ -34,7 +34,17 @@ DEFAULT_ENV = "Furuta-v0"
 #: Folder of the default hyper-parameter files, `<algo>.yml`, shipped inside the package.
 HYPERPARAMS_DIR = Path(str(resources.files("furuta_gym") / "hyperparams"))
 #: Hyper-parameter keys that configure the run (steps, envs, normalization); all others go to the algorithm.
-NON_ALGO_KEYS = ("n_timesteps", "policy", "n_envs", "normalize", "env_kwargs", "train_env_kwargs", "vec", "select")
+NON_ALGO_KEYS = (
+    "n_timesteps",
+    "policy",
+    "n_envs",
+    "normalize",
+    "env_kwargs",
+    "train_env_kwargs",
+    "vec",
+    "select",
+    "mirror",
+)
 
 
 def selection_points(select: dict[str, Any] | None, n_timesteps: int) -> list[int]:
@@ -212,6 +222,18 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
     return ValidationSelection()
 
 
+def _mirror_kwargs(algo: str, venv: Any, normalize: bool) -> dict[str, Any]:
+    """`mirror: true`: the learner's replay buffer mirrors half its samples (`augment`)."""
+    from .augment import mirror_kwargs
+
+    if algo == "ppo":
+        raise ValueError("mirror: true needs an off-policy learner with a replay buffer, not ppo")
+    if normalize:
+        raise ValueError("mirror: true needs normalize: false (a normalized observation is not mirrored by a sign)")
+    task = venv.task if hasattr(venv, "task") else venv.get_attr("task", [0])[0]
+    return mirror_kwargs(task.obs_columns)
+
+
 def train(args: argparse.Namespace) -> Path:
     """Run one training job; return its run folder."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
@@ -253,6 +275,8 @@ def train(args: argparse.Namespace) -> Path:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
+    if hp.get("mirror"):
+        kwargs.update(_mirror_kwargs(args.algo, venv, normalize))
     Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
         resume = Path(args.resume)

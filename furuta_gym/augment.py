@@ -1,0 +1,63 @@
+"""Mirror-symmetry data augmentation for the off-policy learners (SAC of SB3 and SBX).
+
+The rig is symmetric under theta -> -theta, alpha -> -alpha, V_in -> -V_in: the seed's equations, the
+friction, the amplifier's deadband and limits, the reward and the `default` randomization ranges are
+all unchanged by it (the encoders' quantization is symmetric to within one count). So every stored
+transition (s, a, r, s') has a mirror image (M s, -a, r, M s') that the rig would produce as well.
+`MirroredReplayBuffer` returns each sampled transition mirrored with probability 1/2, which doubles
+the experience a learner sees without another env step and teaches it the catch from both sides at
+once. Turned on by the hyper-parameter `mirror: true` (`furuta_gym.train`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+from .task import MIRROR_SIGNS
+
+
+def mirror_signs(columns: Sequence[str]) -> np.ndarray:
+    """The observation's sign under the mirror (MIRROR_SIGNS), column by column, float32."""
+    unknown = [c for c in columns if c not in MIRROR_SIGNS]
+    if unknown:
+        raise ValueError(f"no mirror sign for observation columns {unknown}; known: {sorted(MIRROR_SIGNS)}")
+    return np.array([MIRROR_SIGNS[c] for c in columns], dtype=np.float32)
+
+
+class MirroredReplayBuffer(ReplayBuffer):
+    """SB3's ReplayBuffer whose samples are mirrored (obs and next obs times `obs_signs`, the action
+    negated, reward and done kept) with probability 1/2 each, drawn from NumPy's global RNG as the
+    buffer's own indices are (so `set_random_seed` makes it reproducible)."""
+
+    def __init__(self, *args: Any, obs_signs: Sequence[float], **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        signs = np.asarray(obs_signs, dtype=np.float32)
+        if signs.shape != self.obs_shape or not np.all(np.abs(signs) == 1):
+            raise ValueError(
+                f"obs_signs must hold +-1 for each of the {self.obs_shape} observation entries, got {signs}"
+            )
+        self.obs_signs = signs
+
+    def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> ReplayBufferSamples:
+        data = super()._get_samples(batch_inds, env)
+        flip = np.random.random(len(batch_inds)) < 0.5
+        obs_factor = self.to_torch(np.where(flip[:, None], self.obs_signs, np.float32(1)))
+        action_factor = self.to_torch(np.where(flip, np.float32(-1), np.float32(1))[:, None])
+        return data._replace(
+            observations=data.observations * obs_factor,
+            actions=data.actions * action_factor.to(data.actions.dtype),
+            next_observations=data.next_observations * obs_factor,
+        )
+
+
+def mirror_kwargs(obs_columns: Sequence[str]) -> dict[str, Any]:
+    """The learner's constructor kwargs that turn the augmentation on for these observation columns."""
+    return {
+        "replay_buffer_class": MirroredReplayBuffer,
+        "replay_buffer_kwargs": {"obs_signs": mirror_signs(obs_columns)},
+    }
