@@ -44,6 +44,7 @@ NON_ALGO_KEYS = (
     "vec",
     "select",
     "mirror",
+    "n_step",
 )
 
 
@@ -234,6 +235,21 @@ def _mirror_kwargs(algo: str, venv: Any, normalize: bool) -> dict[str, Any]:
     return mirror_kwargs(task.obs_columns)
 
 
+def _n_step_kwargs(algo: str, hp: dict[str, Any]) -> dict[str, Any]:
+    """`n_step: N`: the critic learns from N-step returns (SB3's NStepReplayBuffer, with the run's gamma)."""
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    n = hp["n_step"]
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"n_step must be a whole number >= 1, got {n!r}")
+    if algo == "ppo":
+        raise ValueError("n_step needs an off-policy learner with a replay buffer, not ppo")
+    if hp.get("mirror"):
+        raise ValueError("n_step and mirror: true cannot be combined (each brings its own replay buffer)")
+    gamma = float(hp.get("gamma", 0.99))
+    return {"replay_buffer_class": NStepReplayBuffer, "replay_buffer_kwargs": {"n_steps": n, "gamma": gamma}}
+
+
 def train(args: argparse.Namespace) -> Path:
     """Run one training job; return its run folder."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
@@ -277,6 +293,8 @@ def train(args: argparse.Namespace) -> Path:
 
     if hp.get("mirror"):
         kwargs.update(_mirror_kwargs(args.algo, venv, normalize))
+    if hp.get("n_step"):
+        kwargs.update(_n_step_kwargs(args.algo, hp))
     Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
         resume = Path(args.resume)

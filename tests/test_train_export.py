@@ -290,3 +290,19 @@ def test_export_parity_check_raises_on_a_wrong_graph(tmp_path, monkeypatch):
     monkeypatch.setattr(export, "policy_module", off_by_a_little)
     with pytest.raises(RuntimeError, match="ONNX parity check failed"):
         export.export_onnx(tmp_path / "model.zip", tmp_path / "p.onnx", tmp_path / "vecnormalize.pkl")
+
+
+def test_n_step_returns_use_sb3s_buffer_with_the_runs_gamma():
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    from furuta_gym.train import _n_step_kwargs
+
+    kwargs = _n_step_kwargs("sbx_sac", {"n_step": 3, "gamma": 0.98})
+    assert kwargs == {"replay_buffer_class": NStepReplayBuffer, "replay_buffer_kwargs": {"n_steps": 3, "gamma": 0.98}}
+    for bad in (0, 2.5, True, "3"):
+        with pytest.raises(ValueError, match="n_step"):
+            _n_step_kwargs("sac", {"n_step": bad})
+    with pytest.raises(ValueError, match="ppo"):
+        _n_step_kwargs("ppo", {"n_step": 3})
+    with pytest.raises(ValueError, match="mirror"):
+        _n_step_kwargs("sac", {"n_step": 3, "mirror": True})
