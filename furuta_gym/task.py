@@ -40,7 +40,7 @@ OBS_COLUMNS = {
 #: The column `observe_command` (Furuta-v1) appends: the previous clipped action.
 COMMAND_COLUMN = "prev_action"
 #: How each column changes under the rig's mirror symmetry (theta, alpha and the command to their
-#: negatives, which maps a solution of the seed's equations onto another; `dynamics` tests it):
+#: negatives maps a solution of the seed's equations onto another; tests/test_augment.py checks it):
 #: +1 where it stays, -1 where it changes sign. The action's sign changes too.
 MIRROR_SIGNS = {
     "cos_theta": 1.0,

@@ -293,7 +293,7 @@ def train(args: argparse.Namespace) -> Path:
 
     if hp.get("mirror"):
         kwargs.update(_mirror_kwargs(args.algo, venv, normalize))
-    if hp.get("n_step"):
+    if hp.get("n_step") is not None:
         kwargs.update(_n_step_kwargs(args.algo, hp))
     Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
