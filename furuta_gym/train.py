@@ -223,12 +223,17 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
     return ValidationSelection()
 
 
+def _require_replay_buffer(algo: str, option: str) -> None:
+    """A replay-buffer option (`mirror`, `n_step`) is a ValueError on the on-policy learner."""
+    if algo == "ppo":
+        raise ValueError(f"{option} needs an off-policy learner with a replay buffer, not ppo")
+
+
 def _mirror_kwargs(algo: str, venv: Any, normalize: bool) -> dict[str, Any]:
     """`mirror: true`: the learner's replay buffer mirrors half its samples (`augment`)."""
     from .augment import mirror_kwargs
 
-    if algo == "ppo":
-        raise ValueError("mirror: true needs an off-policy learner with a replay buffer, not ppo")
+    _require_replay_buffer(algo, "mirror: true")
     if normalize:
         raise ValueError("mirror: true needs normalize: false (a normalized observation is not mirrored by a sign)")
     task = venv.task if hasattr(venv, "task") else venv.get_attr("task", [0])[0]
@@ -242,8 +247,7 @@ def _n_step_kwargs(algo: str, hp: dict[str, Any]) -> dict[str, Any]:
     n = hp["n_step"]
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         raise ValueError(f"n_step must be a whole number >= 1, got {n!r}")
-    if algo == "ppo":
-        raise ValueError("n_step needs an off-policy learner with a replay buffer, not ppo")
+    _require_replay_buffer(algo, "n_step")
     if hp.get("mirror"):
         raise ValueError("n_step and mirror: true cannot be combined (each brings its own replay buffer)")
     gamma = float(hp.get("gamma", 0.99))

@@ -1,7 +1,8 @@
 # RL Zoo-style hyper-parameters for SAC, one entry per environment id.
-# Keys other than n_timesteps, policy, n_envs, normalize, env_kwargs, train_env_kwargs (the training env
-# alone) and vec are SAC constructor kwargs; a learning rate "lin_<x>" falls linearly from x to 0,
-# "step_<x>_<y>_<f>" is x until the fraction f of training is done, then y.
+# Keys other than furuta_gym.train.NON_ALGO_KEYS (n_timesteps, policy, n_envs, normalize, env_kwargs,
+# train_env_kwargs (the training env alone), vec, select, mirror, n_step) are SAC constructor kwargs; a
+# learning rate "lin_<x>" falls linearly from x to 0, "step_<x>_<y>_<f>" is x until the fraction f of training
+# is done, then y.
 # Furuta-v0: `--algo sac`, the default command's settings until issue 14's fifth round (its seed 0 is the policy
 # shipped as furuta-v0-sac; the default is now sbx_sac.yml). Measured (seed 0, `default` randomization, the benchmark's
 # 100 randomized rigs): gamma 0.98 at 150,000 steps 96 %; gamma 0.99 at 110,000 / 180,000 steps 81 % / 93 %;
