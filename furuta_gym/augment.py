@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from .task import MIRROR_SIGNS
@@ -31,10 +31,13 @@ def mirror_signs(columns: Sequence[str]) -> np.ndarray:
     return np.array([MIRROR_SIGNS[c] for c in columns], dtype=np.float32)
 
 
-class MirroredReplayBuffer(ReplayBuffer):
-    """SB3's ReplayBuffer whose samples are mirrored (obs and next obs times `obs_signs`, the action
-    negated, reward and done kept) with probability 1/2 each, drawn from NumPy's global RNG as the
-    buffer's own indices are (so `set_random_seed` makes it reproducible)."""
+class _MirroredSamples:
+    """Mixin for an SB3 replay buffer: its samples are mirrored (obs and next obs times `obs_signs`, the
+    action negated, reward, done and discount kept) with probability 1/2 each, drawn from NumPy's global
+    RNG as the buffer's own indices are (so `set_random_seed` makes it reproducible)."""
+
+    obs_shape: tuple[int, ...]
+    to_torch: Any
 
     def __init__(self, *args: Any, obs_signs: Sequence[float], **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
@@ -46,7 +49,7 @@ class MirroredReplayBuffer(ReplayBuffer):
         self.obs_signs = signs
 
     def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> ReplayBufferSamples:
-        data = super()._get_samples(batch_inds, env)
+        data = super()._get_samples(batch_inds, env)  # type: ignore[misc]
         flip = np.random.random(len(batch_inds)) < 0.5
         obs_factor = self.to_torch(np.where(flip[:, None], self.obs_signs, np.float32(1)))
         action_factor = self.to_torch(np.where(flip, np.float32(-1), np.float32(1))[:, None])
@@ -57,9 +60,11 @@ class MirroredReplayBuffer(ReplayBuffer):
         )
 
 
-def mirror_kwargs(obs_columns: Sequence[str]) -> dict[str, Any]:
-    """The learner's constructor kwargs that turn the augmentation on for these observation columns."""
-    return {
-        "replay_buffer_class": MirroredReplayBuffer,
-        "replay_buffer_kwargs": {"obs_signs": mirror_signs(obs_columns)},
-    }
+class MirroredReplayBuffer(_MirroredSamples, ReplayBuffer):
+    """SB3's ReplayBuffer with half its samples mirrored (`mirror: true`)."""
+
+
+class MirroredNStepReplayBuffer(_MirroredSamples, NStepReplayBuffer):
+    """SB3's NStepReplayBuffer with half its N-step samples mirrored (`mirror: true` with `n_step: N`): the
+    reward sum, the discount and the bootstrap observation of an N-step sample are those of a mirrored
+    N-step path, since every transition of the path mirrors the same way."""

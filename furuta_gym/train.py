@@ -223,35 +223,37 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
     return ValidationSelection()
 
 
-def _require_replay_buffer(algo: str, option: str) -> None:
-    """A replay-buffer option (`mirror`, `n_step`) is a ValueError on the on-policy learner."""
-    if algo == "ppo":
-        raise ValueError(f"{option} needs an off-policy learner with a replay buffer, not ppo")
+def _replay_buffer_kwargs(algo: str, hp: dict[str, Any], venv: Any, normalize: bool) -> dict[str, Any]:
+    """The learner's replay buffer as `mirror: true` and `n_step: N` ask (none: {}, SB3's default buffer).
 
-
-def _mirror_kwargs(algo: str, venv: Any, normalize: bool) -> dict[str, Any]:
-    """`mirror: true`: the learner's replay buffer mirrors half its samples (`augment`)."""
-    from .augment import mirror_kwargs
-
-    _require_replay_buffer(algo, "mirror: true")
-    if normalize:
-        raise ValueError("mirror: true needs normalize: false (a normalized observation is not mirrored by a sign)")
-    task = venv.task if hasattr(venv, "task") else venv.get_attr("task", [0])[0]
-    return mirror_kwargs(task.obs_columns)
-
-
-def _n_step_kwargs(algo: str, hp: dict[str, Any]) -> dict[str, Any]:
-    """`n_step: N`: the critic learns from N-step returns (SB3's NStepReplayBuffer, with the run's gamma)."""
+    `mirror: true` mirrors half the samples (`augment`); `n_step: N` gives N-step returns with the run's
+    gamma (SB3's NStepReplayBuffer); both together mirror half the N-step samples."""
     from stable_baselines3.common.buffers import NStepReplayBuffer
 
-    n = hp["n_step"]
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-        raise ValueError(f"n_step must be a whole number >= 1, got {n!r}")
-    _require_replay_buffer(algo, "n_step")
-    if hp.get("mirror"):
-        raise ValueError("n_step and mirror: true cannot be combined (each brings its own replay buffer)")
-    gamma = float(hp.get("gamma", 0.99))
-    return {"replay_buffer_class": NStepReplayBuffer, "replay_buffer_kwargs": {"n_steps": n, "gamma": gamma}}
+    from .augment import MirroredNStepReplayBuffer, MirroredReplayBuffer, mirror_signs
+
+    mirror, n = bool(hp.get("mirror")), hp.get("n_step")
+    if not mirror and n is None:
+        return {}
+    buffer_kwargs: dict[str, Any] = {}
+    if n is not None:
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise ValueError(f"n_step must be a whole number >= 1, got {n!r}")
+        buffer_kwargs.update(n_steps=n, gamma=float(hp.get("gamma", 0.99)))
+    if algo == "ppo":
+        option = " and ".join(o for o, on in (("mirror: true", mirror), ("n_step", n is not None)) if on)
+        raise ValueError(f"{option} needs an off-policy learner with a replay buffer, not ppo")
+    if mirror:
+        if normalize:
+            raise ValueError("mirror: true needs normalize: false (a normalized observation is not mirrored by a sign)")
+        task = venv.task if hasattr(venv, "task") else venv.get_attr("task", [0])[0]
+        buffer_kwargs["obs_signs"] = mirror_signs(task.obs_columns)
+    buffer_class = {
+        (True, False): MirroredReplayBuffer,
+        (False, True): NStepReplayBuffer,
+        (True, True): MirroredNStepReplayBuffer,
+    }[(mirror, n is not None)]
+    return {"replay_buffer_class": buffer_class, "replay_buffer_kwargs": buffer_kwargs}
 
 
 def train(args: argparse.Namespace) -> Path:
@@ -295,10 +297,7 @@ def train(args: argparse.Namespace) -> Path:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
         eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
-    if hp.get("mirror"):
-        kwargs.update(_mirror_kwargs(args.algo, venv, normalize))
-    if hp.get("n_step") is not None:
-        kwargs.update(_n_step_kwargs(args.algo, hp))
+    kwargs.update(_replay_buffer_kwargs(args.algo, hp, venv, normalize))
     Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
     if args.resume:
         resume = Path(args.resume)

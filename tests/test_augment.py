@@ -1,5 +1,7 @@
 """Mirror-symmetry augmentation: the rig is symmetric, and the replay buffer mirrors what it samples."""
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -7,11 +9,11 @@ from gymnasium import spaces
 
 import furuta_gym  # noqa: F401
 from furuta_gym import dynamics
-from furuta_gym.augment import MirroredReplayBuffer, mirror_signs
+from furuta_gym.augment import MirroredNStepReplayBuffer, MirroredReplayBuffer, mirror_signs
 from furuta_gym.params import FurutaParams
 from furuta_gym.randomization import as_randomization
 from furuta_gym.task import MIRROR_SIGNS, OBS_COLUMNS
-from furuta_gym.train import _mirror_kwargs
+from furuta_gym.train import _replay_buffer_kwargs
 
 
 def test_the_seed_equations_are_mirror_symmetric():
@@ -51,21 +53,20 @@ def test_the_simulated_rig_is_mirror_symmetric_in_open_loop(randomization):
     assert np.all(worst[:4] < 0.01) and np.all(worst[4:] < 0.5), worst
 
 
-def _filled_buffer(n: int) -> MirroredReplayBuffer:
+def _filled_buffer(n: int, buffer_class: type = MirroredReplayBuffer, **kwargs: Any) -> Any:
     columns = OBS_COLUMNS["trig"]
     space = spaces.Box(-np.inf, np.inf, (len(columns),), np.float32)
-    buf = MirroredReplayBuffer(
-        n, space, spaces.Box(-1, 1, (1,), np.float32), device="cpu", obs_signs=mirror_signs(columns)
-    )
+    buf = buffer_class(n, space, spaces.Box(-1, 1, (1,), np.float32), device="cpu", **kwargs)
     rng = np.random.default_rng(0)
     for i in range(n):
         obs, next_obs = rng.normal(size=(1, 6)).astype(np.float32), rng.normal(size=(1, 6)).astype(np.float32)
-        buf.add(obs, next_obs, rng.uniform(-1, 1, (1, 1)), np.array([float(i)]), np.array([False]), [{}])
+        done = np.array([i % 7 == 6])  # episodes of 7 steps, so N-step sums stop at episode ends
+        buf.add(obs, next_obs, rng.uniform(-1, 1, (1, 1)), np.array([float(i)]), done, [{}])
     return buf
 
 
 def test_the_buffer_returns_each_sample_as_stored_or_mirrored_half_the_time():
-    buf = _filled_buffer(200)
+    buf = _filled_buffer(200, obs_signs=mirror_signs(OBS_COLUMNS["trig"]))
     signs = mirror_signs(OBS_COLUMNS["trig"])
     np.random.seed(0)
     data = buf.sample(2000)
@@ -86,6 +87,30 @@ def test_the_buffer_returns_each_sample_as_stored_or_mirrored_half_the_time():
     np.testing.assert_array_equal(buf.sample(2000).observations.numpy(), obs)  # seeded: the same samples
 
 
+def test_the_n_step_buffer_mirrors_half_its_n_step_samples():
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    n_step = {"n_steps": 3, "gamma": 0.9}
+    plain = _filled_buffer(200, NStepReplayBuffer, **n_step)
+    signs = mirror_signs(OBS_COLUMNS["trig"])
+    mirrored = _filled_buffer(200, MirroredNStepReplayBuffer, obs_signs=signs, **n_step)
+    np.random.seed(1)
+    want = plain.sample(2000)
+    np.random.seed(1)  # the same indices: the mirror draws its coin after the N-step buffer's own draws
+    got = mirrored.sample(2000)
+    for field in ("rewards", "dones", "discounts"):  # the N-step sum, its end and gamma^k are the mirror's too
+        np.testing.assert_array_equal(getattr(got, field).numpy(), getattr(want, field).numpy(), err_msg=field)
+    assert np.any(want.discounts.numpy() < 0.9**2)  # some samples summed 3 steps
+    assert np.any(want.dones.numpy() == 1)  # and some stopped at an episode's end
+    obs, act, nxt = (t.numpy() for t in (got.observations, got.actions, got.next_observations))
+    obs0, act0, nxt0 = (t.numpy() for t in (want.observations, want.actions, want.next_observations))
+    flipped = np.all(obs == obs0 * signs, axis=1) & np.all(act == -act0, axis=1)
+    kept = np.all(obs == obs0, axis=1) & np.all(act == act0, axis=1)
+    assert np.all(flipped ^ kept) and 900 < flipped.sum() < 1100
+    np.testing.assert_array_equal(nxt[flipped], nxt0[flipped] * signs)
+    np.testing.assert_array_equal(nxt[kept], nxt0[kept])
+
+
 def test_mirror_signs_cover_every_observation_column():
     for columns in OBS_COLUMNS.values():
         assert set(columns) <= set(MIRROR_SIGNS)
@@ -99,13 +124,19 @@ def test_mirror_is_refused_where_it_does_not_apply():
     with pytest.raises(ValueError, match="obs_signs"):
         MirroredReplayBuffer(10, space, spaces.Box(-1, 1, (1,)), device="cpu", obs_signs=[1, -1])
     venv = furuta_gym.make_vec("Furuta-v0", 2)
-    with pytest.raises(ValueError, match="ppo"):
-        _mirror_kwargs("ppo", venv, normalize=False)
+    with pytest.raises(ValueError, match="mirror: true needs an off-policy"):
+        _replay_buffer_kwargs("ppo", {"mirror": True}, venv, normalize=False)
     with pytest.raises(ValueError, match="normalize"):
-        _mirror_kwargs("sac", venv, normalize=True)
-    kwargs = _mirror_kwargs("sbx_sac", venv, normalize=False)
+        _replay_buffer_kwargs("sac", {"mirror": True}, venv, normalize=True)
+    kwargs = _replay_buffer_kwargs("sbx_sac", {"mirror": True}, venv, normalize=False)
     assert kwargs["replay_buffer_class"] is MirroredReplayBuffer
     np.testing.assert_array_equal(kwargs["replay_buffer_kwargs"]["obs_signs"], mirror_signs(OBS_COLUMNS["trig"]))
+    both = _replay_buffer_kwargs("sbx_sac", {"mirror": True, "n_step": 3, "gamma": 0.98}, venv, normalize=False)
+    assert both["replay_buffer_class"] is MirroredNStepReplayBuffer
+    assert both["replay_buffer_kwargs"]["n_steps"] == 3 and both["replay_buffer_kwargs"]["gamma"] == 0.98
+    with pytest.raises(ValueError, match="mirror: true and n_step needs"):
+        _replay_buffer_kwargs("ppo", {"mirror": True, "n_step": 3}, venv, normalize=False)
+    assert _replay_buffer_kwargs("sac", {"mirror": False}, venv, normalize=False) == {}
 
 
 def test_training_with_mirror_true_uses_the_mirrored_buffer(tmp_path):

@@ -295,14 +295,12 @@ def test_export_parity_check_raises_on_a_wrong_graph(tmp_path, monkeypatch):
 def test_n_step_returns_use_sb3s_buffer_with_the_runs_gamma():
     from stable_baselines3.common.buffers import NStepReplayBuffer
 
-    from furuta_gym.train import _n_step_kwargs
+    from furuta_gym.train import _replay_buffer_kwargs
 
-    kwargs = _n_step_kwargs("sbx_sac", {"n_step": 3, "gamma": 0.98})
+    kwargs = _replay_buffer_kwargs("sbx_sac", {"n_step": 3, "gamma": 0.98}, None, normalize=False)
     assert kwargs == {"replay_buffer_class": NStepReplayBuffer, "replay_buffer_kwargs": {"n_steps": 3, "gamma": 0.98}}
     for bad in (0, 2.5, True, "3"):
         with pytest.raises(ValueError, match="n_step"):
-            _n_step_kwargs("sac", {"n_step": bad})
+            _replay_buffer_kwargs("sac", {"n_step": bad}, None, normalize=False)
     with pytest.raises(ValueError, match="ppo"):
-        _n_step_kwargs("ppo", {"n_step": 3})
-    with pytest.raises(ValueError, match="mirror"):
-        _n_step_kwargs("sac", {"n_step": 3, "mirror": True})
+        _replay_buffer_kwargs("ppo", {"n_step": 3}, None, normalize=False)
