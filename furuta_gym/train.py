@@ -48,21 +48,37 @@ NON_ALGO_KEYS = (
 )
 
 
+SELECT_KEYS = {"start", "every", "episodes", "seed", "nominal_episodes"}
+
+
 def selection_points(select: dict[str, Any] | None, n_timesteps: int) -> list[int]:
-    """The env steps at which `select` (YAML: start, every, episodes, seed) validates the policy, the last
-    being n_timesteps; none when the run ends before `start` (as a short `--n-timesteps` run does)."""
+    """The env steps at which `select` (YAML: start, every, episodes, seed, nominal_episodes) validates the
+    policy, the last being n_timesteps; none when the run ends before `start` (as a short `--n-timesteps` run does)."""
     if not select:
         return []
-    unknown = set(select) - {"start", "every", "episodes", "seed"}
+    unknown = set(select) - SELECT_KEYS
     if unknown:
-        raise ValueError(f"select: unknown keys {sorted(unknown)}; use start, every, episodes, seed")
+        raise ValueError(f"select: unknown keys {sorted(unknown)}; use {', '.join(sorted(SELECT_KEYS))}")
     start, every, episodes = int(select.get("start", n_timesteps)), int(select.get("every", 0)), select.get("episodes")
+    nominal = select.get("nominal_episodes", 0)
     if start <= 0 or every < 0 or not (isinstance(episodes, int) and episodes > 0):
         raise ValueError(f"select needs start > 0, every >= 0 and episodes > 0, got {select}")
+    if not isinstance(nominal, int) or isinstance(nominal, bool) or nominal < 0:
+        raise ValueError(f"select: nominal_episodes must be a whole number >= 0, got {nominal!r}")
     points = sorted(
         {p for p in (range(start, n_timesteps, every) if every else [start]) if p < n_timesteps} | {n_timesteps}
     )
     return points if len(points) > 1 else []  # a run shorter than `start` has nothing to choose from
+
+
+def selection_key(result: dict[str, int]) -> tuple[float, ...]:
+    """How `select` ranks a validated checkpoint (the highest wins): by its randomized success rate or, where
+    nominal starts were run as well, by the lower of its two rates (the benchmark's targets ask both), then by
+    its randomized successes; the later checkpoint on ties."""
+    randomized = result["successes"] / result["episodes"]
+    if result.get("nominal_episodes"):
+        return (min(randomized, result["nominal_successes"] / result["nominal_episodes"]), randomized, result["steps"])
+    return (randomized, result["steps"])
 
 
 def parse_overrides(items: list[str] | None, what: str) -> dict[str, Any]:
@@ -181,9 +197,10 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: list[int]):
     """An SB3 callback that, at each of `points` env steps, saves the model to `run/selection/<steps>/` and
-    runs the benchmark's randomized set (`evaluate.benchmark`, as the final benchmark runs it) on
-    `select["episodes"]` rigs of seed `select["seed"]` (default 1: other rigs than the benchmark's seed 0), recording each rate in
-    `run/selection/selection.json`; `best()` is the folder of the highest success rate (the later on ties)."""
+    runs the benchmark (`evaluate.benchmark`, as the final benchmark runs it) on `select["episodes"]`
+    randomized rigs and `select["nominal_episodes"]` (default 0) nominal starts of seed `select["seed"]`
+    (default 1: other rigs and starts than the benchmark's seed 0), recording each rate in
+    `run/selection/selection.json`; `best()` is the folder ranked highest by `selection_key`."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from .evaluate import benchmark
@@ -211,13 +228,16 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             if normalize is not None:
                 normalize.save(str(folder / "vecnormalize.pkl"))
             policy, _ = load_policy_for(str(folder / "model.zip"), env_id)
-            n, seed = int(select["episodes"]), int(select.get("seed", 1))
-            summary = benchmark(policy, env_id, n, 0, seed, traces=0)["summary"]["randomized"]
-            self.results.append({"steps": steps, "successes": summary["successes"], "episodes": n, "seed": seed})
+            n, m, seed = int(select["episodes"]), int(select.get("nominal_episodes", 0)), int(select.get("seed", 1))
+            summary = benchmark(policy, env_id, n, m, seed, traces=0)["summary"]
+            result = {"steps": steps, "successes": summary["randomized"]["successes"], "episodes": n, "seed": seed}
+            if m:
+                result.update(nominal_successes=summary["nominal"]["successes"], nominal_episodes=m)
+            self.results.append(result)
             (run / "selection" / "selection.json").write_text(json.dumps(self.results, indent=1))
 
         def best(self) -> Path:
-            top = max(self.results, key=lambda r: (r["successes"], r["steps"]))
+            top = max(self.results, key=selection_key)
             return run / "selection" / str(top["steps"])
 
     return ValidationSelection()

@@ -106,8 +106,23 @@ def test_linear_schedule_and_training_env_kwargs(tmp_path):
     assert model.lr_schedule(0.5) == pytest.approx(5e-4)
 
 
+def test_selection_ranks_by_the_lower_of_the_randomized_and_nominal_rates():
+    from furuta_gym.train import selection_key
+
+    def result(steps: int, randomized: int, nominal: int | None = None) -> dict[str, int]:
+        r = {"steps": steps, "successes": randomized, "episodes": 100, "seed": 1}
+        return r if nominal is None else {**r, "nominal_successes": nominal, "nominal_episodes": 20}
+
+    # randomized alone: the higher rate, the later checkpoint on ties
+    assert max([result(1, 98), result(2, 97), result(3, 98)], key=selection_key)["steps"] == 3
+    # with nominal starts: 99 % randomized but 18 of 20 nominal (90 %) loses to 97 % and 20 of 20
+    assert max([result(1, 99, 18), result(2, 97, 20), result(3, 96, 20)], key=selection_key)["steps"] == 2
+    # both rates at least as high as the other's lower one: the randomized rate decides
+    assert max([result(1, 97, 20), result(2, 98, 20), result(3, 98, 19)], key=selection_key)["steps"] == 2
+
+
 def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
-    from furuta_gym.train import selection_points
+    from furuta_gym.train import selection_key, selection_points
 
     assert selection_points({"start": 110000, "every": 10000, "episodes": 100}, 150000) == [
         110000,
@@ -118,17 +133,24 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     ]
     assert selection_points({"start": 110000, "every": 10000, "episodes": 100}, 300) == []  # a short run: none
     assert selection_points(None, 300) == []
-    for bad in ({"start": 0, "episodes": 5}, {"start": 10, "episodes": 0}, {"start": 10, "episodes": 5, "n": 1}):
+    for bad in (
+        {"start": 0, "episodes": 5},
+        {"start": 10, "episodes": 0},
+        {"start": 10, "episodes": 5, "n": 1},
+        {"start": 10, "episodes": 5, "nominal_episodes": -1},
+        {"start": 10, "episodes": 5, "nominal_episodes": 2.5},
+    ):
         with pytest.raises(ValueError, match="select"):
             selection_points(bad, 300)
-    select = "select={start: 150, every: 150, episodes: 2, seed: 3}"
+    select = "select={start: 150, every: 150, episodes: 2, seed: 3, nominal_episodes: 1}"
     run = train(
         tmp_path, "sac", 450, "--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32", select
     )
     summary = json.loads((run / "train_summary.json").read_text())
     validation = summary["selected"]["validation"]
     assert [v["steps"] for v in validation] == [150, 300, 450] and all(v["episodes"] == 2 for v in validation)
-    best = max(validation, key=lambda v: (v["successes"], v["steps"]))
+    assert all(v["nominal_episodes"] == 1 and v["nominal_successes"] in (0, 1) for v in validation)
+    best = max(validation, key=selection_key)
     assert summary["selected"]["steps"] == best["steps"]
     chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
     assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
