@@ -2,8 +2,8 @@
 
     python bench/bench_buffers.py
 
-SB3's ReplayBuffer (the default), `augment.MirroredReplayBuffer` (`mirror: true`) and SB3's
-NStepReplayBuffer (`n_step: 3`), each filled with 400,000 transitions of 16 rigs (the default run's
+SB3's ReplayBuffer (the default), `augment.MirroredReplayBuffer` (`mirror: true`), SB3's
+NStepReplayBuffer (`n_step: 3`) and `augment.MirroredNStepReplayBuffer` (both), each filled with 400,000 transitions of 16 rigs (the default run's
 buffer), then `sample(1024)` (one training call of the default: batch 128 x 8 gradient steps) 200 times,
 the buffers taking turns 5 times; the median and range of the ms per call.
 """
@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 
-from furuta_gym.augment import MirroredReplayBuffer, mirror_signs
+from furuta_gym.augment import MirroredNStepReplayBuffer, MirroredReplayBuffer, mirror_signs
 from furuta_gym.task import OBS_COLUMNS
 
 N_ENVS, TRANSITIONS, BATCH = 16, 400_000, 1024
@@ -34,6 +34,9 @@ def main() -> None:
         ),
         "NStepReplayBuffer(3)": NStepReplayBuffer(
             size, obs_space, act_space, "cpu", n_envs=N_ENVS, n_steps=3, gamma=0.98
+        ),
+        "MirroredNStepReplayBuffer(3)": MirroredNStepReplayBuffer(
+            size, obs_space, act_space, "cpu", n_envs=N_ENVS, n_steps=3, gamma=0.98, obs_signs=mirror_signs(columns)
         ),
     }
     rng = np.random.default_rng(0)
