@@ -261,8 +261,12 @@ def _replay_buffer_kwargs(algo: str, hp: dict[str, Any], venv: Any, normalize: b
             raise ValueError(f"n_step must be a whole number >= 1, got {n!r}")
         buffer_kwargs.update(n_steps=n, gamma=float(hp.get("gamma", 0.99)))
     if algo == "ppo":
-        option = " and ".join(o for o, on in (("mirror: true", mirror), ("n_step", n is not None)) if on)
-        raise ValueError(f"{option} needs an off-policy learner with a replay buffer, not ppo")
+        option = (
+            "mirror: true and n_step need"
+            if mirror and n is not None
+            else ("mirror: true needs" if mirror else "n_step needs")
+        )
+        raise ValueError(f"{option} an off-policy learner with a replay buffer, not ppo")
     if mirror:
         if normalize:
             raise ValueError("mirror: true needs normalize: false (a normalized observation is not mirrored by a sign)")

@@ -134,7 +134,7 @@ def test_mirror_is_refused_where_it_does_not_apply():
     both = _replay_buffer_kwargs("sbx_sac", {"mirror": True, "n_step": 3, "gamma": 0.98}, venv, normalize=False)
     assert both["replay_buffer_class"] is MirroredNStepReplayBuffer
     assert both["replay_buffer_kwargs"]["n_steps"] == 3 and both["replay_buffer_kwargs"]["gamma"] == 0.98
-    with pytest.raises(ValueError, match="mirror: true and n_step needs"):
+    with pytest.raises(ValueError, match="mirror: true and n_step need an off-policy"):
         _replay_buffer_kwargs("ppo", {"mirror": True, "n_step": 3}, venv, normalize=False)
     assert _replay_buffer_kwargs("sac", {"mirror": False}, venv, normalize=False) == {}
 
