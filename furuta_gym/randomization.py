@@ -19,6 +19,7 @@ period; the physics runs a period of T (1 + e) while the estimator still divides
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -73,7 +74,9 @@ class Dist:
         if self.dist == "uniform":
             x = rng.uniform(self.low, self.high)
         elif self.dist == "loguniform":
-            x = np.exp(rng.uniform(np.log(self.low), np.log(self.high)))
+            # math's exp and log (the C library's), not NumPy's: NumPy picks its float64 exp/log by the CPU's
+            # SIMD extensions (AVX-512 or not), which differ in the last bit, and a draw must not depend on the CPU
+            x = math.exp(rng.uniform(math.log(self.low), math.log(self.high)))
         elif self.dist == "normal":
             x = np.clip(rng.normal(self.mean, self.std), self.low, self.high)
         else:
@@ -155,7 +158,7 @@ class DomainRandomization:
         if self.control_jitter > 0:
             j = self.control_jitter
             factor += float(np.clip(rng.normal(0.0, j), -3 * j, 3 * j))
-        if self.push_rate_hz > 0 and rng.random() < -np.expm1(-self.push_rate_hz * period):
+        if self.push_rate_hz > 0 and rng.random() < -math.expm1(-self.push_rate_hz * period):
             push = float(rng.normal(0.0, self.push_std))
         return factor, push
 

@@ -14,7 +14,7 @@
 # a learning rate falling linearly to 0 (seeds 0 / 4: 94.6 / 88.6 %); mirror: true (seeds 0..4 pooled 97.9 %, the spread
 # narrower, the balance looser: RMS alpha above 2x LQR's on 3 of 5); n_step: 3 (pooled 97.3 %, validation steadier);
 # tau 0.005 (README, sixth round); mirror and n_step 3 together, with nominal starts in the validation (pooled 98.0 %,
-# seed 0 98.6 %, but 759 s of training alone against 444 s: ~15 min); wider training ranges (README, seventh round).
+# seed 0 98.6 %, but 1.15x the default's training time on the same machine: past 10 min); wider training ranges (README, seventh round).
 Furuta-v0: &furuta_v0
   n_timesteps: 400000
   policy: MlpPolicy
