@@ -61,6 +61,7 @@ import numpy as np
 import yaml
 
 from . import sweep_report
+from .randomization import loguniform
 from .yamlio import dump_yaml, load_yaml
 
 #: Folder of the sweep configurations shipped with the package (`furuta-gym sweep seeds`).
@@ -332,8 +333,8 @@ def sample_axis(spec: dict[str, Any], rng: np.random.Generator) -> Any:
     kind, args = next(iter(spec.items()))
     if kind == "uniform":
         return float(rng.uniform(args[0], args[1]))
-    if kind == "loguniform":
-        return float(np.exp(rng.uniform(np.log(args[0]), np.log(args[1]))))
+    if kind == "loguniform":  # the randomization's draw: the same on every CPU (`Dist.draw`)
+        return loguniform(float(args[0]), float(args[1])).draw(rng)
     if kind == "int":
         return int(rng.integers(args[0], args[1] + 1))
     return copy.deepcopy(args[int(rng.integers(len(args)))])
