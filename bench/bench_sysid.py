@@ -14,7 +14,10 @@ steps of `closedloop.STUDY_AMPLITUDE[rig]`, or +-1 rad everywhere with --gentle;
 - known parts: the QUBE with a 20 % stronger motor and --known m2 l2 l21 (torque scale found);
   the heavy-arm rigs with --known m2 l2 l21 K_T (C1..C4 errors);
 - how hard to excite a heavy arm: the seed rig, 2 x 10 s logs (48 windows), reference steps of
-  +-1, 2, 3, 4 rad: C1..C4 errors, 95 % half-widths, the largest |alpha|.
+  +-1, 2, 3, 4 rad: C1..C4 errors, 95 % half-widths, the largest |alpha|;
+- realizations: --realizations log pairs per rig (seeds 1-2, 3-4, ...; the tests' fit settings,
+  160 windows, 15 evaluations): the range of each constant's error and half-width, and how many of
+  the intervals hold the truth (with its 95 % Wilson interval): one pair is one draw of the noise.
 Prints one table per part; every number comes from this run.
 """
 
@@ -27,6 +30,7 @@ import time
 import numpy as np
 
 from furuta_gym import as_params
+from furuta_gym.stats import wilson_interval
 from furuta_gym.sysid import closedloop, fit, pem
 from furuta_gym.sysid.known import torque_per_volt
 
@@ -46,6 +50,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="seconds per balance log (two per rig)")
     ap.add_argument("--seeds", type=int, nargs=2, default=(1, 2), help="noise/reference seeds of the two logs")
     ap.add_argument("--gentle", action="store_true", help="+-1 rad reference steps on every rig")
+    ap.add_argument("--realizations", type=int, default=6, help="log pairs per rig in the last table (0: skip)")
     args = ap.parse_args()
     rigs = closedloop.study_rigs()
     amp = {name: 1.0 if args.gentle else closedloop.STUDY_AMPLITUDE[name] for name in rigs}
@@ -117,7 +122,32 @@ def main() -> int:
         half = np.array([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
         top = max(float(np.max(np.abs(lg.alpha))) for lg in logs)
         print(f"+-{a:g} rad: err {pct(errs(r.estimate.values, rig))} | +-{pct(half)} | {top:.3f} rad")
+    if args.realizations > 0:
+        realizations(rigs, amp, args.duration, args.realizations)
     return 0
+
+
+def realizations(rigs: dict, amp: dict, duration: float, n: int) -> None:
+    """Per rig, n log pairs (seeds 2i+1, 2i+2): error and half-width ranges, intervals holding the truth."""
+    print(
+        f"\nrealizations: {n} log pairs x 2 x {duration:g} s per rig (seeds 1-2, 3-4, ...), 160 windows, 15 evaluations;"
+        " C1..C4 error % min..max | 95 % half-width % min..max | intervals holding the truth:"
+    )
+    for name, (rig, base) in rigs.items():
+        E, H, hits = [], [], 0
+        for i in range(n):
+            seeds = (2 * i + 1, 2 * i + 2)
+            logs = [closedloop.balance_log(rig, duration, seed=s, name=f"b{s}", ref_amplitude=amp[name]) for s in seeds]
+            r = fit.identify(logs, base, max_windows=160, pem_nfev=15, quality=False)
+            ci = r.estimate.ci95()
+            E.append(errs(r.estimate.values, rig))
+            H.append([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
+            hits += sum(ci[k][0] < getattr(rig, k) < ci[k][1] for k in C)
+        E, H = 100 * np.array(E), 100 * np.array(H)
+        err = " ".join(f"{lo:+.1f}..{hi:+.1f}" for lo, hi in zip(E.min(0), E.max(0)))
+        hw = " ".join(f"{lo:.1f}..{hi:.1f}" for lo, hi in zip(H.min(0), H.max(0)))
+        lo, hi = wilson_interval(hits, 4 * n)
+        print(f"{name:6s} {err} | {hw} | {hits} of {4 * n} [{100 * lo:.0f}, {100 * hi:.0f}] %")
 
 
 if __name__ == "__main__":

@@ -58,10 +58,15 @@ def test_closed_loop_round_trip(name):
     assert res.method == "pem" and all(res.closed_loop.values())
     err = rel_err(res, rig)
     ci = res.estimate.ci95()
-    assert max(abs(e) for e in err.values()) < 0.03, err
+    half = {k: (ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in CONSTANTS}
+    assert abs(err["C1"]) < 0.02, err  # the arm's inertia: +-0.4-0.9 % (95 %) on every rig
     if name == "qube":  # the pendulum's reaction on a light arm pins its scale to +-3 % (95 %)
-        assert max((ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in CONSTANTS) < 0.03
-    else:  # the heavy arms' wider intervals hold the truth (the QUBE's C1, +-0.3 %, misses it by 0.02 %)
+        assert max(abs(e) for e in err.values()) < 0.03 and max(half.values()) < 0.03, (err, half)
+    else:
+        # On a heavy arm the pendulum's scale C2..C4 is seen to +-2-9 % (95 %), and the point estimate
+        # errs by what its interval allows (bench/bench_sysid.py's realizations table: C3 -8.1..+3.3 %
+        # on six seed-rig log pairs), so the claim is the interval's: it holds the truth.
+        assert max(half.values()) < (0.10 if name == "seed" else 0.07), half
         for k in CONSTANTS:
             assert ci[k][0] < getattr(rig, k) < ci[k][1], (k, ci[k], getattr(rig, k))
     # cutoff-insensitive: the estimates at 4, 8 and 20 Hz agree within 3 %, no sensitivity warning
@@ -195,10 +200,22 @@ def test_warnings_name_the_problem():
 
 
 def test_negative_friction_is_never_silent():
-    weak = QUBE.replace(K_T=0.7 * QUBE.K_T, B_theta=1e-5)  # less back-EMF than the base assumes
+    """A weaker motor than the base's (K_T 0.7x, so 0.49x the back-EMF damping the base assumes) makes
+    the friction a fit wants negative: B_theta ~ B/0.7 - 0.3 K_T^2/R = -5e-5 N m s in the base's units.
+
+    Least squares sees it on open-loop protocol logs (-5.4e-5 +- 0.4e-5 on noise seeds 1-5); on these
+    closed-loop logs its feedback bias hides it (+1.1e-5, +3.0e-5, +4.3e-5 on seed pairs 1-2, 3-4, 5-6),
+    so that half is shown open loop. Prediction error sits on the bound B_theta >= 0 at every cutoff:
+    no sensitivity warning for where the solver left it (1e-38..1e-43 at 4, 8, 20 Hz; a +-0 interval).
+    """
+    weak = QUBE.replace(K_T=0.7 * QUBE.K_T, B_theta=1e-5)
+    ls = fit.identify(synth.protocol_logs(weak, seed=1, scale=0.3), "qube-servo-2", method="ls-oe", refine=False)
+    assert any("negative friction B_theta = -" in w and "written to the YAML as 0" in w for w in ls.warnings), (
+        ls.warnings
+    )
     logs = lab_logs(weak, design=QUBE)
-    ls = fit.identify(logs, "qube-servo-2", method="ls-oe", refine=False, quality=False)
-    assert any("negative friction" in w and "written to the YAML as 0" in w for w in ls.warnings), ls.warnings
-    pe = fit.identify(logs, "qube-servo-2", quality=False, **FIT)
+    pe = fit.identify(logs, "qube-servo-2", quality=False, sensitivity=(4.0, 20.0), **FIT)
     assert any("bound active" in w and "B_theta >= 0" in w for w in pe.warnings), pe.warnings
-    assert pe.estimate.as_dict()["B_theta"] >= 0
+    assert pe.estimate.as_dict()["B_theta"] >= 0 and pe.estimate.std[4] == 0.0
+    assert pe.estimate.info["std_unclipped"][4] > 1e-6  # the data's resolution on B_theta [N m s]
+    assert not [w for w in pe.warnings if "sensitivity" in w], pe.warnings

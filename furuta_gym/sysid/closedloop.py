@@ -39,9 +39,14 @@ LQR_R = 1.0e3
 
 def balance_gain(design: FurutaParams, dt: float, Q: Sequence[float] = LQR_Q, R: float = LQR_R) -> np.ndarray:
     """Default PD gain K_V (4,) in volts for `balance_log`: discrete LQR on `design`, torque weight
-    R scaled by the arm inertia (C1 / 2.3e-4 kg m^2, a QUBE's), so rigs of any size get similar poles."""
+    R scaled by the arm inertia (C1 / 2.3e-4 kg m^2, a QUBE's), so rigs of any size get similar poles.
+
+    Rounded to 6 significant digits, as a lab types gains in: the Riccati solution's last digits
+    depend on the CPU's BLAS kernels (~1e-10 relative), and through the encoders' floor one such
+    digit changes a whole closed-loop log after a few seconds; rounded, every machine logs the same.
+    """
     k_torque = lqr_gain(design, dt, Q, R * design.C1 / 2.3e-4).reshape(-1)
-    return k_torque / torque_per_volt(design)
+    return np.array([float(f"{k:.6g}") for k in k_torque / torque_per_volt(design)])
 
 
 def reference_steps(
@@ -105,7 +110,9 @@ def balance_log(
         if prev is not None:
             vel = a_lp * vel + (1 - a_lp) * (meas - prev) / dt
         prev = meas
-        v = float(np.clip(-K @ [meas[0] - ref[k], vel[0], meas[1], vel[1]], -v_limit, v_limit))
+        # a plain sum, not K @ x: BLAS's dot sums in a CPU-dependent order (see balance_gain)
+        u = K[0] * (meas[0] - ref[k]) + K[1] * vel[0] + K[2] * meas[1] + K[3] * vel[1]
+        v = float(min(max(-u, -v_limit), v_limit))
         theta[k], alpha[k], volt[k] = meas[0], meas[1], v
         if abs(d.qpos[1]) > 0.8:
             raise ValueError(
@@ -120,8 +127,8 @@ def balance_log(
 
 #: Reference-step amplitude [rad] of the closed-loop study's logs per rig: on a heavy arm the pendulum's
 #: reaction is a few % of the arm's torque, and +-1 rad steps see its scale (C2..C4) only to +-10-30 %;
-#: +-2.5 rad steps (the arm reaches ~1.9 rad, inside the env's +-pi) pin it within 1 %. The QUBE's light
-#: arm needs no more than 1 rad (at 2.5 rad its pendulum falls).
+#: +-2.5 rad steps (the arm reaches ~1.9 rad, inside the env's +-pi) narrow that to +-2-9 % (2 x 20 s;
+#: bench/bench_sysid.py). The QUBE's light arm needs no more than 1 rad (at 2.5 rad its pendulum falls).
 STUDY_AMPLITUDE: dict[str, float] = {"qube": 1.0, "seed": 2.5, "heavy": 2.5}
 
 

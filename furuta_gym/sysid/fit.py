@@ -543,17 +543,25 @@ def _to_absolute(est: Estimate, k: float, k_std: float | None, known: Known) -> 
     """The estimate in N m units of torque scale k; known constants take their known values."""
     v, sd = est.values.copy(), est.std.copy()
     rel_k = 0.0 if not k_std else k_std / k
+    extra = {}
     if "boot" in est.info and "boot_k" in est.info:
-        boot = est.info["boot"] * est.info["boot_k"][:, None]
-        boot[:, 8] = est.info["boot"][:, 8]
-        sd = robust_std(boot)
+        sd = _boot_std(est.info["boot"], est.info["boot_k"])
+        if "boot_unclipped" in est.info:
+            extra["std_unclipped"] = _boot_std(est.info["boot_unclipped"], est.info["boot_k_unclipped"])
     else:
         sd[:8] = k * np.hypot(sd[:8], np.abs(v[:8]) * rel_k)
     v[:8] *= k
     for j, c in enumerate(NAMES[:4]):
         if c in known.constants:
             v[j], sd[j] = known.constants[c], 0.0
-    return Estimate(v, sd, est.method, dict(est.info, relative_values=est.values, relative_std=est.std))
+    return Estimate(v, sd, est.method, dict(est.info, relative_values=est.values, relative_std=est.std, **extra))
+
+
+def _boot_std(boot: np.ndarray, boot_k: np.ndarray) -> np.ndarray:
+    """Robust std (NAMES order) of bootstrap replicates in N m units (constants times each one's k)."""
+    b = boot * boot_k[:, None]
+    b[:, 8] = boot[:, 8]
+    return robust_std(b)
 
 
 def scale_torque(params: FurutaParams, k: float) -> FurutaParams:
@@ -638,9 +646,12 @@ def identify(
             warnings.append(f"derivative-filter sensitivity: the fit at {c:g} Hz failed: {exc}")
     if len(sens) > 1:
         allv = np.array(list(sens.values()))
+        # the data's resolution: a constant on its bound has a +-0 interval (every replicate is clipped
+        # there) and moves by where the solver's last interior step left it (1e-10 N m s seen)
+        sd = est.info.get("std_unclipped", est.std)
         for j, n in enumerate(NAMES[:8]):
             spread = float(np.ptp(allv[:, j]))
-            half = 1.96 * est.std[j]
+            half = 1.96 * max(est.std[j], sd[j])
             if spread > half and spread > 1e-12 * abs(est.values[j]):
                 warnings.append(
                     f"derivative-filter sensitivity: {n} moves by {spread:.3g} "

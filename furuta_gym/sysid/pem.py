@@ -341,7 +341,9 @@ def prediction_error_fit(
     known: lumped constants known in N m units ({"C3": ..., "C4": ...}); torque_scale: k = G / G_base
     if known (None: fitted when `known` is given, else 1). Returns a `fit.Estimate` in the base's
     torque units whose std is the bootstrap's; info holds torque_scale and its std, active_bounds,
-    windows, nfev, cost, the replicates (`boot`) and the initial states.
+    windows, nfev, cost, the replicates (`boot`, `boot_k`: clipped to the bounds; `boot_unclipped`,
+    `boot_k_unclipped`: as the Gauss-Newton steps gave them, whose spread is the data's resolution
+    even where the value sits on a bound and `boot`'s spread is 0) and the initial states.
     """
     from .fit import Estimate
     from .split import beta
@@ -442,7 +444,8 @@ def prediction_error_fit(
     v, X, r, _ = evaluate(sol.x)
     Jp = jac(sol.x)
     groups = np.repeat(np.arange(W), r.shape[1])
-    zb = np.clip(bootstrap(sol.x, Jp, r.ravel(), groups, win.log_index, n_boot, seed), lo, hi)
+    zraw = bootstrap(sol.x, Jp, r.ravel(), groups, win.log_index, n_boot, seed)
+    zb = np.clip(zraw, lo, hi)
     vb = np.array([values(z) for z in zb])
     kb = np.array([full(z)[9] for z in zb])
     active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
@@ -458,6 +461,8 @@ def prediction_error_fit(
         "status": sol.message,
         "boot": vb,
         "boot_k": kb,
+        "boot_unclipped": np.array([values(z) for z in zraw]),
+        "boot_k_unclipped": np.array([full(z)[9] for z in zraw]),
         "x0": X,
         "rms_counts": float(np.sqrt(np.mean(r**2))),
     }
