@@ -203,7 +203,7 @@ def test_negative_friction_is_never_silent():
     """A weaker motor than the base's (K_T 0.7x, so 0.49x the back-EMF damping the base assumes) makes
     the friction a fit wants negative: B_theta ~ B/0.7 - 0.3 K_T^2/R = -5e-5 N m s in the base's units.
 
-    Least squares sees it on open-loop protocol logs (-5.4e-5 +- 0.4e-5 on noise seeds 1-5); on these
+    Least squares sees it on open-loop protocol logs (-5.4e-5, std 0.4e-5, on noise seeds 1-5); on these
     closed-loop logs its feedback bias hides it (+1.1e-5, +3.0e-5, +4.3e-5 on seed pairs 1-2, 3-4, 5-6),
     so that half is shown open loop. Prediction error sits on the bound B_theta >= 0 at every cutoff:
     no sensitivity warning for where the solver left it (1e-38..1e-43 at 4, 8, 20 Hz; a +-0 interval).
