@@ -41,6 +41,16 @@ def errs(values, rig):
     return np.array([values[j] / getattr(rig, k) - 1 for j, k in enumerate(C)])
 
 
+def half_widths(ci, rig):
+    """95 % half-widths of C1..C4 relative to the true rig's values."""
+    return np.array([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
+
+
+def holds(ci, rig):
+    """Per C1..C4: whether its 95 % interval holds the true rig's value."""
+    return [ci[k][0] < getattr(rig, k) < ci[k][1] for k in C]
+
+
 def pct(a):
     return " ".join(f"{100 * x:+6.1f}" for x in a)
 
@@ -84,8 +94,8 @@ def main() -> int:
         secs = time.perf_counter() - t0
         e = errs(r.estimate.values, rig)
         ci = r.estimate.ci95()
-        half = np.array([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
-        inside = "".join("y" if ci[k][0] < getattr(rig, k) < ci[k][1] else "n" for k in C)
+        half = half_widths(ci, rig)
+        inside = "".join("y" if h else "n" for h in holds(ci, rig))
         allv = np.array([r.sensitivity[c][:4] for c in sorted(r.sensitivity)])
         spread = np.ptp(allv, axis=0) / np.abs(allv.mean(axis=0))
         held = closedloop.balance_log(rig, 6.0, seed=99, name="held-out", ref_amplitude=amp[name])
@@ -119,7 +129,7 @@ def main() -> int:
         logs = [closedloop.balance_log(rig, 10.0, seed=s, name=f"b{s}", ref_amplitude=a) for s in args.seeds]
         r = fit.identify(logs, base, max_windows=48, pem_nfev=15)
         ci = r.estimate.ci95()
-        half = np.array([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
+        half = half_widths(ci, rig)
         top = max(float(np.max(np.abs(lg.alpha))) for lg in logs)
         print(f"+-{a:g} rad: err {pct(errs(r.estimate.values, rig))} | +-{pct(half)} | {top:.3f} rad")
     if args.realizations > 0:
@@ -141,8 +151,8 @@ def realizations(rigs: dict, amp: dict, duration: float, n: int) -> None:
             r = fit.identify(logs, base, max_windows=160, pem_nfev=15, quality=False)
             ci = r.estimate.ci95()
             E.append(errs(r.estimate.values, rig))
-            H.append([(ci[k][1] - ci[k][0]) / 2 / getattr(rig, k) for k in C])
-            hits += sum(ci[k][0] < getattr(rig, k) < ci[k][1] for k in C)
+            H.append(half_widths(ci, rig))
+            hits += sum(holds(ci, rig))
         E, H = 100 * np.array(E), 100 * np.array(H)
         err = " ".join(f"{lo:+.1f}..{hi:+.1f}" for lo, hi in zip(E.min(0), E.max(0)))
         hw = " ".join(f"{lo:.1f}..{hi:.1f}" for lo, hi in zip(H.min(0), H.max(0)))
