@@ -139,7 +139,8 @@ def test_mirror_is_refused_where_it_does_not_apply():
     assert _replay_buffer_kwargs("sac", {"mirror": False}, venv, normalize=False) == {}
 
 
-def test_training_with_mirror_true_uses_the_mirrored_buffer(tmp_path):
+def test_default_training_uses_the_mirrored_3_step_buffer(tmp_path):
+    """sbx_sac.yml's mirror: true and n_step: 3 reach the learner (the shipped policy's settings)."""
     import subprocess
     import sys
 
@@ -148,8 +149,9 @@ def test_training_with_mirror_true_uses_the_mirrored_buffer(tmp_path):
     cmd = [sys.executable, "-m", "furuta_gym.train", "--n-timesteps", "300", "--no-benchmark", "--no-progress"]
     cmd += ["--eval-freq", "0", "--save-freq", "0", "--log-folder", str(tmp_path), "--run-name", "m"]
     cmd += ["--env-kwargs", "episode_seconds=1.0", "success_seconds=0.5"]
-    cmd += ["--hyperparams", "mirror=true", "learning_starts=100", "buffer_size=1000", "batch_size=32", "select=null"]
+    cmd += ["--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32", "select=null"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     model = SAC.load(tmp_path / "m" / "model.zip")
-    assert model.replay_buffer_class is MirroredReplayBuffer
+    assert model.replay_buffer_class is MirroredNStepReplayBuffer
+    assert model.replay_buffer_kwargs["n_steps"] == 3 and model.replay_buffer_kwargs["gamma"] == 0.98

@@ -23,11 +23,14 @@ hyperparams:
     net_arch:
     - 128
     - 128
+  mirror: true
+  n_step: 3
   select:
     start: 260000
     every: 20000
     episodes: 100
     seed: 1
+    nominal_episodes: 20
   train_env_kwargs:
     randomization: default
 furuta_gym: 0.1.0
