@@ -396,6 +396,10 @@ def prediction_error_fit(
     def values(zf):
         return from_z(full(zf), known)
 
+    def replicates(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Constants (NAMES order) and torque scale k of each bootstrap replicate."""
+        return np.array([values(z) for z in Z]), np.array([full(z)[9] for z in Z])
+
     state = {"x0": X_start}
 
     def evaluate(zf):
@@ -445,9 +449,8 @@ def prediction_error_fit(
     Jp = jac(sol.x)
     groups = np.repeat(np.arange(W), r.shape[1])
     zraw = bootstrap(sol.x, Jp, r.ravel(), groups, win.log_index, n_boot, seed)
-    zb = np.clip(zraw, lo, hi)
-    vb = np.array([values(z) for z in zb])
-    kb = np.array([full(z)[9] for z in zb])
+    vb, kb = replicates(np.clip(zraw, lo, hi))
+    vb_raw, kb_raw = replicates(zraw)
     active = [BOUND_LABELS[free[i]] for i in np.flatnonzero(sol.active_mask)]
     info = {
         "torque_scale": float(full(sol.x)[9]),
@@ -461,8 +464,8 @@ def prediction_error_fit(
         "status": sol.message,
         "boot": vb,
         "boot_k": kb,
-        "boot_unclipped": np.array([values(z) for z in zraw]),
-        "boot_k_unclipped": np.array([full(z)[9] for z in zraw]),
+        "boot_unclipped": vb_raw,
+        "boot_k_unclipped": kb_raw,
         "x0": X,
         "rms_counts": float(np.sqrt(np.mean(r**2))),
     }
