@@ -77,6 +77,9 @@ DEFAULT_EPISODES, DEFAULT_NOMINAL, DEFAULT_BATCH = 500, 100, 250
 BALANCE_ENV = {"Furuta-v0": "FurutaBalance-v0", "Furuta-v1": "FurutaBalance-v1"}
 #: The reference controller and env of the balance comparison.
 REFERENCE = ("lqr", "FurutaBalance-v0")
+#: Physics threads of a worker process that runs benchmark parts beside the main process (training's
+#: validations, the reference, the balance twin): one core for it, the other for the main process.
+WORKER_THREADS = 1
 
 
 # --------------------------------------------------------------------------- benchmark
@@ -217,8 +220,10 @@ def run_batched(
     env_kwargs: dict[str, Any] | None = None,
     batch_size: int = DEFAULT_BATCH,
     traces: int = 0,
+    num_threads: int | None = None,
 ) -> list[Episode]:
-    """The episodes `reset(seed=s)` for s in `seeds` on the batched simulator (`make_vec`), `batch_size` at a time.
+    """The episodes `reset(seed=s)` for s in `seeds` on the batched simulator (`make_vec`), `batch_size` at a time,
+    its physics on `num_threads` threads (default: every core; the results do not depend on it).
 
     Each chunk of seeds starts together (env i of the chunk reset with its own seed, as the single env
     resets) and steps until its every episode has ended; an env whose episode ended goes on (autoreset)
@@ -230,7 +235,9 @@ def run_batched(
     for start in range(0, len(seeds), batch_size):
         chunk = list(seeds[start : start + batch_size])
         n = len(chunk)
-        venv = make_vec(env_id, n, api="sb3", randomization=randomization, **(env_kwargs or {}))
+        venv = make_vec(
+            env_id, n, api="sb3", num_threads=num_threads, randomization=randomization, **(env_kwargs or {})
+        )
         assert isinstance(venv, FurutaVecEnv)  # api="sb3"
         obs, _ = venv.as_gymnasium().reset(seed=chunk)
         rigs = list(venv.params)
@@ -315,10 +322,12 @@ def benchmark(
     traces: int = 2,
     simulator: str = "batched",
     batch_size: int = DEFAULT_BATCH,
+    num_threads: int | None = None,
 ) -> dict[str, Any]:
     """Run the randomized and nominal sets; return {"summary": {set: metrics}, "episodes": [...]}.
 
-    simulator: "batched" (`make_vec`, default) or "single" (one `gym.make` env, episode after episode).
+    simulator: "batched" (`make_vec`, default, its physics on `num_threads` threads, default every core)
+    or "single" (one `gym.make` env, episode after episode).
     The first `traces` episodes of each set keep their alpha/theta/voltage traces (for the plots).
     """
     if episodes < 0 or nominal_episodes < 0:
@@ -332,7 +341,9 @@ def benchmark(
     ):
         seeds = episode_seeds(seed, n, stream)
         if simulator == "batched":
-            results[set_name] = run_batched(policy, env_id, seeds, set_name, rand, env_kwargs, batch_size, traces)
+            results[set_name] = run_batched(
+                policy, env_id, seeds, set_name, rand, env_kwargs, batch_size, traces, num_threads
+            )
             continue
         env = gym.make(env_id, randomization=rand, **(env_kwargs or {}))
         results[set_name] = [run_episode(env, policy, s, set_name, keep_trace=i < traces) for i, s in enumerate(seeds)]
@@ -583,18 +594,9 @@ def _failed(episodes: Sequence[Episode]) -> list[dict[str, Any]]:
     return [{"set": e.set, "seed": e.seed, "failure": e.failure} for e in episodes if not e.success]
 
 
-def run(args: argparse.Namespace) -> dict[str, Any]:
-    """Run the benchmark of parsed arguments, write its files and print its tables; return the report.
-
-    On a swing-up env with a balance twin (BALANCE_ENV) the policy also runs on the balance env, and
-    the LQR reference (REFERENCE) on its env, over the same seeds (so the same randomized rigs).
-    """
-    t0 = time.perf_counter()
-    out = Path(args.out)
-    if args.env is None:
-        args.env = policy_env(args.policy)
-    policy, desc = load_policy_for(args.policy, args.env, args.algo, args.vecnormalize, args.onnx_actions)
-    opts = dict(
+def benchmark_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The `benchmark` keyword arguments of parsed arguments: the episode set and how it runs."""
+    return dict(
         episodes=args.episodes,
         nominal_episodes=args.nominal_episodes,
         seed=args.seed,
@@ -602,6 +604,58 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         simulator=args.simulator,
         batch_size=args.batch_size,
     )
+
+
+def runs_reference(args: argparse.Namespace) -> bool:
+    """Whether `run` runs the LQR reference for parsed arguments (any policy but the reference itself)."""
+    env = args.env if args.env is not None else policy_env(args.policy)
+    twin = BALANCE_ENV.get(env) is not None or env == REFERENCE[1]
+    return not args.no_balance and not args.no_reference and twin
+
+
+def _part(policy: Policy, desc: dict[str, Any], env_id: str, options: dict[str, Any], num_threads: int | None) -> dict:
+    """A report entry beside the main set: `policy` on `env_id` over the set of `options`, its summaries
+    and failed episodes."""
+    r = benchmark(policy, env_id, traces=0, num_threads=num_threads, **options)
+    return {"policy": desc, "env": env_id, "summary": r["summary"], "failed": _failed(r["episodes"])}
+
+
+def reference_part(options: dict[str, Any], num_threads: int | None = None) -> dict[str, Any]:
+    """The report's `reference` entry: REFERENCE's controller on its env over the set of `options`
+    (`benchmark_options`). It is the same for every policy at a seed, so training computes it in its
+    worker process while it trains (`furuta_gym.train`)."""
+    ref_name, ref_env = REFERENCE
+    return _part(*load_policy_for(ref_name, ref_env), ref_env, options, num_threads)
+
+
+def balance_part(args: argparse.Namespace, num_threads: int | None = None) -> dict[str, Any]:
+    """The report's `balance` entry: the policy of parsed arguments on the balance twin of its env
+    (BALANCE_ENV), over the same set; it loads the policy itself, so a worker process can run it."""
+    policy, desc = load_policy_for(args.policy, args.env, args.algo, args.vecnormalize, args.onnx_actions)
+    return _part(policy, desc, BALANCE_ENV[args.env], benchmark_options(args), num_threads)
+
+
+def run(
+    args: argparse.Namespace, reference: tuple[dict[str, Any], dict[str, Any]] | None = None, pool: Any = None
+) -> dict[str, Any]:
+    """Run the benchmark of parsed arguments, write its files and print its tables; return the report.
+
+    On a swing-up env with a balance twin (BALANCE_ENV) the policy also runs on the balance env, and
+    the LQR reference (REFERENCE) on its env, over the same seeds (so the same randomized rigs).
+    reference: (options, entry) of a `reference_part` already run; ValueError unless its options are
+    this run's. pool: a worker process (a `concurrent.futures` executor) that runs the balance twin on
+    WORKER_THREADS physics threads while this process runs the main set; the report is the same.
+    """
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    if args.env is None:
+        args.env = policy_env(args.policy)
+    policy, desc = load_policy_for(args.policy, args.env, args.algo, args.vecnormalize, args.onnx_actions)
+    opts = benchmark_options(args)
+    if reference is not None and reference[0] != opts:
+        raise ValueError(f"the reference given was run with {reference[0]}, this benchmark runs {opts}")
+    balance_env = None if args.no_balance else BALANCE_ENV.get(args.env)
+    balance_job = pool.submit(balance_part, args, WORKER_THREADS) if pool is not None and balance_env else None
     result = benchmark(policy, args.env, **opts)
     report: dict[str, Any] = {
         "policy": desc,
@@ -617,30 +671,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "summary": result["summary"],
         "episodes": _episodes_json(result["episodes"]),
     }
+    if balance_env is not None:
+        report["balance"] = balance_job.result() if balance_job else _part(policy, desc, balance_env, opts, None)
     if not args.no_balance:
-        balance_env = BALANCE_ENV.get(args.env)
-        if balance_env is not None:
-            b = benchmark(policy, balance_env, traces=0, **opts)
-            report["balance"] = {
-                "policy": desc,
-                "env": balance_env,
-                "summary": b["summary"],
-                "failed": _failed(b["episodes"]),
-            }
-        ref_name, ref_env = REFERENCE
-        if (
-            not args.no_reference
-            and (balance_env is not None or args.env == ref_env)
-            and desc != {"kind": "controller", "name": ref_name}
-        ):
-            ref_policy, ref_desc = load_policy_for(ref_name, ref_env)
-            r = benchmark(ref_policy, ref_env, traces=0, **opts)
-            report["reference"] = {
-                "policy": ref_desc,
-                "env": ref_env,
-                "summary": r["summary"],
-                "failed": _failed(r["episodes"]),
-            }
+        if runs_reference(args) and desc != {"kind": "controller", "name": REFERENCE[0]}:
+            report["reference"] = reference[1] if reference is not None else reference_part(opts)
     report["wall_seconds"] = round(time.perf_counter() - t0, 1)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1))
@@ -662,9 +697,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return report
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The options of `python -m furuta_gym.evaluate` parsed from `argv`."""
     parser = argparse.ArgumentParser(prog="python -m furuta_gym.evaluate", description=__doc__.split("\n")[0])
-    return run(add_arguments(parser).parse_args(argv))
+    return add_arguments(parser).parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    return run(parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ CONFIG is a YAML file, or the name of one shipped in `furuta_gym/sweeps/` (`seed
     hyperparams: {n_timesteps: 50000} # overrides of furuta_gym/hyperparams/<algo>.yml (nested dicts merge)
     env_kwargs: {randomization: default}
     train_env_kwargs: {}
-    train: {eval_freq: 0}             # other `furuta-gym train` options by name (default: no eval, no checkpoints)
+    train: {eval_freq: 0}             # other `furuta-gym train` options by name (default: no checkpoints, validation inline)
     benchmark: {episodes: 100}        # `furuta-gym evaluate` options by name (default 100 + 10 episodes, seed 0)
     axes:                             # dotted paths into the settings above
       seed: [0, 1, 2]                 # a list: a grid axis (every combination of the grid axes is a trial)
@@ -105,7 +105,8 @@ TRAIN_RESERVED = (
 BENCHMARK_RESERVED = ("policy", "env", "out")
 #: A file in OUT with the sweep's random token (see `trial_folder`).
 TOKEN_FILE = ".sweep-token"
-DEFAULT_TRAIN = {"eval_freq": 0, "save_freq": 0}
+#: A trial validates inline: its CPUs are the ones the sweep gave it.
+DEFAULT_TRAIN = {"eval_freq": 0, "save_freq": 0, "worker": "inline"}
 DEFAULT_BENCHMARK = {"episodes": 100, "nominal_episodes": 10, "seed": 0, "no_video": True, "no_plots": True}
 #: Weight of the time to upright [s] in Optuna's objective, success - W * time (below one episode in 10^5).
 TIME_WEIGHT = 1e-6

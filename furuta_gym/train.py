@@ -11,8 +11,13 @@ Hyper-parameters come from `furuta_gym/hyperparams/<algo>.yml`, shipped with the
 layout: one entry per env id; the keys of `NON_ALGO_KEYS` configure the run, the others are the
 algorithm's constructor kwargs), then `--hyperparams` overrides. A run writes to `<log-folder>/<env>_<algo>_s<seed>/`: `config.yaml`
 (the resolved settings), `model.zip`, `vecnormalize.pkl` (when normalizing), `checkpoints/`,
-`best/` (evaluation callback), TensorBoard logs in `tb/`, and, unless `--no-benchmark`, the policy
-evaluation benchmark's report in `benchmark/`.
+`selection/` (`select`'s validated checkpoints), `best/` and `eval/` (the evaluation callback, with
+`--eval-freq N`), TensorBoard logs in `tb/`, and, unless `--no-benchmark`, the policy evaluation
+benchmark's report in `benchmark/`.
+
+One worker process (`--worker process`, the default) runs beside training: `select`'s validations while
+training goes on, the final benchmark's LQR reference from the start, and its balance twin beside the
+swing-up set. `--worker inline` runs them in the training process instead, with the same results.
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ import argparse
 import json
 import shutil
 import time
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from . import __version__, make_vec
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
@@ -179,12 +185,24 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--log-folder", default="runs")
     p.add_argument("--run-name", default=None, help="default: <env>_<algo>_s<seed>")
     p.add_argument("--resume", default=None, help="checkpoint .zip to continue training from")
-    p.add_argument("--eval-freq", type=int, default=20000, help="env steps between evaluations (0: off)")
+    p.add_argument(
+        "--eval-freq",
+        type=int,
+        default=0,
+        help="env steps between the evaluation callback's runs (best/, eval/; default 0: off, `select` validates)",
+    )
     p.add_argument("--eval-episodes", type=int, default=5)
     p.add_argument("--save-freq", type=int, default=20000, help="env steps between checkpoints (0: off)")
     p.add_argument("--benchmark-episodes", type=int, default=500, help="randomized episodes of the final benchmark")
     p.add_argument("--no-benchmark", action="store_true", help="skip the final policy evaluation benchmark")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--worker",
+        default="process",
+        choices=("process", "inline"),
+        help="where `select`'s validations and the final benchmark's LQR reference run: in one worker process "
+        "beside training (default) or inline, in the training process between steps (same results)",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument(
         "--torch-threads",
@@ -195,22 +213,73 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     return p
 
 
-def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: list[int]):
-    """An SB3 callback that, at each of `points` env steps, saves the model to `run/selection/<steps>/` and
-    runs the benchmark (`evaluate.benchmark`, as the final benchmark runs it) on `select["episodes"]`
-    randomized rigs and `select["nominal_episodes"]` (default 0) nominal starts of seed `select["seed"]`
-    (default 1: other rigs and starts than the benchmark's seed 0), recording each rate in
-    `run/selection/selection.json`; `best()` is the folder ranked highest by `selection_key`."""
-    from stable_baselines3.common.callbacks import BaseCallback
-
+def validation_result(
+    folder: str, env_id: str, select: dict[str, Any], steps: int, num_threads: int | None = None
+) -> dict[str, int]:
+    """`select`'s validation of the checkpoint `folder/model.zip` saved at `steps` env steps: the benchmark
+    (`evaluate.benchmark`, as the final benchmark runs it) on `select["episodes"]` randomized rigs and
+    `select["nominal_episodes"]` (default 0) nominal starts of seed `select["seed"]` (default 1: other rigs
+    and starts than the benchmark's seed 0); the successes of each set."""
     from .evaluate import benchmark
     from .policies import load_policy_for
+
+    policy, _ = load_policy_for(str(Path(folder) / "model.zip"), env_id)
+    n, m, seed = int(select["episodes"]), int(select.get("nominal_episodes", 0)), int(select.get("seed", 1))
+    summary = benchmark(policy, env_id, n, m, seed, traces=0, num_threads=num_threads)["summary"]
+    result = {"steps": steps, "successes": summary["randomized"]["successes"], "episodes": n, "seed": seed}
+    if m:
+        result.update(nominal_successes=summary["nominal"]["successes"], nominal_episodes=m)
+    return result
+
+
+def worker_pool(args: argparse.Namespace) -> Any:
+    """The run's worker process (`--worker process`: a spawned `ProcessPoolExecutor` of one) or None (inline).
+
+    Training's gradient steps keep about one core busy, so validations and the LQR reference run on the
+    other, on `evaluate.WORKER_THREADS` physics threads, while training goes on; the final benchmark runs
+    its balance twin there."""
+    if args.worker == "inline":
+        return None
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+
+@contextmanager
+def _worker(args: argparse.Namespace, pool: Any, needed: bool) -> Iterator[Any]:
+    """`pool` if given; else, where `needed`, a worker of `worker_pool` of its own, stopped on the way out."""
+    if pool is not None or not needed:
+        yield pool
+        return
+    own = worker_pool(args)
+    try:
+        yield own
+    finally:
+        if own is not None:
+            own.shutdown(cancel_futures=True)
+
+
+def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: list[int], pool: Any = None):
+    """An SB3 callback that, at each of `points` env steps, saves the model to `run/selection/<steps>/` and
+    validates it (`validation_result`) in the worker process `pool` (None: inline), recording each rate in
+    `run/selection/selection.json`; `finish()` waits for every validation, `best()` is the folder ranked
+    highest by `selection_key`.
+
+    At each point the global RNGs (Python, NumPy, torch) are re-seeded from the run's seed. SB3's `load`
+    does that, and validating inline loads the checkpoint; re-seeding here makes the training path after a
+    point, hence the weights, the same whether the validation runs inline or in the worker."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.utils import set_random_seed
+
+    from .evaluate import WORKER_THREADS
 
     class ValidationSelection(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.todo: list[int] = list(points)
             self.results: list[dict[str, int]] = []
+            self.pending: list[Any] = []  # futures of the worker's validations, in point order
 
         def _on_training_start(self) -> None:  # a resumed run: the points already passed are not validated
             self.todo = [p for p in self.todo if p > self.num_timesteps]
@@ -227,14 +296,28 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
             normalize = self.model.get_vec_normalize_env()
             if normalize is not None:
                 normalize.save(str(folder / "vecnormalize.pkl"))
-            policy, _ = load_policy_for(str(folder / "model.zip"), env_id)
-            n, m, seed = int(select["episodes"]), int(select.get("nominal_episodes", 0)), int(select.get("seed", 1))
-            summary = benchmark(policy, env_id, n, m, seed, traces=0)["summary"]
-            result = {"steps": steps, "successes": summary["randomized"]["successes"], "episodes": n, "seed": seed}
-            if m:
-                result.update(nominal_successes=summary["nominal"]["successes"], nominal_episodes=m)
+            if pool is None or steps == points[-1]:  # the last one inline, on every core, as the worker catches up
+                result = validation_result(str(folder), env_id, select, steps)
+                self.collect(wait=True)
+                self.record(result)
+            else:
+                job = pool.submit(validation_result, str(folder), env_id, select, steps, WORKER_THREADS)
+                self.pending.append(job)
+                self.collect(wait=False)
+            if self.model.seed is not None:  # as SB3's set_random_seed does nothing without a seed
+                set_random_seed(self.model.seed)
+
+        def collect(self, wait: bool) -> None:
+            """Record the worker's finished validations in order (all of them if `wait`); a failed one raises."""
+            while self.pending and (wait or self.pending[0].done()):
+                self.record(self.pending.pop(0).result())
+
+        def record(self, result: dict[str, int]) -> None:
             self.results.append(result)
             (run / "selection" / "selection.json").write_text(json.dumps(self.results, indent=1))
+
+        def finish(self) -> None:
+            self.collect(wait=True)
 
         def best(self) -> Path:
             top = max(self.results, key=selection_key)
@@ -280,8 +363,14 @@ def _replay_buffer_kwargs(algo: str, hp: dict[str, Any], venv: Any, normalize: b
     return {"replay_buffer_class": buffer_class, "replay_buffer_kwargs": buffer_kwargs}
 
 
-def train(args: argparse.Namespace) -> Path:
-    """Run one training job; return its run folder."""
+def run_folder(args: argparse.Namespace) -> Path:
+    """The run folder of parsed arguments: `<log-folder>/<run-name or env_algo_s<seed>>`."""
+    return Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
+
+
+def train(args: argparse.Namespace, pool: Any = None) -> Path:
+    """Run one training job; return its run folder. pool: the worker process of `worker_pool` for
+    `select`'s validations (None: one is started for them, and stopped, unless `--worker inline`)."""
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
@@ -300,7 +389,7 @@ def train(args: argparse.Namespace) -> Path:
     vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
     kwargs = algo_kwargs(hp)
 
-    run = Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
+    run = run_folder(args)
     run.mkdir(parents=True, exist_ok=True)
     config = {
         "algo": args.algo,
@@ -349,63 +438,66 @@ def train(args: argparse.Namespace) -> Path:
 
     callbacks: list[Any] = []
     points = selection_points(hp.get("select"), n_timesteps)
-    selection = _selection_callback(run, args.env, hp["select"], points) if points else None
-    if selection is not None:
-        callbacks.append(selection)
-    if args.save_freq:
-        callbacks.append(
-            CheckpointCallback(
-                max(args.save_freq // n_envs, 1),
-                str(run / "checkpoints"),
-                save_replay_buffer=args.algo != "ppo",
-                save_vecnormalize=normalize,
+    with _worker(args, pool, bool(points)) as pool:
+        selection = _selection_callback(run, args.env, hp["select"], points, pool) if points else None
+        if selection is not None:
+            callbacks.append(selection)
+        if args.save_freq:
+            callbacks.append(
+                CheckpointCallback(
+                    max(args.save_freq // n_envs, 1),
+                    str(run / "checkpoints"),
+                    save_replay_buffer=args.algo != "ppo",
+                    save_vecnormalize=normalize,
+                )
             )
-        )
-    if args.eval_freq:
-        callbacks.append(
-            EvalCallback(
-                eval_env,
-                n_eval_episodes=args.eval_episodes,
-                eval_freq=max(args.eval_freq // n_envs, 1),
-                best_model_save_path=str(run / "best"),
-                log_path=str(run / "eval"),
-                deterministic=True,
-                verbose=0,
+        if args.eval_freq:
+            callbacks.append(
+                EvalCallback(
+                    eval_env,
+                    n_eval_episodes=args.eval_episodes,
+                    eval_freq=max(args.eval_freq // n_envs, 1),
+                    best_model_save_path=str(run / "best"),
+                    log_path=str(run / "eval"),
+                    deterministic=True,
+                    verbose=0,
+                )
             )
+        t0 = time.perf_counter()
+        model.learn(
+            remaining,
+            callback=CallbackList(callbacks),
+            progress_bar=not args.no_progress,
+            reset_num_timesteps=not args.resume,
+            tb_log_name=args.algo,
         )
-    t0 = time.perf_counter()
-    model.learn(
-        remaining,
-        callback=CallbackList(callbacks),
-        progress_bar=not args.no_progress,
-        reset_num_timesteps=not args.resume,
-        tb_log_name=args.algo,
-    )
-    wall = time.perf_counter() - t0
-    summary: dict[str, Any] = {
-        "timesteps": int(model.num_timesteps),
-        "train_seconds": round(wall, 1),
-        "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
-    }
-    if selection is not None:  # run/model.zip is the validated best; the last weights stay beside it
-        if selection.todo or not selection.results:  # (a resumed run that ended before a point)
-            selection.validate(int(model.num_timesteps))
-        model.save(str(run / "last_model.zip"))
-        best = selection.best()
-        shutil.copyfile(best / "model.zip", run / "model.zip")
-        if normalize:
-            shutil.copyfile(best / "vecnormalize.pkl", run / "vecnormalize.pkl")
-        summary["selected"] = {"steps": int(best.name), "validation": selection.results}
-        print(f"selected the policy at {best.name} steps (validation: {selection.results})")
-    else:
-        model.save(str(run / "model.zip"))
-        if normalize:
-            venv.save(str(run / "vecnormalize.pkl"))
-    (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
-    venv.close()
-    eval_env.close()
-    return run
+        if selection is not None:
+            if selection.todo or not (selection.results or selection.pending):  # a resumed run ended before a point
+                selection.validate(int(model.num_timesteps))
+            selection.finish()
+        wall = time.perf_counter() - t0
+        summary: dict[str, Any] = {
+            "timesteps": int(model.num_timesteps),
+            "train_seconds": round(wall, 1),
+            "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
+        }
+        if selection is not None:  # run/model.zip is the validated best; the last weights stay beside it
+            model.save(str(run / "last_model.zip"))
+            best = selection.best()
+            shutil.copyfile(best / "model.zip", run / "model.zip")
+            if normalize:
+                shutil.copyfile(best / "vecnormalize.pkl", run / "vecnormalize.pkl")
+            summary["selected"] = {"steps": int(best.name), "validation": selection.results}
+            print(f"selected the policy at {best.name} steps (validation: {selection.results})")
+        else:
+            model.save(str(run / "model.zip"))
+            if normalize:
+                venv.save(str(run / "vecnormalize.pkl"))
+        (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
+        print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
+        venv.close()
+        eval_env.close()
+        return run
 
 
 def _vecnormalize_for(checkpoint: Path) -> Path | None:
@@ -414,14 +506,24 @@ def _vecnormalize_for(checkpoint: Path) -> Path | None:
     return saved if saved.is_file() else vecnormalize_beside(checkpoint)
 
 
-def benchmark(run: Path, env_id: str, episodes: int) -> None:
-    """Run the policy evaluation benchmark on a trained run; the report goes to run/benchmark."""
+def benchmark_argv(run: Path, env_id: str, episodes: int) -> list[str]:
+    """The `python -m furuta_gym.evaluate` arguments of the benchmark of a run (evaluate picks up the run's
+    vecnormalize.pkl beside model.zip by itself); the report goes to run/benchmark."""
+    return [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
+
+
+def benchmark(
+    run: Path,
+    env_id: str,
+    episodes: int,
+    reference: tuple[dict[str, Any], dict[str, Any]] | None = None,
+    pool: Any = None,
+) -> None:
+    """Run the policy evaluation benchmark on a trained run; reference: its LQR part, already run; pool:
+    the worker process, for the balance twin."""
     from . import evaluate
 
-    # evaluate picks up the run's vecnormalize.pkl beside model.zip by itself
-    evaluate.main(
-        [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
-    )
+    evaluate.run(evaluate.parse_args(benchmark_argv(run, env_id, episodes)), reference=reference, pool=pool)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -429,9 +531,22 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _command(args: argparse.Namespace) -> int:
-    run = train(args)
-    if not args.no_benchmark:
-        benchmark(run, args.env, args.benchmark_episodes)
+    """Train, then benchmark. With a worker process, the benchmark's LQR reference (the same for every
+    policy) runs in it from the start, while training goes on."""
+    from . import evaluate
+    from .evaluate import WORKER_THREADS
+
+    with _worker(args, None, True) as pool:
+        reference = None
+        if pool is not None and not args.no_benchmark:
+            eval_args = evaluate.parse_args(benchmark_argv(run_folder(args), args.env, args.benchmark_episodes))
+            if evaluate.runs_reference(eval_args):
+                options = evaluate.benchmark_options(eval_args)
+                reference = (options, pool.submit(evaluate.reference_part, options, WORKER_THREADS))
+        run = train(args, pool)
+        if not args.no_benchmark:
+            reference_part = reference and (reference[0], reference[1].result())
+            benchmark(run, args.env, args.benchmark_episodes, reference_part, pool)
     return 0
 
 

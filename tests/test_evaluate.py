@@ -41,6 +41,22 @@ def energy_report(tmp_path_factory):
     return out, report
 
 
+def test_a_reference_run_before_is_the_reference_the_run_would_make(energy_report, tmp_path):
+    # training runs the LQR reference in its worker process while it trains, then hands it to `run`
+    _, report = energy_report
+    argv = ["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7", "--no-video", "--no-plots"]
+    args = evaluate.parse_args([*argv, "--out", str(tmp_path / "a")])
+    assert evaluate.runs_reference(args)
+    options = evaluate.benchmark_options(args)
+    part = evaluate.reference_part(options, num_threads=1)
+    assert part == report["reference"]
+    again = evaluate.run(args, reference=(options, part))
+    assert again["reference"] == report["reference"] and again["summary"] == report["summary"]
+    with pytest.raises(ValueError, match="reference given was run with"):
+        evaluate.run(evaluate.parse_args([*argv, "--seed", "8", "--out", str(tmp_path / "b")]), (options, part))
+    assert not evaluate.runs_reference(evaluate.parse_args([*argv, "--no-reference"]))
+
+
 def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
     out, report = energy_report
     data = json.loads((out / "results.json").read_text())

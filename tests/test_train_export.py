@@ -157,6 +157,24 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
 
 
+def test_validation_in_the_worker_process_trains_the_weights_of_inline_validation(tmp_path):
+    # the default `--worker process` validates each checkpoint in a spawned process while training goes on;
+    # `--worker inline` validates in the training process, where SB3's load re-seeds the global RNGs: the
+    # worker path re-seeds them at each point as well, so both take the same training path
+    import torch
+    from stable_baselines3 import SAC
+
+    select = "select={start: 150, every: 150, episodes: 2, seed: 3, nominal_episodes: 1}"
+    quick = ("--hyperparams", "learning_starts=100", "buffer_size=1000", "batch_size=32", select)
+    runs = [train(tmp_path / worker, "sac", 450, *quick, "--worker", worker) for worker in ("process", "inline")]
+    summaries = [json.loads((r / "train_summary.json").read_text()) for r in runs]
+    assert summaries[0]["selected"] == summaries[1]["selected"]
+    weights = [SAC.load(str(r / "last_model.zip"), device="cpu").policy.state_dict() for r in runs]
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert not (runs[0] / "best").exists()  # the evaluation callback is off by default: `select` validates
+
+
 def test_overrides_read_exponent_floats_as_numbers():
     """YAML 1.1 (PyYAML's default) reads `3e-4` as a string, which SB3 rejects deep inside; the overrides and
     the hyper-parameter files read it as YAML 1.2 does, and schedules stay strings."""
