@@ -200,8 +200,8 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
         "--worker",
         default="process",
         choices=("process", "inline"),
-        help="where `select`'s validations and the final benchmark's LQR reference run: in one worker process "
-        "beside training (default) or inline, in the training process between steps (same results)",
+        help="where `select`'s validations and the final benchmark's LQR reference and balance twin run: in one "
+        "worker process beside training (default) or inline, in the training process (the same results)",
     )
     p.add_argument("--device", default="cpu")
     p.add_argument(
