@@ -57,6 +57,17 @@ def test_a_reference_run_before_is_the_reference_the_run_would_make(energy_repor
     assert not evaluate.runs_reference(evaluate.parse_args([*argv, "--no-reference"]))
 
 
+def test_the_balance_twin_in_a_worker_process_is_the_balance_twin_run_here(energy_report, tmp_path):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    _, report = energy_report
+    argv = ["energy", "--episodes", "3", "--nominal-episodes", "2", "--seed", "7", "--no-video", "--no-plots"]
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        again = evaluate.run(evaluate.parse_args([*argv, "--out", str(tmp_path)]), pool=pool)
+    assert again["balance"] == report["balance"] and again["reference"] == report["reference"]
+
+
 def test_writes_json_markdown_and_plots_with_metric_keys(energy_report):
     out, report = energy_report
     data = json.loads((out / "results.json").read_text())
