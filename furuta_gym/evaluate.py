@@ -673,9 +673,8 @@ def run(
     }
     if balance_env is not None:
         report["balance"] = balance_job.result() if balance_job else _part(policy, desc, balance_env, opts, None)
-    if not args.no_balance:
-        if runs_reference(args) and desc != {"kind": "controller", "name": REFERENCE[0]}:
-            report["reference"] = reference[1] if reference is not None else reference_part(opts)
+    if runs_reference(args) and desc != {"kind": "controller", "name": REFERENCE[0]}:
+        report["reference"] = reference[1] if reference is not None else reference_part(opts)
     report["wall_seconds"] = round(time.perf_counter() - t0, 1)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(report, indent=1))

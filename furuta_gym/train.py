@@ -405,10 +405,8 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
     torch.set_num_threads(args.torch_threads)
     set_random_seed(args.seed)
     venv = make_vec_env(args.env, n_envs, vec, args.seed, train_env_kwargs)
-    eval_env = make_vec_env(args.env, 1, "dummy", args.seed + 10_000, env_kwargs)
     if normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99))
-        eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
 
     kwargs.update(_replay_buffer_kwargs(args.algo, hp, venv, normalize))
     Algo: Any = algorithm_class(args.algo)  # imports only this algorithm's library (SB3, sb3-contrib or SBX)
@@ -451,7 +449,11 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
                     save_vecnormalize=normalize,
                 )
             )
-        if args.eval_freq:
+        eval_env = None
+        if args.eval_freq:  # SB3's evaluation callback, on one env of its own
+            eval_env = make_vec_env(args.env, 1, "dummy", args.seed + 10_000, env_kwargs)
+            if normalize:
+                eval_env = VecNormalize(eval_env, norm_obs=True, norm_reward=False, training=False)
             callbacks.append(
                 EvalCallback(
                     eval_env,
@@ -496,7 +498,8 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
         (run / "train_summary.json").write_text(json.dumps(summary, indent=2))
         print(f"trained {summary['timesteps']} steps in {wall:.0f} s -> {run / 'model.zip'}")
         venv.close()
-        eval_env.close()
+        if eval_env is not None:
+            eval_env.close()
         return run
 
 
@@ -512,41 +515,24 @@ def benchmark_argv(run: Path, env_id: str, episodes: int) -> list[str]:
     return [str(run / "model.zip"), "--env", env_id, "--episodes", str(episodes), "--out", str(run / "benchmark")]
 
 
-def benchmark(
-    run: Path,
-    env_id: str,
-    episodes: int,
-    reference: tuple[dict[str, Any], dict[str, Any]] | None = None,
-    pool: Any = None,
-) -> None:
-    """Run the policy evaluation benchmark on a trained run; reference: its LQR part, already run; pool:
-    the worker process, for the balance twin."""
-    from . import evaluate
-
-    evaluate.run(evaluate.parse_args(benchmark_argv(run, env_id, episodes)), reference=reference, pool=pool)
-
-
 def main(argv: list[str] | None = None) -> None:
     _command(build_parser().parse_args(argv))
 
 
 def _command(args: argparse.Namespace) -> int:
     """Train, then benchmark. With a worker process, the benchmark's LQR reference (the same for every
-    policy) runs in it from the start, while training goes on."""
+    policy) runs in it from the start, while training goes on, and its balance twin beside the swing-up set."""
     from . import evaluate
-    from .evaluate import WORKER_THREADS
 
+    eval_args = evaluate.parse_args(benchmark_argv(run_folder(args), args.env, args.benchmark_episodes))
     with _worker(args, None, True) as pool:
         reference = None
-        if pool is not None and not args.no_benchmark:
-            eval_args = evaluate.parse_args(benchmark_argv(run_folder(args), args.env, args.benchmark_episodes))
-            if evaluate.runs_reference(eval_args):
-                options = evaluate.benchmark_options(eval_args)
-                reference = (options, pool.submit(evaluate.reference_part, options, WORKER_THREADS))
-        run = train(args, pool)
+        if pool is not None and not args.no_benchmark and evaluate.runs_reference(eval_args):
+            options = evaluate.benchmark_options(eval_args)
+            reference = (options, pool.submit(evaluate.reference_part, options, evaluate.WORKER_THREADS))
+        train(args, pool)
         if not args.no_benchmark:
-            reference_part = reference and (reference[0], reference[1].result())
-            benchmark(run, args.env, args.benchmark_episodes, reference_part, pool)
+            evaluate.run(eval_args, reference and (reference[0], reference[1].result()), pool)
     return 0
 
 
