@@ -8,8 +8,9 @@ callback on), `inline` (`--worker inline`: validations, the LQR reference and th
 training process, between steps) and `process` (the default: in one worker process beside training),
 taking turns `--repeats` times so a slow spell of this shared machine hits them alike. `--n-timesteps` below the
 default moves `select`'s points with it (start at 65 %, every 5 % of the run), so a short bench keeps
-the default's share of validation. Prints each run's wall clock, training and benchmark seconds, the
-ratios to `before`, and whether all three gave the same selection, weights and benchmark summaries.
+the default's share of validation. Prints each run's wall clock, training and benchmark seconds, the CPU
+time share the hypervisor stole during training and the speed probe before and after it
+(`furuta_gym.machine`, from `train_summary.json`), the ratios to `before`, and whether all three gave the same selection, weights and benchmark summaries.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def run(mode: str, steps: int, out: Path) -> dict:
     return {
         "wall_s": wall,
         "train_s": summary["train_seconds"],
+        "machine": summary["machine"],
         "benchmark_s": bench["wall_seconds"],
         "selected": summary.get("selected"),
         "weights": weights,
@@ -83,8 +85,11 @@ def main() -> None:
         for mode in results:
             r = run(mode, args.n_timesteps, Path(args.out) / str(i))
             results[mode].append(r)
+            m = r["machine"]
+            steal = "n/a" if m["steal_share"] is None else f"{m['steal_share']:.1%}"
             print(
                 f"{mode:8s} wall {r['wall_s']:7.1f} s  training {r['train_s']:7.1f} s  benchmark {r['benchmark_s']:6.1f} s"
+                f"  (training: CPU time stolen {steal}, probe {m['probe_us_before']:.1f} -> {m['probe_us_after']:.1f} us)"
             )
     for i in range(args.repeats):
         rows = [results[mode][i] for mode in args.modes]

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from . import __version__, make_vec
+from .machine import MachineClock
 from .policies import ALGOS, algorithm_class, vecnormalize_beside
 from .yamlio import dump_yaml, load_yaml, parse_yaml
 
@@ -465,23 +466,25 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
                     verbose=0,
                 )
             )
-        t0 = time.perf_counter()
-        model.learn(
-            remaining,
-            callback=CallbackList(callbacks),
-            progress_bar=not args.no_progress,
-            reset_num_timesteps=not args.resume,
-            tb_log_name=args.algo,
-        )
-        if selection is not None:
-            if selection.todo or not (selection.results or selection.pending):  # a resumed run ended before a point
-                selection.validate(int(model.num_timesteps))
-            selection.finish()
-        wall = time.perf_counter() - t0
+        with MachineClock() as machine:
+            t0 = time.perf_counter()
+            model.learn(
+                remaining,
+                callback=CallbackList(callbacks),
+                progress_bar=not args.no_progress,
+                reset_num_timesteps=not args.resume,
+                tb_log_name=args.algo,
+            )
+            if selection is not None:
+                if selection.todo or not (selection.results or selection.pending):  # a resumed run ended before a point
+                    selection.validate(int(model.num_timesteps))
+                selection.finish()
+            wall = time.perf_counter() - t0
         summary: dict[str, Any] = {
             "timesteps": int(model.num_timesteps),
             "train_seconds": round(wall, 1),
             "env_steps_per_second": round(remaining / wall, 1) if wall > 0 else None,
+            "machine": machine.record(),  # the CPU time stolen and the speed probe: wall clocks compare at like figures
         }
         if selection is not None:  # run/model.zip is the validated best; the last weights stay beside it
             model.save(str(run / "last_model.zip"))

@@ -58,7 +58,11 @@ def test_each_algorithm_trains_through_the_entry_point(tmp_path, algo):
     assert (run / "model.zip").is_file() and (run / "checkpoints").is_dir()
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["algo"] == algo and config["hyperparams"]["env_kwargs"]["randomization"] == "default"
-    assert json.loads((run / "train_summary.json").read_text())["timesteps"] >= 300
+    summary = json.loads((run / "train_summary.json").read_text())
+    assert summary["timesteps"] >= 300
+    machine = summary["machine"]  # what the machine gave the run (furuta_gym.machine)
+    assert machine["wall_s"] <= summary["train_seconds"] + 0.1 and machine["probe_us_before"] > 0
+    assert machine["steal_share"] is None or 0 <= machine["steal_share"] <= 1
     assert sb3_algorithm(run / "model.zip") == algo
     if algo == "ppo":
         assert (run / "vecnormalize.pkl").is_file()  # PPO normalizes observations
