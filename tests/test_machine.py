@@ -17,11 +17,18 @@ def test_cpu_times_read_the_aggregate_line(tmp_path):
     assert cpu_times(tmp_path / "missing") is None  # not Linux: no figure, no error
 
 
-@pytest.mark.parametrize("text", ["cpu0 1 2 3 4 5 6 7 8\n", "cpu  1 2 3\n", "cpu  1 2 x 4 5 6 7 8\n"])
-def test_a_file_that_is_not_proc_stat_is_refused(tmp_path, text):
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("cpu0 1 2 3 4 5 6 7 8\n", "no aggregate 'cpu' line"),
+        ("cpu  1 2 3\n", "does not hold 8 tick counts"),
+        ("cpu  1 2 x 4 5 6 7 8\n", "does not hold 8 tick counts"),
+    ],
+)
+def test_a_file_that_is_not_proc_stat_is_refused(tmp_path, text, message):
     path = tmp_path / "stat"
     path.write_text(text)
-    with pytest.raises(ValueError, match="stat"):
+    with pytest.raises(ValueError, match=message):
         cpu_times(path)
 
 
