@@ -36,9 +36,10 @@ def cpu_times(path: str | Path = "/proc/stat") -> dict[str, int] | None:
     for line in text.splitlines():
         parts = line.split()
         if parts and parts[0] == "cpu":
-            if len(parts) < 1 + len(CPU_FIELDS) or not all(p.isdigit() for p in parts[1 : 1 + len(CPU_FIELDS)]):
+            counts = parts[1 : 1 + len(CPU_FIELDS)]
+            if len(counts) < len(CPU_FIELDS) or not all(c.isdigit() for c in counts):
                 raise ValueError(f"{path}: the cpu line {line!r} does not hold {len(CPU_FIELDS)} tick counts")
-            return dict(zip(CPU_FIELDS, (int(p) for p in parts[1 : 1 + len(CPU_FIELDS)])))
+            return dict(zip(CPU_FIELDS, map(int, counts)))
     raise ValueError(f"{path} has no aggregate 'cpu' line")
 
 
@@ -78,6 +79,7 @@ class MachineClock:
 
     def __init__(self, probe_steps: int = 5000) -> None:
         self.probe_steps = probe_steps
+        self.seconds = 0.0  #: the timed part's wall seconds, unrounded, once it has ended
         self._record: dict[str, Any] = {}
 
     def __enter__(self) -> "MachineClock":
@@ -87,10 +89,10 @@ class MachineClock:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        wall = time.perf_counter() - self._t0
+        self.seconds = time.perf_counter() - self._t0
         share = steal_share(self._cpu, cpu_times())
         self._record.update(
-            wall_s=round(wall, 1),
+            wall_s=round(self.seconds, 1),
             steal_share=None if share is None else round(share, 4),
             probe_us_after=round(probe_us(self.probe_steps), 2),
         )

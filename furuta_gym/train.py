@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import time
 from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
@@ -467,7 +466,6 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
                 )
             )
         with MachineClock() as machine:
-            t0 = time.perf_counter()
             model.learn(
                 remaining,
                 callback=CallbackList(callbacks),
@@ -479,7 +477,7 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
                 if selection.todo or not (selection.results or selection.pending):  # a resumed run ended before a point
                     selection.validate(int(model.num_timesteps))
                 selection.finish()
-            wall = time.perf_counter() - t0
+        wall = machine.seconds
         summary: dict[str, Any] = {
             "timesteps": int(model.num_timesteps),
             "train_seconds": round(wall, 1),

@@ -55,5 +55,6 @@ def test_the_probe_times_the_seed_rig_and_the_clock_records_a_part():
     r = clock.record()
     assert set(r) == {"wall_s", "steal_share", "probe_us_before", "probe_us_after"}
     assert r["wall_s"] >= 0 and r["probe_us_before"] > 0 and r["probe_us_after"] > 0
+    assert r["wall_s"] == round(clock.seconds, 1)  # the one timer training reads its seconds from
     assert r["steal_share"] is None or 0 <= r["steal_share"] <= 1
     assert math.isfinite(r["probe_us_after"])
