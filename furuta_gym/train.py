@@ -232,6 +232,44 @@ def validation_result(
     return result
 
 
+def reselect(run: Path, select: dict[str, Any], workers: int = 1) -> dict[str, Any]:
+    """Validate a trained run's `select` checkpoints (`run/selection/<steps>/`) again under other `select`
+    settings (`episodes`, `seed`, `nominal_episodes`; those not given are the run's own, from its
+    `config.yaml`), and rank them by `selection_key`: `{"steps": the pick, "validation": [results in step order]}`.
+
+    Training re-seeds its RNGs after each validation, so the checkpoints do not depend on `select`'s
+    episodes: this is the pick the run would have made with these settings, without training again.
+    workers > 1: that many spawned processes, each on `evaluate.WORKER_THREADS` physics threads."""
+    run = Path(run)
+    config_file = run / "config.yaml"
+    if not config_file.is_file():
+        raise ValueError(f"{run}: no config.yaml; not a training run folder")
+    config = load_yaml(config_file, "the run's config.yaml")
+    merged = {**(config.get("hyperparams", {}).get("select") or {}), **select}
+    folders = sorted(
+        (int(p.name), p) for p in (run / "selection").glob("*") if p.name.isdigit() and (p / "model.zip").is_file()
+    )
+    if not folders:
+        raise ValueError(f"{run}: no selection/<steps>/model.zip; the run was trained without `select`")
+    if not selection_points(merged, folders[-1][0] + 1):  # checks the settings' keys and values
+        raise ValueError(f"select {merged} has no point before {folders[-1][0]} steps")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers!r}")
+    jobs = [(str(folder), config["env"], merged, steps) for steps, folder in folders]
+    if workers == 1:
+        results = [validation_result(*job) for job in jobs]
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        from .evaluate import WORKER_THREADS
+
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(validation_result, *job, WORKER_THREADS) for job in jobs]
+            results = [f.result() for f in futures]
+    return {"steps": max(results, key=selection_key)["steps"], "validation": results}
+
+
 def worker_pool(args: argparse.Namespace) -> Any:
     """The run's worker process (`--worker process`: a spawned `ProcessPoolExecutor` of one) or None (inline).
 

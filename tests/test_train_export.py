@@ -159,6 +159,33 @@ def test_validation_selection_keeps_the_best_checkpoint(tmp_path):
     chosen = (run / "selection" / str(best["steps"]) / "model.zip").read_bytes()
     assert (run / "model.zip").read_bytes() == chosen and (run / "last_model.zip").is_file()
     assert json.loads((run / "selection" / "selection.json").read_text()) == validation
+    check_reselect(run, summary["selected"])
+
+
+def check_reselect(run, selected):
+    """`reselect` under the run's own settings gives training's validation again (in worker processes too);
+    under others, those settings' results, ranked as `select` ranks; bad input is a ValueError naming it."""
+    from furuta_gym.train import reselect, selection_key
+
+    assert reselect(run, {}, workers=2) == selected
+    other = reselect(run, {"episodes": 3, "nominal_episodes": 0})
+    assert [v["steps"] for v in other["validation"]] == [150, 300, 450]
+    assert all(v["episodes"] == 3 and v["seed"] == 3 and "nominal_episodes" not in v for v in other["validation"])
+    assert other["steps"] == max(other["validation"], key=selection_key)["steps"]
+    for bad, match in (
+        ({"episodes": 0}, "select"),
+        ({"episodes": 2, "n": 1}, "unknown keys"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            reselect(run, bad)
+    with pytest.raises(ValueError, match="workers"):
+        reselect(run, {}, workers=0)
+    with pytest.raises(ValueError, match="config.yaml"):
+        reselect(run / "selection", {})
+    for folder in (run / "selection").glob("*/"):
+        (folder / "model.zip").unlink()
+    with pytest.raises(ValueError, match="without `select`"):
+        reselect(run, {"episodes": 2})
 
 
 def test_validation_in_the_worker_process_trains_the_weights_of_inline_validation(tmp_path):
