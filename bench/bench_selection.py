@@ -7,7 +7,7 @@ in `RUN/selection/` again with `--episodes` randomized rigs and `--nominal-episo
 run's validation seed (`train.reselect`: the pick training would have made with those settings, without
 training again), then benchmarks the new pick on the default benchmark's swing-up sets (500 randomized
 rigs and 100 nominal starts of seed 0; `evaluate.benchmark`) unless it is the run's own pick, whose
-benchmark is `RUN/benchmark/results.json`. Prints one row per run: both picks, their validation and
+benchmark is `RUN/benchmark/results.json` (run too where the run was trained with `--no-benchmark`). Prints one row per run: both picks, their validation and
 benchmark rates with 95 % Wilson intervals, and the validation's cost in rig-periods (control periods
 of one rig) and seconds. Each run's result is written to `DIR/<run name>.json`, and a run whose file exists is not run again.
 """
@@ -44,10 +44,11 @@ def one_run(run: Path, episodes: int, nominal: int, workers: int) -> dict:
     t0 = time.perf_counter()
     new = reselect(run, {"episodes": episodes, "nominal_episodes": nominal}, workers)
     validation_s = time.perf_counter() - t0
-    bench = {own: json.loads((run / "benchmark" / "results.json").read_text())["summary"]}
+    own_results = run / "benchmark" / "results.json"  # absent when trained with --no-benchmark
+    bench = {own: json.loads(own_results.read_text())["summary"]} if own_results.is_file() else {}
     t1 = time.perf_counter()
-    if new["steps"] not in bench:
-        bench[new["steps"]] = swing_up_benchmark(run / "selection" / str(new["steps"]), env_id)
+    for steps in {own, new["steps"]} - set(bench):
+        bench[steps] = swing_up_benchmark(run / "selection" / str(steps), env_id)
     return {
         "run": str(run),
         "own": {"steps": own, "validation": summary["selected"]["validation"]},
@@ -69,11 +70,14 @@ def row(r: dict) -> str:
         v = next(x for x in results if x["steps"] == steps)
         return f"{v['successes']}/{v['episodes']}; {v.get('nominal_successes', '-')}/{v.get('nominal_episodes', '-')}"
 
+    def k(steps: int) -> str:
+        return f"{steps // 1000}k" if steps % 1000 == 0 else f"{steps:,}"
+
     own, new = r["own"]["steps"], r["new"]["steps"]
     scores = " / ".join(str(v["successes"]) for v in r["new"]["validation"])
     return (
-        f"| {Path(r['run']).name} | {own // 1000}k ({val(r['own']['validation'], own)}): {rate(own)} "
-        f"| {scores} | {new // 1000}k ({val(r['new']['validation'], new)}): {rate(new)} "
+        f"| {Path(r['run']).name} | {k(own)} ({val(r['own']['validation'], own)}): {rate(own)} "
+        f"| {scores} | {k(new)} ({val(r['new']['validation'], new)}): {rate(new)} "
         f"| {r['validation_rig_periods']:,} / {r['validation_s']:.0f} s |"
     )
 
