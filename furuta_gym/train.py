@@ -232,6 +232,14 @@ def validation_result(
     return result
 
 
+def spawned_pool(workers: int) -> Any:
+    """A `ProcessPoolExecutor` of `workers` processes, spawned rather than forked (the parent may hold jax's and the physics' threads)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
 def reselect(run: Path, select: dict[str, Any], workers: int = 1) -> dict[str, Any]:
     """Validate a trained run's `select` checkpoints (`run/selection/<steps>/`) again under other `select`
     settings (`episodes`, `seed`, `nominal_episodes`; those not given are the run's own, from its
@@ -251,20 +259,16 @@ def reselect(run: Path, select: dict[str, Any], workers: int = 1) -> dict[str, A
     )
     if not folders:
         raise ValueError(f"{run}: no selection/<steps>/model.zip; the run was trained without `select`")
-    if not selection_points(merged, folders[-1][0] + 1):  # checks the settings' keys and values
-        raise ValueError(f"select {merged} has no point before {folders[-1][0]} steps")
+    selection_points(merged, folders[-1][0])  # a ValueError on unknown keys or bad values
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers!r}")
     jobs = [(str(folder), config["env"], merged, steps) for steps, folder in folders]
     if workers == 1:
         results = [validation_result(*job) for job in jobs]
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         from .evaluate import WORKER_THREADS
 
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with spawned_pool(workers) as pool:
             futures = [pool.submit(validation_result, *job, WORKER_THREADS) for job in jobs]
             results = [f.result() for f in futures]
     return {"steps": max(results, key=selection_key)["steps"], "validation": results}
@@ -276,12 +280,7 @@ def worker_pool(args: argparse.Namespace) -> Any:
     Training's gradient steps keep about one core busy, so validations and the LQR reference run on the
     other, on `evaluate.WORKER_THREADS` physics threads, while training goes on; the final benchmark runs
     its balance twin there."""
-    if args.worker == "inline":
-        return None
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    return None if args.worker == "inline" else spawned_pool(1)
 
 
 @contextmanager
