@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator
@@ -51,6 +51,7 @@ NON_ALGO_KEYS = (
     "select",
     "mirror",
     "n_step",
+    "actor_ema",
 )
 
 
@@ -297,8 +298,11 @@ def _worker(args: argparse.Namespace, pool: Any, needed: bool) -> Iterator[Any]:
             own.shutdown(cancel_futures=True)
 
 
-def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: list[int], pool: Any = None):
-    """An SB3 callback that, at each of `points` env steps, saves the model to `run/selection/<steps>/` and
+def _selection_callback(
+    run: Path, env_id: str, select: dict[str, Any], points: list[int], pool: Any = None, average: Any = None
+):
+    """An SB3 callback that, at each of `points` env steps, saves the model (with the averaged actor of
+    `average`, an `averaging.ActorAverage`, where given) to `run/selection/<steps>/` and
     validates it (`validation_result`) in the worker process `pool` (None: inline), recording each rate in
     `run/selection/selection.json`; `finish()` waits for every validation, `best()` is the folder ranked
     highest by `selection_key`.
@@ -329,7 +333,8 @@ def _selection_callback(run: Path, env_id: str, select: dict[str, Any], points: 
         def validate(self, steps: int) -> None:
             folder = run / "selection" / str(steps)
             folder.mkdir(parents=True, exist_ok=True)
-            self.model.save(str(folder / "model.zip"))
+            with average.applied(self.model) if average is not None else nullcontext():
+                self.model.save(str(folder / "model.zip"))
             normalize = self.model.get_vec_normalize_env()
             if normalize is not None:
                 normalize.save(str(folder / "vecnormalize.pkl"))
@@ -400,6 +405,19 @@ def _replay_buffer_kwargs(algo: str, hp: dict[str, Any], venv: Any, normalize: b
     return {"replay_buffer_class": buffer_class, "replay_buffer_kwargs": buffer_kwargs}
 
 
+def _actor_average(algo: str, hp: dict[str, Any]) -> Any:
+    """The `averaging.ActorAverage` callback of `actor_ema: tau` (None without it); a ValueError for PPO or a bad tau."""
+    tau = hp.get("actor_ema")
+    if tau is None:
+        return None
+    from .averaging import ActorAverage, check_tau
+
+    check_tau(tau)
+    if algo == "ppo":
+        raise ValueError("actor_ema needs an off-policy learner with an actor (sac, tqc, crossq, sbx_sac), not ppo")
+    return ActorAverage(tau)
+
+
 def run_folder(args: argparse.Namespace) -> Path:
     """The run folder of parsed arguments: `<log-folder>/<run-name or env_algo_s<seed>>`."""
     return Path(args.log_folder) / (args.run_name or f"{args.env}_{args.algo}_s{args.seed}")
@@ -425,6 +443,7 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
     n_timesteps, n_envs = int(hp["n_timesteps"]), int(hp.get("n_envs", 1))
     vec, normalize = hp.get("vec", "dummy"), bool(hp.get("normalize", False))
     kwargs = algo_kwargs(hp)
+    average = _actor_average(args.algo, hp)  # checked before anything is built
 
     run = run_folder(args)
     run.mkdir(parents=True, exist_ok=True)
@@ -472,9 +491,11 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
         remaining = n_timesteps
 
     callbacks: list[Any] = []
+    if average is not None:  # first, so that each step's validation sees the average of that step
+        callbacks.append(average)
     points = selection_points(hp.get("select"), n_timesteps)
     with _worker(args, pool, bool(points)) as pool:
-        selection = _selection_callback(run, args.env, hp["select"], points, pool) if points else None
+        selection = _selection_callback(run, args.env, hp["select"], points, pool, average) if points else None
         if selection is not None:
             callbacks.append(selection)
         if args.save_freq:
@@ -530,7 +551,10 @@ def train(args: argparse.Namespace, pool: Any = None) -> Path:
             summary["selected"] = {"steps": int(best.name), "validation": selection.results}
             print(f"selected the policy at {best.name} steps (validation: {selection.results})")
         else:
-            model.save(str(run / "model.zip"))
+            if average is not None:  # model.zip holds the averaged actor, last_model.zip the last weights
+                model.save(str(run / "last_model.zip"))
+            with average.applied(model) if average is not None else nullcontext():
+                model.save(str(run / "model.zip"))
             if normalize:
                 venv.save(str(run / "vecnormalize.pkl"))
         (run / "train_summary.json").write_text(json.dumps(summary, indent=2))

@@ -5,7 +5,9 @@
 # update-to-data ratio 0.5). Since issue 14's ninth round the replay buffer mirrors half its samples (mirror: true,
 # theta, alpha and the command negated: the rig's symmetry) and returns 3-step returns (n_step: 3), and the
 # validation selection at 260k..400k runs 100 rigs and 20 nominal starts of benchmark seed 1, a checkpoint ranked
-# by the lower of its two rates.
+# by the lower of its two rates. Since issue 14's thirteenth round the checkpoints validated and kept carry an
+# exponential moving average of the actor (actor_ema: 0.001 per gradient step, about the last 1,000 gradient steps;
+# furuta_gym/averaging.py), which training itself never uses.
 # Measured (README, issue 14; the default benchmark's 500 randomized rigs): these settings, seeds 0..4, on an AVX2
 # machine 98.6 / 94.6 / 97.6 / 99.6 / 99.4 % (pooled 98.0 % [97.3, 98.4]) and on an AVX-512 one (ninth round,
 # where the shipped policy comes from) 98.2 / 98.4 / 99.0 / 98.4 / 96.8 % (pooled 98.2 % [97.6, 98.6]); the
@@ -40,5 +42,6 @@ Furuta-v0: &furuta_v0
     net_arch: [128, 128]
   mirror: true
   n_step: 3
+  actor_ema: 0.001
   select: {start: 260000, every: 20000, episodes: 100, seed: 1, nominal_episodes: 20}
 Furuta-v1: *furuta_v0
