@@ -25,6 +25,7 @@ hyperparams:
     - 128
   mirror: true
   n_step: 3
+  actor_ema: 0.001
   select:
     start: 260000
     every: 20000
