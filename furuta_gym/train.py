@@ -410,12 +410,12 @@ def _actor_average(algo: str, hp: dict[str, Any]) -> Any:
     tau = hp.get("actor_ema")
     if tau is None:
         return None
-    from .averaging import ActorAverage, check_tau
+    from .averaging import ActorAverage
 
-    check_tau(tau)
+    average = ActorAverage(tau)  # its constructor checks tau (check_tau)
     if algo == "ppo":
         raise ValueError("actor_ema needs an off-policy learner with an actor (sac, tqc, crossq, sbx_sac), not ppo")
-    return ActorAverage(tau)
+    return average
 
 
 def run_folder(args: argparse.Namespace) -> Path:

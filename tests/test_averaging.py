@@ -87,6 +87,8 @@ def test_bad_actor_ema_is_a_clear_error():
             check_tau(bad)
     with pytest.raises(ValueError, match="actor_ema needs an off-policy learner"):
         _actor_average("ppo", {"actor_ema": 0.01})
+    with pytest.raises(ValueError, match="actor_ema must be a number"):
+        _actor_average("sbx_sac", {"actor_ema": 0})  # the run's check is the constructor's
     assert _actor_average("sac", {}) is None
     from stable_baselines3 import PPO
 
