@@ -14,25 +14,14 @@ from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils import EzPickle
 
 from furuta_gym.sim.actuator import AmplifierConfig
-from furuta_gym.sim.model import (
-    ASSET_PATH,
-    BADQACC,
-    DEFAULT_INTEGRATOR,
-    DEFAULT_TIMESTEP,
-    apply_params,
-    build_model,
-    substeps,
-)
+from furuta_gym.sim.model import ASSET_PATH, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, build_model, substeps
 from furuta_gym.sim.params import FurutaParams, as_params
+from furuta_gym.sim.plant import Plant
 from furuta_gym.sim.randomization import as_randomization
 from furuta_gym.sim.rewards import RewardConfig
 from furuta_gym.sim.sensors import SensorConfig
 from furuta_gym.sim.task import (
     CONTROL_FREQ,
-    INFO_FLAG_COLUMNS,
-    INFO_FLAG_START,
-    INFO_VALUE_COLUMNS,
-    INFO_VALUE_START,
     TORQUE,
     FurutaTask,
     TaskConfig,
@@ -40,6 +29,7 @@ from furuta_gym.sim.task import (
     action_space,
     observation_space,
     state_info,
+    step_info,
 )
 
 _CONFIGS = {"amplifier": AmplifierConfig, "sensors": SensorConfig, "task": TaskConfig, "reward": RewardConfig}
@@ -103,10 +93,6 @@ def build_task(cfg: dict[str, Any], num_envs: int) -> FurutaTask:
     )
 
 
-#: A step's info entries from `FurutaTask.finish_period`'s values and flags (time is added apart).
-_INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
-
-
 class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
     """Base class; see `FurutaSwingUpEnv` (Furuta-v0) and `FurutaBalanceEnv` (FurutaBalance-v0)."""
 
@@ -133,10 +119,10 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
             observation_space(cfg["observation"], cfg["task"].observe_command),
             **cfg["render"],
         )
-        # live views of the MjData arrays that every step reads (made once: each attribute access builds one)
-        self._bad_qacc = self.data.warning[BADQACC]
-        self._qpos, self._qvel, self._ctrl = self.data.qpos[None], self.data.qvel[None], self.data.ctrl
-        self._theta_dot = self.data.qvel[:1]
+        #: the physics of a control period (`sim.plant`: the batched simulator's and the virtual rig's too)
+        self.plant = Plant(self.model, self.data, self.frame_skip, self._timestep, self.randomization, self.task.period)
+        self.plant.params = self.params
+        self._qpos, self._qvel, self._theta_dot = self.plant.qpos, self.plant.qvel, self.plant.theta_dot
 
     # ----------------------------------------------------------------- MujocoEnv hooks
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -171,10 +157,9 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
     # ----------------------------------------------------------------- Gymnasium API
     def reset_model(self) -> np.ndarray:
         self.params, qpos, qvel, obs = self.task.start(0, self.np_random)
-        self._arm_torque: float | None = None  # the process noise restarts stationary (drawn at the first step)
-        if self.randomization.params:
-            apply_params(self.model, self.params, self.data)
-        self.set_state(qpos, qvel)
+        # the process noise restarts stationary; the model is edited in place where the rig is randomized
+        self.plant.start(qpos, qvel, self.params if self.randomization.params else None)
+        self.plant.params = self.params
         return obs
 
     def _get_reset_info(self) -> dict[str, Any]:
@@ -182,20 +167,9 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
         act = self.task.actuate(action, self._theta_dot)  # raises on NaN before anything changes
-        self._ctrl[0] = act[0, TORQUE]
         if self._per_step:
-            self._perturb(self.np_random)
-        if self.task.fractional:  # the rig's delay ends inside the period: the previous torque first
-            for steps, torque in self.task.physics_pieces(act[:, TORQUE], self.frame_skip):
-                self._ctrl[0] = torque[0]
-                mujoco.mj_step(self.model, self.data, steps)
-        else:
-            mujoco.mj_step(self.model, self.data, self.frame_skip)
-        if self._bad_qacc.number:
-            raise RuntimeError(
-                f"the physics diverged at t = {self.data.time:.3f} s (MuJoCo reset the state); "
-                f"check the rig parameters {self.params}"
-            )
+            self.plant.perturb(self.np_random)
+        self.plant.period(act[:, TORQUE], self.task.actuation)
         obs, values, flags = self.task.finish_period(self._qpos, self._qvel, act, (self.np_random,))
         reward, terminated, truncated, info = self._get_rew(values, flags)
         if self.render_mode == "human":
@@ -204,20 +178,9 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
 
     def _get_rew(self, values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
         """(reward, terminated, truncated, info) from `FurutaTask.finish_period`'s values and flags."""
-        (v,), (f,) = values.tolist(), flags.tolist()
-        info = dict(zip(_INFO_KEYS, v[INFO_VALUE_START:] + f[INFO_FLAG_START:]))
+        reward, terminated, truncated, info = step_info(values, flags)
         info["time"] = self.data.time
-        return v[0], f[0], f[1], info
-
-    def _perturb(self, rng: np.random.Generator) -> None:
-        """Per-step randomization: control period jitter, random pushes on the pendulum, process noise
-        (a random arm torque, `DomainRandomization.arm_torque`, in qfrc_applied)."""
-        period_factor, push = self.randomization.perturbation(rng, self.task.period)
-        self.model.opt.timestep = self._timestep * period_factor
-        self.data.qvel[1] += push
-        if self.randomization.process_noise.rms:
-            self._arm_torque = self.randomization.arm_torque(self._arm_torque, rng, self.task.period * period_factor)
-            self.data.qfrc_applied[0] = self._arm_torque
+        return reward, terminated, truncated, info
 
     def _state_info(self) -> dict[str, float]:
         return {k: float(v) for k, v in state_info(self.data.qpos, self.data.qvel, self.data.time).items()}

@@ -19,15 +19,9 @@ from furuta_gym.rig.protocol import ONBOARD_SUPERVISION_MS, WATCHDOG_MS, Flag, F
 from furuta_gym.sim.actuator import AmplifierConfig, motor_torque
 from furuta_gym.sim.rewards import wrap_angle
 from furuta_gym.sim.sensors import count_resolution
-from furuta_gym.sim.task import (
-    INFO_FLAG_START,
-    INFO_VALUE_START,
-    FurutaTask,
-    action_space,
-    observation_space,
-)
+from furuta_gym.sim.task import FurutaTask, action_space, observation_space, step_info
 
-from .base import _INFO_KEYS, env_class
+from .base import env_class
 
 #: Angles of count 0 on the board: arm at its power-up position, pendulum hanging (alpha = pi).
 COUNT_ZERO = np.array([0.0, np.pi])
@@ -425,10 +419,8 @@ class FurutaRealEnv(gym.Env):
         current, torque = motor_torque(V, theta_dot, self.nominal_params)
         self._act[0] = a_clip, V, float(current), float(torque)
         obs, values, flags = self.task.finish_period_counts(self._counts, self.resolution, COUNT_ZERO, self._act)
-        (v,), (f,) = values.tolist(), flags.tolist()
-        info = dict(zip(_INFO_KEYS, v[INFO_VALUE_START:] + f[INFO_FLAG_START:]))
+        reward, terminated, truncated, info = step_info(values, flags)
         info["time"] = self.task.steps[0] * self.dt
-        terminated, truncated = f[0], f[1]
         reason = None
         if state.faulted or state.faults:
             reason = f"fault {fault_names(state.faults)}"
@@ -451,7 +443,7 @@ class FurutaRealEnv(gym.Env):
             lost_commands=self.lost_commands,
             counters=self.counters(),
         )
-        return obs[0], float(v[0]), bool(terminated), bool(truncated), info
+        return obs[0], float(reward), bool(terminated), bool(truncated), info
 
     # ------------------------------------------------------------------ on-board control
     def check_controller(self, ctrl_id: dict[str, int]) -> dict[str, Any]:
@@ -545,11 +537,10 @@ class FurutaRealEnv(gym.Env):
                         obs_b, values, flags_b = self.task.finish_period_counts(
                             self._counts, self.resolution, COUNT_ZERO, self._act
                         )
-                        (v,), (fl,) = values.tolist(), flags_b.tolist()
                         obs = obs_b[0]
-                        info = dict(zip(_INFO_KEYS, v[INFO_VALUE_START:] + fl[INFO_FLAG_START:]))
+                        reward, term, trunc, info = step_info(values, flags_b)
                         info["time"] = self.task.steps[0] * self.dt
-                        reward, flags = float(v[0]), [fl[0], fl[1]]
+                        flags = [term, trunc]
                     last_t, last_tick = f["t_us"], f["ctrl_tick"]
                     a_prev, V_prev = float(np.clip(a, -1.0, 1.0)), V
                     terminated, truncated = bool(flags[0]), bool(flags[1])

@@ -35,8 +35,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from furuta_gym.sim.model import BADQACC, apply_params, build_model
+from furuta_gym.sim.model import build_model
 from furuta_gym.sim.params import FurutaParams
+from furuta_gym.sim.plant import BatchPlant
 from furuta_gym.sim.task import STATE_KEYS, TORQUE, TaskOwner, action_space, observation_space, state_info, terms
 
 from .base import build_task, env_class
@@ -165,21 +166,12 @@ class FurutaVecEnv(TaskOwner, VecEnvInterface):
         self.control_period = self.timestep * self.frame_skip
         self.task = build_task(cfg, n)
         self.model = build_model(self.nominal_params, self.timestep, cfg["integrator"])
-        self.batch = mujoco.batch.Batch(self.model, n, nthread=threads)
-        self._models: list[mujoco.MjModel] | None = None
-        self._timesteps: np.ndarray | None = None
-        if self.randomization.params:  # one model per sim, edited in place at its reset
-            self._models = [copy.copy(self.model) for _ in range(n)]
-            self._opts = [m.opt for m in self._models]
-            self._scratch = mujoco.MjData(self.model)
-            self.batch.set_models(self._models)
-        elif self.randomization.control_jitter > 0:
-            self._timesteps = self.batch.expand("opt.timestep")
-        self.qpos, self.qvel = self.batch.bind("qpos"), self.batch.bind("qvel")
-        self.ctrl, self.time = self.batch.bind("ctrl"), self.batch.bind("time")
-        self._noise = self.randomization.process_noise.rms > 0
-        self.qfrc_applied = self.batch.bind("qfrc_applied") if self._noise else None
-        self._arm_torques: list[float | None] = [None] * n
+        #: the physics (`sim.plant`: the single env's period, over `mujoco.batch`)
+        self.plant = BatchPlant(
+            self.model, n, threads, self.frame_skip, self.timestep, self.randomization, self.control_period
+        )
+        self.batch = self.plant.batch
+        self.qpos, self.qvel, self.ctrl, self.time = self.plant.qpos, self.plant.qvel, self.plant.ctrl, self.plant.time
         self.rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self.params: list[FurutaParams] = [self.nominal_params] * n
         self._per_step = self.randomization.per_step  # read every step: looked up once
@@ -197,19 +189,16 @@ class FurutaVecEnv(TaskOwner, VecEnvInterface):
     # ------------------------------------------------------------------ resets
     def _reset_envs(self, ids: np.ndarray, seeds: Sequence[int | None] | None = None) -> None:
         """Reset sims `ids` as `FurutaEnv.reset(seed)` resets its one rig; writes their rows of `_obs`."""
-        self.batch.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.plant.reset(ids)
         for k, i in enumerate(ids):
             seed = None if seeds is None else seeds[k]
             if seed is not None:
                 self.rngs[i] = seeding.np_random(int(seed))[0]
-            params, self.qpos[i], self.qvel[i], self._obs[i] = self.task.start(int(i), self.rngs[i])
-            self._arm_torques[i] = None
+            params, qpos, qvel, self._obs[i] = self.task.start(int(i), self.rngs[i])
+            self.plant.start(int(i), params, qpos, qvel)
             self.params[i] = params
-            if self._models is not None:
-                apply_params(self._models[i], params, self._scratch)
             self.reset_infos[i] = {**self._state_info(i), "params": params}
-        if self._models is not None:
-            self.batch.set_models(self._models)  # as mujoco.batch asks after editing caller models
+        self.plant.started()
 
     def _state_info(self, i: int) -> dict[str, float]:
         return {k: float(v) for k, v in state_info(self.qpos[i], self.qvel[i], self.time[i]).items()}
@@ -234,19 +223,9 @@ class FurutaVecEnv(TaskOwner, VecEnvInterface):
         if a.shape not in ((n,), (n, 1)):
             raise ValueError(f"actions must have shape ({n}, 1) or ({n},), got {a.shape}")
         act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
-        self.ctrl[:, 0] = act[:, TORQUE]
         if self._per_step:
-            self._perturb()
-        bad_before = self.batch.warning[:, BADQACC, 1].copy()
-        if self.task.fractional:  # rigs whose delay ends inside the period: their previous torque first
-            for steps, torque in self.task.physics_pieces(act[:, TORQUE], self.frame_skip):
-                self.ctrl[:, 0] = torque
-                self.batch.step(nstep=steps)
-        else:
-            self.batch.step(nstep=self.frame_skip)
-        diverged = np.flatnonzero(self.batch.warning[:, BADQACC, 1] > bad_before)  # MuJoCo reset them
-        if len(diverged):
-            raise RuntimeError(f"the physics of env(s) {diverged.tolist()} diverged (MuJoCo reset their state)")
+            self.plant.perturb(self.rngs)
+        self.plant.period(act[:, TORQUE], self.task.actuation)
         obs, values, flags = self.task.finish_period(self.qpos, self.qvel, act, self.rngs)
         reward, terminated, truncated = values[:, 0], flags[:, 0], flags[:, 1]
         info = terms(values, flags)
@@ -268,22 +247,6 @@ class FurutaVecEnv(TaskOwner, VecEnvInterface):
                 infos[i]["is_success"] = bool(info["is_success"][i])
             self._reset_envs(done_ids)
         return self._obs, reward, dones, infos
-
-    def _perturb(self) -> None:
-        """Per-step randomization of every env, drawn as `FurutaEnv._perturb` draws it."""
-        draws = [self.randomization.perturbation(rng, self.control_period) for rng in self.rngs]
-        factors, pushes = np.array(draws).T
-        if self.qfrc_applied is not None:
-            for i, (rng, f) in enumerate(zip(self.rngs, factors.tolist())):
-                self._arm_torques[i] = self.randomization.arm_torque(self._arm_torques[i], rng, self.control_period * f)
-            self.qfrc_applied[:, 0] = self._arm_torques
-        timesteps = self.timestep * factors
-        if self._models is not None:
-            for opt, dt in zip(self._opts, timesteps.tolist()):
-                opt.timestep = dt
-        elif self._timesteps is not None:
-            self._timesteps[:] = timesteps
-        self.qvel[:, 1] += pushes
 
     # ------------------------------------------------------------------ inspection
     def true_state(self) -> np.ndarray:

@@ -22,9 +22,10 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels, split_delay
+from .actuator import AmplifierConfig, drive, split_delay
 from .compiled import kernel
 from .params import FurutaParams
+from .plant import Actuation
 from .randomization import DomainRandomization, RigVariation
 from .rewards import RewardConfig, half_tolerance_scalar, reward_terms_scalar, wrap_angle
 from .sensors import Encoders, SensorConfig, estimate_from_counts, read_and_estimate
@@ -124,6 +125,8 @@ _F_TERMINATED, _F_TRUNCATED, _F_OUT_OF_LIMIT, _F_FALLEN, _F_IS_SUCCESS = (
 #: Where the info entries start among those columns (after the step reward; after terminated, truncated).
 INFO_VALUE_START, INFO_FLAG_START = 1, 2
 INFO_VALUE_COLUMNS, INFO_FLAG_COLUMNS = VALUE_COLUMNS[INFO_VALUE_START:], FLAG_COLUMNS[INFO_FLAG_START:]
+#: A step's info entries from `finish_period`'s values and flags, in this order (`step_info`; time apart).
+INFO_KEYS = (*INFO_VALUE_COLUMNS, *INFO_FLAG_COLUMNS)
 
 _KERNEL_FLOATS = frozenset((np.dtype(np.float64), np.dtype(np.float32)))  # action dtypes the kernels take as they are
 
@@ -137,6 +140,13 @@ def state_info(qpos: np.ndarray, qvel: np.ndarray, time: Any) -> dict[str, Any]:
         "alpha_dot": qvel[..., 1],
         "time": time,
     }
+
+
+def step_info(values: np.ndarray, flags: np.ndarray) -> tuple[float, bool, bool, dict[str, Any]]:
+    """(step reward, terminated, truncated, info) of a single rig (n = 1) from `FurutaTask.finish_period`'s
+    (or `finish_period_counts`') values and flags: the info entries INFO_KEYS as Python scalars (no time)."""
+    (v,), (f,) = values.tolist(), flags.tolist()
+    return v[0], f[0], f[1], dict(zip(INFO_KEYS, v[INFO_VALUE_START:] + f[INFO_FLAG_START:]))
 
 
 def observation_space(observation: str = "trig", observe_command: bool = False) -> spaces.Box:
@@ -239,17 +249,13 @@ class FurutaTask:
             max_latency = (
                 self.randomization.max_latency(amplifier.latency) + split_delay(self.nominal.delay, control_period)[0]
             )
-        self.delay = CommandDelay(num_envs, max_latency)
+        #: the actuator state (`plant.Actuation`: motor constants, deadband, delay line, fractional delay)
+        self.actuation = Actuation(num_envs, control_period, amplifier, max_latency)
+        self.delay, self.motor, self.deadband = self.actuation.delay, self.actuation.motor, self.actuation.deadband
+        self.delay_fraction = self.actuation.delay_fraction
         self.encoders = Encoders(num_envs, sensors, control_period)
-        self.motor = MotorConstants.from_params([FurutaParams()] * num_envs)
-        self.deadband = np.full(num_envs, amplifier.deadband)
-        #: the rig's delay beyond whole periods, as a fraction of the period (`physics_pieces`)
-        self.delay_fraction = np.zeros(num_envs)
-        self.held_torque = np.zeros(num_envs)  # the previous period's torque [N m]
-        self.fractional = False  # whether any rig has a fractional delay
         self.steps = np.zeros(num_envs, dtype=np.int64)
         self.upright_steps = np.zeros(num_envs, dtype=np.int64)
-        self._pwm_levels = pwm_levels(amplifier.pwm_bits)
         self._trig = observation == "trig"
         self.obs_columns = OBS_COLUMNS[observation] + (COMMAND_COLUMN,) * task.observe_command
         self._obs_dim = len(self.obs_columns)
@@ -273,14 +279,7 @@ class FurutaTask:
         )
         self._rules = np.array([rules[k] for k in RULE_COLUMNS], dtype=float)
         #: the kernels' state arguments (arrays only ever updated in place)
-        self._drive_args = (
-            self.motor.table,
-            self.deadband,
-            self._pwm_levels,
-            self.delay.queue,
-            self.delay.head,
-            self.delay.latency,
-        )
+        self._drive_args = self.actuation.args
         self._rule_args = (self.steps, self.upright_steps, self.prev_action, self._rules)
 
     # ------------------------------------------------------------------ episode start
@@ -323,14 +322,8 @@ class FurutaTask:
     ) -> np.ndarray:
         """Start rig `index` on `params`; return its first observation."""
         v = variation or self.base_variation()
-        self.motor.table[index] = MotorConstants.from_params(params).table[0]
         # the env's amplifier options act in series with the rig's own deadband and delay (FurutaParams)
-        self.deadband[index] = v.deadband + params.deadband if params.deadband else v.deadband
-        whole, fraction = split_delay(params.delay, self.period) if params.delay else (0, 0.0)
-        self.delay.reset(index, v.latency + whole)
-        self.delay_fraction[index] = fraction
-        self.held_torque[index] = 0.0
-        self.fractional = bool(self.delay_fraction.any())
+        self.actuation.reset(index, params, v.latency, v.deadband)
         self.encoders.reset(
             index,
             qpos,
@@ -347,17 +340,10 @@ class FurutaTask:
         return self.observations(np.array([index]))[0]
 
     # ------------------------------------------------------------------ actuator
-    def physics_pieces(self, torque: np.ndarray, frame_skip: int) -> list[tuple[int, np.ndarray]]:
-        """(physics steps, torque (n,) [N m]) pieces of this period for rigs with a fractional delay f
-        (FurutaParams.delay beyond whole periods): the previous period's torque acts for the first
-        round(f frame_skip) steps, this period's after; without one, [(frame_skip, torque)]."""
-        prev = self.held_torque.copy()
-        self.held_torque[:] = torque
-        if not self.fractional:
-            return [(frame_skip, torque)]
-        j = np.rint(self.delay_fraction * frame_skip).astype(np.int64)
-        edges = sorted({0, frame_skip, *j.tolist()})
-        return [(b - a, np.where(j > a, prev, torque)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    @property
+    def fractional(self) -> bool:
+        """Whether any rig's delay ends inside a period (`Actuation.pieces` splits the physics)."""
+        return self.actuation.fractional
 
     def actuate(self, action: Any, theta_dot: np.ndarray) -> np.ndarray:
         """Action (n,) -> (n, 4) [clipped action, delayed amplifier input V, current A, torque N m]
