@@ -85,7 +85,9 @@ def test_the_virtual_rigs_plant_applies_the_rigs_deadband_and_delay():
     base = as_params("qube-servo-2")
     plain = Plant(base, 1e-3)
     late = Plant(base.replace(delay=1.5e-3, deadband=0.05), 1e-3, deadband=0.02)
-    assert late._args[1][0] == pytest.approx(0.07) and late._args[5][0] == 1 and late._held_steps == 1
+    act = late.actuation
+    assert act.deadband[0] == pytest.approx(0.07) and act.delay.latency[0] == 1
+    assert act.fractional and np.rint(act.delay_fraction[0] * late.nsub) == 1
     speeds = []
     for plant in (plain, late):
         for _ in range(3):
@@ -93,3 +95,43 @@ def test_the_virtual_rigs_plant_applies_the_rigs_deadband_and_delay():
         speeds.append(plant.state()[2])
     # 3 ticks of 3 V from rest: the delayed plant has the torque for 1.5 of them
     assert speeds[0] > 0 and 0.4 < speeds[1] / speeds[0] < 0.6, speeds
+
+
+def _env_and_virtual_rig_trajectories(rig, deadband: float, latency: int, mV: np.ndarray) -> tuple:
+    """(qpos, qvel) per tick of the env at the tick rate and of the virtual rig's plant, under the same
+    commands mV [mV] from rest at (0, pi), both with the amplifier options `deadband` [V], `latency` [ticks]."""
+    from furuta_gym.rig.virtual import Plant
+
+    env = gym.make(
+        "Furuta-v0",
+        params=rig,
+        control_freq=1000.0,
+        init_noise_std=0.0,
+        init_alpha_range=0.0,
+        deadband=deadband,
+        latency=latency,
+    ).unwrapped
+    env.reset(seed=0)
+    plant = Plant(rig, 1e-3, deadband=deadband, latency=latency)
+    out = []
+    for sim, step in ((env, lambda m: env.step(np.array([m * 1e-3 / rig.V_cmd_max]))), (plant, plant.step)):
+        states = []
+        for m in mV.tolist():
+            step(m)
+            states.append(np.concatenate([sim.data.qpos, sim.data.qvel]))
+        out.append(np.array(states))
+    return tuple(out)
+
+
+def test_the_virtual_rig_and_the_env_step_the_same_plant_with_the_rigs_deadband_and_delay():
+    """One plant step: the env (at the tick rate) and the virtual rig's plant, on a rig with a deadband and
+    a delay of 2.4 ticks and amplifier options in series (0.02 V, 1 tick), give bitwise the same trajectory
+    under the same commands; the deadband and delay change it (against the same rig without them)."""
+    rig = as_params("qube-servo-2").replace(deadband=0.05, delay=2.4e-3)
+    rng = np.random.default_rng(3)
+    mV = np.repeat(rng.integers(-3000, 3000, 40), 5)  # 200 ticks, a new level every 5
+    env, virtual = _env_and_virtual_rig_trajectories(rig, 0.02, 1, mV)
+    assert np.array_equal(env, virtual)
+    assert np.abs(env[:, 0]).max() > 0.01  # the arm moved
+    plain, _ = _env_and_virtual_rig_trajectories(rig.replace(deadband=0.0, delay=0.0), 0.02, 1, mV)
+    assert np.abs(plain - env).max() > 1e-3

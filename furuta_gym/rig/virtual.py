@@ -129,7 +129,9 @@ class VirtualRigConfig:
 
 
 class Plant:
-    """The MuJoCo plant with the actuator model and the board's encoder counters, stepped one tick at a time."""
+    """The rig's plant, stepped one tick at a time: the environments' actuator state (`sim.plant.Actuation`:
+    the amplifier options in series with the rig's own deadband and delay, as the env applies them) and
+    their period step (`sim.plant.Plant`) at a period of one tick, with the board's encoder counters."""
 
     def __init__(
         self,
@@ -140,67 +142,35 @@ class Plant:
         latency: int = 0,
         motor_sign: int = 1,
     ) -> None:
-        import mujoco
-
-        from furuta_gym.sim.actuator import (
-            AmplifierConfig,
-            CommandDelay,
-            MotorConstants,
-            drive,
-            pwm_levels,
-            split_delay,
-        )
-        from furuta_gym.sim.model import DEFAULT_TIMESTEP, build_model, substeps
+        from furuta_gym.sim import plant
+        from furuta_gym.sim.actuator import AmplifierConfig, drive, split_delay
+        from furuta_gym.sim.model import DEFAULT_TIMESTEP, substeps
         from furuta_gym.sim.params import as_params
 
-        self._mujoco, self._drive = mujoco, drive
         self.params = as_params(params)
-        # the rig's own deadband and delay (FurutaParams) in series with the amplifier options: whole
-        # ticks through the delay line, the rest as the previous torque over that part of the tick
-        whole, fraction = split_delay(self.params.delay, tick_s)
-        amp = AmplifierConfig(pwm_bits, deadband + self.params.deadband, latency + whole)
+        amp = AmplifierConfig(pwm_bits, deadband, latency)
         self.nsub = substeps(tick_s, DEFAULT_TIMESTEP)
-        self._held_steps = int(round(fraction * self.nsub))
-        self._held_torque = 0.0
-        self.model = build_model(self.params, DEFAULT_TIMESTEP)
-        self.data = mujoco.MjData(self.model)
+        self.physics = plant.Plant.build(self.params, DEFAULT_TIMESTEP, self.nsub)
+        self.model, self.data = self.physics.model, self.physics.data
+        #: the actuator state: whole ticks of the rig's delay through the delay line, the rest inside a tick
+        self.actuation = plant.Actuation(1, tick_s, amp, amp.latency + split_delay(self.params.delay, tick_s)[0])
+        self.actuation.reset(0, self.params, amp.latency, amp.deadband)
         self._armature = float(self.model.dof_armature[0])
-        delay = CommandDelay(1, amp.latency)
-        delay.reset(0, amp.latency)
-        motor = MotorConstants.from_params(self.params)
-        self._args = (
-            motor.table,
-            np.full(1, amp.deadband),
-            pwm_levels(amp.pwm_bits),
-            delay.queue,
-            delay.head,
-            delay.latency,
-        )
-        self._action, self._out = np.zeros(1), np.zeros((1, 4))
-        self._theta_dot = self.data.qvel[:1]
+        self._action, self._out, self._torque = np.zeros(1), np.zeros((1, 4)), np.zeros(1)
+        self._theta_dot = self.physics.theta_dot
         self._counts_per_rad = self.params.encoder_cpr / (2 * math.pi)
         self.arm_held = False
         self.motor_sign = motor_sign
         self.frozen_theta: int | None = None
         self.place(0.0, math.pi)
         # compile (or load) the actuator kernel now, on scratch copies, not in the first real-time tick
-        drive(
-            np.zeros(1),
-            np.zeros(1),
-            self._args[0],
-            self._args[1].copy(),
-            self._args[2],
-            self._args[3].copy(),
-            self._args[4].copy(),
-            self._args[5],
-            np.zeros((1, 4)),
-        )
+        args = self.actuation.args
+        scratch = (args[0], args[1].copy(), args[2], args[3].copy(), args[4].copy(), args[5])
+        drive(np.zeros(1), np.zeros(1), *scratch, np.zeros((1, 4)))
 
     def place(self, theta: float, alpha: float) -> None:
         """Put the plant at rest at (theta, alpha) [rad] (an operator's hands)."""
-        self.data.qpos[:] = theta, alpha
-        self.data.qvel[:] = 0.0
-        self._mujoco.mj_forward(self.model, self.data)
+        self.physics.start((theta, alpha), (0.0, 0.0))
 
     def hold_arm(self, held: bool) -> None:
         """Hold (or release) the arm still by hand: a huge rotor armature, motor torque not transmitted."""
@@ -222,15 +192,9 @@ class Plant:
     def step(self, applied_mV: int) -> None:
         """One tick of the plant with the amplifier input `applied_mV` [mV]."""
         self._action[0] = self.motor_sign * applied_mV * 1e-3 / self.params.V_cmd_max
-        self._drive(self._action, self._theta_dot, *self._args, self._out)
-        torque = 0.0 if self.arm_held else self._out[0, 3]
-        if self._held_steps:  # the rig's delay ends inside the tick: the previous torque first
-            self.data.ctrl[0] = self._held_torque
-            self._mujoco.mj_step(self.model, self.data, self._held_steps)
-        self._held_torque = torque
-        self.data.ctrl[0] = torque
-        if self.nsub > self._held_steps:
-            self._mujoco.mj_step(self.model, self.data, self.nsub - self._held_steps)
+        self.actuation.drive(self._action, self._theta_dot, self._out)
+        self._torque[0] = 0.0 if self.arm_held else self._out[0, 3]
+        self.physics.period(self._torque, self.actuation)
 
     def state(self) -> tuple[float, float, float, float]:
         """True (theta, alpha, theta_dot, alpha_dot)."""
