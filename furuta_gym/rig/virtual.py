@@ -170,7 +170,7 @@ class Plant:
 
     def place(self, theta: float, alpha: float) -> None:
         """Put the plant at rest at (theta, alpha) [rad] (an operator's hands)."""
-        self.physics.start((theta, alpha), (0.0, 0.0))
+        self.physics.place((theta, alpha), (0.0, 0.0))
 
     def hold_arm(self, held: bool) -> None:
         """Hold (or release) the arm still by hand: a huge rotor armature, motor torque not transmitted."""

@@ -171,14 +171,18 @@ class Plant(PeriodStep):
     def start(
         self, qpos: Sequence[float], qvel: Sequence[float], params: FurutaParams | None = None, forward: bool = True
     ) -> None:
-        """Put the rig at (qpos, qvel) (then `mj_forward`, unless not `forward`), on `params` when given
-        (`apply_params` edits the model in place); the process noise restarts stationary."""
+        """Start an episode at (qpos, qvel) (`place`), on `params` when given (`apply_params` edits the model
+        in place); the process noise restarts stationary."""
         if params is not None:
             apply_params(self.model, params, self.data)
             self.params = params
+        self.arm_torque = None
+        self.place(qpos, qvel, forward)
+
+    def place(self, qpos: Sequence[float], qvel: Sequence[float], forward: bool = True) -> None:
+        """Put the rig at (qpos, qvel) [rad, rad/s] (then `mj_forward`, unless not `forward`): a start, a hand."""
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
-        self.arm_torque = None
         if forward:
             mujoco.mj_forward(self.model, self.data)
 

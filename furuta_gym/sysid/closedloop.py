@@ -26,13 +26,13 @@ from __future__ import annotations
 from collections import deque
 from typing import Sequence
 
-import mujoco
 import numpy as np
 
 from furuta_gym.sim.actuator import deadband_voltage, motor_torque, split_delay
 from furuta_gym.sim.controllers import lqr_gain
 from furuta_gym.sim.model import DEFAULT_TIMESTEP, substeps
 from furuta_gym.sim.params import FurutaParams, as_params
+from furuta_gym.sim.plant import Plant
 from furuta_gym.sim.randomization import ProcessNoise
 from furuta_gym.sim.sensors import count_resolution, quantize
 
@@ -132,11 +132,10 @@ def balance_log(
     n = int(round(duration / dt))
     rng = np.random.default_rng(seed)
     ref = reference_steps(n, dt, ref_amplitude, ref_hold, rng)
-    m = rig_model(p, False, timestep)
-    d = mujoco.MjData(m)
-    d.qpos[:] = x0[0], x0[2]
-    d.qvel[:] = x0[1], x0[3]
-    mujoco.mj_forward(m, d)
+    plant = Plant(rig_model(p, False, timestep), None, nsub)
+    plant.params = p
+    plant.start((x0[0], x0[2]), (x0[1], x0[3]))
+    d = plant.data
     q = count_resolution(cpr)
     a_lp = np.exp(-2 * np.pi * velocity_cutoff * dt)
     theta, alpha, volt = np.empty(n), np.empty(n), np.empty(n)
@@ -144,7 +143,6 @@ def balance_log(
     vel = np.zeros(2)
     pn = process_noise if process_noise is not None and process_noise.rms > 0 else None
     rng_pn = np.random.default_rng([seed, 1])
-    w = pn.start(rng_pn) if pn else 0.0
     amp = AmplifiedCommand(p, dt, nsub)
     n_hold = int(round(hold / dt))
     for k in range(n):
@@ -162,20 +160,12 @@ def balance_log(
                 "use a gentler reference (ref_amplitude) or other gains"
             )
         if pn:
-            d.qfrc_applied[0] = w
-            w = pn.step(w, rng_pn, dt)
-        if amp.ideal:
-            d.ctrl[0] = float(motor_torque(v, d.qvel[0], p)[1])
-            mujoco.mj_step(m, d, nsub)
-        else:
-            speed = d.qvel[0]  # the back-EMF from the speed at the sample's start, as in the ideal case
-            for steps, v_in in amp.pieces(v):
-                d.ctrl[0] = float(motor_torque(v_in, speed, p)[1])
-                mujoco.mj_step(m, d, steps)
+            plant.noise_torque(pn, rng_pn, dt)
+        speed = d.qvel[0]  # the back-EMF from the speed at the sample's start
+        pieces = [(nsub, v)] if amp.ideal else amp.pieces(v)
+        plant.steps([(steps, float(motor_torque(v_in, speed, p)[1])) for steps, v_in in pieces])
         if k < n_hold:
-            d.qpos[:] = x0[0], x0[2]
-            d.qvel[:] = 0.0
-            mujoco.mj_forward(m, d)
+            plant.place((x0[0], x0[2]), (0.0, 0.0))
     meta = {"source": "furuta_gym.sysid.closedloop", "cpr": str(cpr), "experiment": "closed_loop_balance"}
     return Log(np.arange(n) * dt, volt, theta, alpha, name=name, meta=meta)
 

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-import mujoco
 import numpy as np
 
 from furuta_gym.sim.actuator import motor_torque
 from furuta_gym.sim.params import FurutaParams, as_params
+from furuta_gym.sim.plant import Plant
 from furuta_gym.sim.randomization import ProcessNoise
 from furuta_gym.sim.sensors import quantize
 
@@ -110,6 +110,15 @@ def controller_voltage(log: Log, controller: PDController) -> np.ndarray:
     )
 
 
+def _torque(p: FurutaParams, v_in: float, speed: float, g: float, back_emf: float, tmax: float) -> float:
+    """The motor torque [N m] of amplifier input v_in [V] at arm speed [rad/s]: the fit's motor model
+    (`shooting.motor_model`: g, back_emf, tmax) in voltage drive, `actuator.motor_torque` in current drive."""
+    if p.drive != "voltage":
+        return float(motor_torque(v_in, speed, p)[1])
+    u = min(max(p.K_A * v_in, -p.V_supply), p.V_supply)
+    return min(max(g * u - back_emf * speed, -tmax), tmax)
+
+
 def replica_log(
     params: FurutaParams | str,
     log: Log,
@@ -131,16 +140,15 @@ def replica_log(
         raise ValueError(
             f"{log.name}: sample period {dt:g} s is not a multiple of the physics step {m.opt.timestep:g} s"
         )
-    d = mujoco.MjData(m)
+    plant = Plant(m, None, nsub)
+    plant.params = p
     al = np.unwrap(log.alpha)
     x0 = _local_state(log.theta, al, 0, dt, False, 0.0, 0.0)
-    d.qpos[:] = x0[0], x0[2] + alpha_offset
-    d.qvel[:] = x0[1], x0[3]
-    mujoco.mj_forward(m, d)
+    plant.start((x0[0], x0[2] + alpha_offset), (x0[1], x0[3]))
+    d = plant.data
     g, back_emf, tmax = motor_model(p)
     rng = np.random.default_rng([seed, 2])
     pn = process_noise if process_noise is not None and process_noise.rms > 0 else None
-    w = pn.start(rng) if pn else 0.0
     refs = references(log)
     state = controller.start()
     amp = AmplifiedCommand(p, dt, nsub)
@@ -153,14 +161,8 @@ def replica_log(
         if abs(d.qpos[1]) > ALPHA_STOP:
             raise ValueError(f"{log.name}: the replica's pendulum fell at t = {k * dt:.3f} s (|alpha| > pi/4)")
         if pn:
-            d.qfrc_applied[0] = w
-            w = pn.step(w, rng, dt)
+            plant.noise_torque(pn, rng, dt)
         speed = d.qvel[0]
-        for steps, v_in in [(nsub, v)] if amp.ideal else amp.pieces(v):  # the rig's deadband and delay
-            u = min(max(p.K_A * v_in, -p.V_supply), p.V_supply) if p.drive == "voltage" else None
-            if u is None:
-                d.ctrl[0] = float(motor_torque(v_in, speed, p)[1])
-            else:
-                d.ctrl[0] = min(max(g * u - back_emf * speed, -tmax), tmax)
-            mujoco.mj_step(m, d, steps)
+        pieces = [(nsub, v)] if amp.ideal else amp.pieces(v)  # the rig's deadband and delay
+        plant.steps([(steps, _torque(p, v_in, speed, g, back_emf, tmax)) for steps, v_in in pieces])
     return replace(log, voltage=volt, theta=theta, alpha=alpha, name=f"{log.name} replica {seed}")

@@ -17,6 +17,7 @@ import numpy as np
 from furuta_gym.sim.actuator import motor_torque
 from furuta_gym.sim.model import DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, build_model, substeps
 from furuta_gym.sim.params import FurutaParams, as_params
+from furuta_gym.sim.plant import Plant
 from furuta_gym.sim.sensors import count_resolution, quantize
 
 from .logs import Log
@@ -55,16 +56,14 @@ def simulate(
     p = as_params(params)
     voltage = np.asarray(voltage, dtype=float)
     nsub = substeps(dt, timestep)
-    m = rig_model(p, arm_held, timestep)
-    d = mujoco.MjData(m)
-    d.qpos[:] = [x0[0], x0[2]]
-    d.qvel[:] = [0.0 if arm_held else x0[1], x0[3]]
-    mujoco.mj_forward(m, d)
+    plant = Plant(rig_model(p, arm_held, timestep), None, nsub)
+    plant.params = p
+    plant.start([x0[0], x0[2]], [0.0 if arm_held else x0[1], x0[3]])
+    d = plant.data
     out = np.empty((len(voltage), 4))
     for k, v in enumerate(voltage):
         out[k] = d.qpos[0], d.qvel[0], d.qpos[1], d.qvel[1]
-        d.ctrl[0] = 0.0 if arm_held else float(motor_torque(v, d.qvel[0], p)[1])
-        mujoco.mj_step(m, d, nsub)
+        plant.steps([(nsub, 0.0 if arm_held else float(motor_torque(v, d.qvel[0], p)[1]))])
     return out
 
 
