@@ -54,6 +54,7 @@ from furuta_gym.sim.params import FurutaParams, as_params, b_theta_min
 from furuta_gym.sim.sensors import count_resolution
 
 from . import noise, pem
+from .columns import ALPHA_OFFSET, B_THETA, FRICTION, K_THETA, N_CONSTANTS, N_LUMPED, N_RIGID, NAMES, T_CABLE
 from .diagnose import encoder_cpr, is_closed_loop, log_warnings, nonpositive_causes
 from .known import Known
 from .known import resolve as resolve_known
@@ -64,7 +65,6 @@ from .signals import DEFAULT_CUTOFF, derivatives, lowpass, nrmse_fit, wrap_hangi
 from .split import beta, params_from_constants
 from .synth import rig_model, simulate
 
-NAMES = ("C1", "C2", "C3", "C4", "B_theta", "Tf_theta", "B_alpha", "Tf_alpha", "alpha_offset", "K_theta", "T_cable")
 #: Entries in torque units (scaled by the torque scale k): all but alpha_offset.
 TORQUE_UNITS = [j for j, n in enumerate(NAMES) if n != "alpha_offset"]
 UNITS = {
@@ -83,8 +83,8 @@ UNITS = {
 
 
 def _pad(v: np.ndarray) -> np.ndarray:
-    """NAMES-length values from the first 9 (the arm spring 0)."""
-    return np.concatenate([np.asarray(v, dtype=float)[:9], np.zeros(len(NAMES) - 9)])
+    """NAMES-length values from the first N_RIGID (the arm spring 0)."""
+    return np.concatenate([np.asarray(v, dtype=float)[:N_RIGID], np.zeros(len(NAMES) - N_RIGID)])
 
 
 #: Joint speeds below this are treated as possibly stuck and left out of the regression [rad/s].
@@ -382,7 +382,7 @@ def output_error_fit(
         raise ValueError(f"logs are shorter than one output-error segment ({segment} s + edges)")
     scale_th = {i: max(np.std(pr.log.theta), 1e-3) for i, pr in enumerate(prepared)}
     scale_al = {i: max(np.std(np.unwrap(pr.log.alpha)), 1e-3) for i, pr in enumerate(prepared)}
-    x0 = np.asarray(initial.values, dtype=float)[:9].copy()
+    x0 = np.asarray(initial.values, dtype=float)[:N_RIGID].copy()
     ref = np.array([base.C1, base.C2, base.C3, base.C4, base.B_theta, base.Tf_theta, base.B_alpha, base.Tf_alpha, 0.0])
     for k in range(4):
         if not x0[k] > 0:
@@ -390,15 +390,15 @@ def output_error_fit(
     for k in range(4, 8):
         x0[k] = max(x0[k], 0.0)
     scale = np.maximum(np.abs(x0), 0.05 * np.abs(ref))
-    scale[8] = count_resolution(base.encoder_cpr)
+    scale[ALPHA_OFFSET] = count_resolution(base.encoder_cpr)
     lo = np.array([0.2] * 4 + [0.0] * 4 + [-np.inf])
     hi = np.array([5.0] * 4 + [np.inf] * 4 + [np.inf])
     z0 = np.clip(x0 / scale, lo, hi)
-    z0[4:8] = np.maximum(z0[4:8], 1e-3)  # start friction off the bound
+    z0[FRICTION] = np.maximum(z0[FRICTION], 1e-3)  # start friction off the bound
 
     def unpack(z):
         x = z * scale
-        return params_from_constants(base, *x[:8]), x[8]
+        return params_from_constants(base, *x[:N_CONSTANTS]), x[ALPHA_OFFSET]
 
     def residuals(z):
         p, off = unpack(z)
@@ -423,7 +423,9 @@ def output_error_fit(
     groups = np.concatenate([np.full(len(sg.torque) * (1 if sg.held else 2), i) for i, sg in enumerate(segs)])
     zb = np.clip(bootstrap(sol.x, J, sol.fun, groups, np.array([sg.log_index for sg in segs])), lo, hi)
     std = np.maximum(std, robust_std(zb) * scale)
-    labels = [f"{n} >= 0.2 x start" for n in NAMES[:4]] + [f"{n} >= 0" for n in NAMES[4:8]] + ["alpha_offset"]
+    labels = (
+        [f"{n} >= 0.2 x start" for n in NAMES[:N_LUMPED]] + [f"{n} >= 0" for n in NAMES[FRICTION]] + ["alpha_offset"]
+    )
     active = [labels[j] for j in np.flatnonzero(sol.active_mask)]
     return Estimate(
         _pad(x),
@@ -501,7 +503,7 @@ class Identification:
 
     @property
     def alpha_offset(self) -> float:
-        return float(self.estimate.values[8])
+        return float(self.estimate.values[ALPHA_OFFSET])
 
 
 METHODS = ("auto", "ls-oe", "pem")
@@ -558,7 +560,7 @@ def _estimate(
         return ls, est, 1.0, None, "known"
     ratios = [
         (known.constants[c] / est.values[j], est.std[j] / abs(est.values[j]))
-        for j, c in enumerate(NAMES[:4])
+        for j, c in enumerate(NAMES[:N_LUMPED])
         if c in known.constants and est.values[j] > 0
     ]
     if not ratios:
@@ -579,7 +581,7 @@ def _to_absolute(est: Estimate, k: float, k_std: float | None, known: Known) -> 
     else:
         sd[TORQUE_UNITS] = k * np.hypot(sd[TORQUE_UNITS], np.abs(v[TORQUE_UNITS]) * rel_k)
     v[TORQUE_UNITS] *= k
-    for j, c in enumerate(NAMES[:4]):
+    for j, c in enumerate(NAMES[:N_LUMPED]):
         if c in known.constants:
             v[j], sd[j] = known.constants[c], 0.0
     return Estimate(v, sd, est.method, dict(est.info, relative_values=est.values, relative_std=est.std, **extra))
@@ -588,7 +590,7 @@ def _to_absolute(est: Estimate, k: float, k_std: float | None, known: Known) -> 
 def _boot_std(boot: np.ndarray, boot_k: np.ndarray) -> np.ndarray:
     """Robust std (NAMES order) of bootstrap replicates in N m units (constants times each one's k)."""
     b = boot * boot_k[:, None]
-    b[:, 8] = boot[:, 8]
+    b[:, ALPHA_OFFSET] = boot[:, ALPHA_OFFSET]
     return robust_std(b)
 
 
@@ -620,26 +622,26 @@ def skip_start(logs: Sequence[Log], skip: float) -> list[Log]:
 def rig_params(base: FurutaParams, values: np.ndarray, k: float) -> FurutaParams:
     """The calibrated rig from NAMES-ordered values in N m units of torque scale k (values beyond the
     physical bounds at their bound; the spring as K_theta, theta_rest = T_cable / K_theta)."""
-    p = scale_torque(params_from_constants(base, *np.maximum(values[:8], 0.0)), k)
+    p = scale_torque(params_from_constants(base, *np.maximum(values[:N_CONSTANTS], 0.0)), k)
     changes = {}
-    if values[4] < 0:
-        changes["B_theta"] = max(float(values[4]), b_theta_min(p))
-    if values[9] > 0:
-        changes.update(K_theta=float(values[9]), theta_rest=float(values[10] / values[9]))
+    if values[B_THETA] < 0:
+        changes["B_theta"] = max(float(values[B_THETA]), b_theta_min(p))
+    if values[K_THETA] > 0:
+        changes.update(K_theta=float(values[K_THETA]), theta_rest=float(values[T_CABLE] / values[K_THETA]))
     return p.replace(**changes) if changes else p
 
 
 def theta_rest_interval(est: Estimate) -> tuple[float, float] | None:
     """(theta_rest [rad], its robust std) = T_cable / K_theta from the estimate and its bootstrap
     replicates; None without a spring."""
-    K, Tc = est.values[9], est.values[10]
+    K, Tc = est.values[K_THETA], est.values[T_CABLE]
     if not K > 0:
         return None
     boot = est.info.get("boot")
     if boot is None or boot.shape[1] < len(NAMES):
         return float(Tc / K), float("nan")
-    ok = boot[:, 9] > 0
-    return float(Tc / K), float(robust_std((boot[ok, 10] / boot[ok, 9])[:, None])[0])
+    ok = boot[:, K_THETA] > 0
+    return float(Tc / K), float(robust_std((boot[ok, T_CABLE] / boot[ok, K_THETA])[:, None])[0])
 
 
 def identify(
@@ -727,7 +729,7 @@ def identify(
     ls, est_rel, k, k_std, source = _estimate(logs, base, method, cutoff, *fit_args)
     t_fit = time.perf_counter() - t_fit
     v = est_rel.values
-    bad = [n for n, x in zip(NAMES[:4], v[:4]) if not x > 0]
+    bad = [n for n, x in zip(NAMES[:N_LUMPED], v[:N_LUMPED]) if not x > 0]
     if bad:
         raise ValueError(
             nonpositive_causes(bad, any(closed.values()), cutoff, logs[0].dt)
@@ -740,7 +742,7 @@ def identify(
             "torque scale or back-EMF, or an unmodelled effect; see the least-squares column)"
         )
     b_min = -pem.motor_model(base)[1]
-    neg = [n for n, x, lo in zip(NAMES[4:8], v[4:8], (b_min, 0.0, 0.0, 0.0)) if x < lo]
+    neg = [n for n, x, lo in zip(NAMES[FRICTION], v[FRICTION], (b_min, 0.0, 0.0, 0.0)) if x < lo]
     if neg:
         warnings.append(
             f"{est_rel.method} gives negative friction {', '.join(f'{n} = {v[NAMES.index(n)]:.3g}' for n in neg)}"
@@ -761,7 +763,7 @@ def identify(
         # the data's resolution: a constant on its bound has a +-0 interval (every replicate is clipped
         # there) and moves by where the solver's last interior step left it (1e-10 N m s seen)
         sd = est.info.get("std_unclipped", est.std)
-        for j, n in enumerate(NAMES[:8]):
+        for j, n in enumerate(NAMES[:N_CONSTANTS]):
             spread = float(np.ptp(allv[:, j]))
             half = 1.96 * max(est.std[j], sd[j])
             if spread > half and spread > 1e-12 * abs(est.values[j]):
@@ -775,9 +777,9 @@ def identify(
     if deadband or delay:  # the identified amplifier input: the rig's, and what its scores and noise use
         base = base.replace(deadband=amp["deadband"], delay=amp["delay"])
     params = rig_params(base, est.values, k)
-    if est.values[9] <= 0 and est.values[10] != 0:
+    if est.values[K_THETA] <= 0 and est.values[T_CABLE] != 0:
         warnings.append(
-            f"a constant arm torque T_cable = {est.values[10]:.3g} N m without a spring (K_theta on its bound 0) "
+            f"a constant arm torque T_cable = {est.values[T_CABLE]:.3g} N m without a spring (K_theta on its bound 0) "
             "cannot be written as K_theta, theta_rest: left out of the YAML"
         )
     process_noise = None
@@ -794,7 +796,7 @@ def identify(
             left = None if per is None else (len(logs) - i) * per
             say(f"scoring log {i + 1}/{len(logs)} ({log.name}): open-loop simulation, k-step prediction", left)
             valid[log.name] = not closed[log.name]
-            q[log.name] = fit_quality(params, log, est.values[8])
+            q[log.name] = fit_quality(params, log, est.values[ALPHA_OFFSET])
             ks[log.name] = pem.kstep_fit(est_rel.values, base, log, horizons, held=hl, cutoff=cutoff)
             ceil[log.name] = pem.kstep_ceiling(base, log, horizons, held=hl, cutoff=cutoff)
     result = Identification(

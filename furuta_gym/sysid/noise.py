@@ -38,6 +38,7 @@ from scipy.ndimage import binary_dilation
 
 from furuta_gym.sim.params import FurutaParams, as_params
 
+from .columns import ALPHA_OFFSET, K_THETA, N_RIGID, T_CABLE
 from .logs import Log
 from .pem import drive_input
 from .shooting import SIGN_EPS, motor_model
@@ -79,13 +80,13 @@ def arm_torque_residual(
 
     base = as_params(base)
     v = np.asarray(values, dtype=float)
-    if len(v) < 9:
-        raise ValueError(f"values must hold at least the 9 constants of fit.NAMES[:9], got {len(v)}")
+    if len(v) < N_RIGID:
+        raise ValueError(f"values must hold at least the {N_RIGID} constants of NAMES[:{N_RIGID}], got {len(v)}")
     C1, C2, C3, _, Bt, Tft = v[:6]
-    K, Tc = (v[9], v[10]) if len(v) > 10 else (0.0, 0.0)
+    K, Tc = (v[K_THETA], v[T_CABLE]) if len(v) > T_CABLE else (0.0, 0.0)
     dt = log.dt
     th, thd, thdd = derivatives(log.theta, dt, cutoff)
-    al, ad, add = derivatives(np.unwrap(log.alpha) + v[8], dt, cutoff)
+    al, ad, add = derivatives(np.unwrap(log.alpha) + v[ALPHA_OFFSET], dt, cutoff)
     s, c = np.sin(al), np.cos(al)
     b = beta(base) * C3
     g, d, tmax = motor_model(base)

@@ -44,6 +44,19 @@ from furuta_gym.sim.actuator import deadband_voltage, motor_torque, split_delay
 from furuta_gym.sim.params import FurutaParams, as_params
 from furuta_gym.sim.sensors import count_resolution
 
+from .columns import (
+    ALPHA_OFFSET,
+    FRICTION,
+    K_THETA,
+    N_RIGID,
+    NAMES,
+    PARAM_COLUMNS,
+    T_CABLE,
+    Z_DEADBAND,
+    Z_DELAY,
+    Z_SPRING,
+    Z_TORQUE_SCALE,
+)
 from .logs import Log
 from .shooting import MAX_SUBSTEP, SIGN_EPS, motor_model, simulate_batch
 from .signals import DEFAULT_CUTOFF, derivatives, noise_std, nrmse_fit
@@ -226,10 +239,12 @@ def _local_state(
 
 
 def param_row(values: np.ndarray, b_ratio: float) -> np.ndarray:
-    """`shooting` parameter row from NAMES-ordered values (alpha_offset left out; a 9-value row has no spring)."""
-    C1, C2, C3, C4, Bt, Tt, Ba, Ta = values[:8]
-    K, Tc = (values[9], values[10]) if len(values) > 9 else (0.0, 0.0)
-    return np.array([C1, C2, C3, C4, b_ratio * C3, Bt, Tt, Ba, Ta, K, Tc])
+    """`shooting` parameter row (PARAM_COLUMNS) from NAMES-ordered values (alpha_offset left out; N_RIGID
+    values: no spring), b = b_ratio C3."""
+    v = dict(zip(NAMES, values))
+    v["b"] = b_ratio * v["C3"]
+    spring = len(values) > N_RIGID
+    return np.array([v[c] if spring or c not in ("K_theta", "T_cable") else 0.0 for c in PARAM_COLUMNS])
 
 
 class Shooter:
@@ -327,8 +342,7 @@ class Shooter:
         raise AssertionError("unreachable")
 
 
-#: What each fitted variable's lower bound means (z order; z[0] = C1 - C2^2/C3, z[9] = torque scale k,
-#: z[10], z[11] = K_theta, T_cable).
+#: What each fitted variable's lower bound means (Z_COLUMNS order; z[0] = C1 - C2^2/C3, the torque scale k).
 BOUND_LABELS = (
     "C1 - C2^2/C3 >= 0 (positive-definite inertia)",
     "C2 > 0",
@@ -362,19 +376,19 @@ _CONSTANTS = ("C1", "C2", "C3", "C4")
 def from_z(z: np.ndarray, known: dict[str, float] | None = None) -> np.ndarray:
     """NAMES-ordered values in the base's torque units from z (see BOUND_LABELS).
 
-    known: constants in N m units; they enter as known / k, k = z[9]."""
-    v = np.concatenate([np.asarray(z[:9], dtype=float), np.asarray(z[10:12], dtype=float)])
+    known: constants in N m units; they enter as known / k, k = z[Z_TORQUE_SCALE]."""
+    v = np.concatenate([np.asarray(z[:N_RIGID], dtype=float), np.asarray(z[Z_SPRING : Z_SPRING + 2], dtype=float)])
     for j, name in enumerate(_CONSTANTS):
         if known and name in known:
-            v[j] = known[name] / z[9]
+            v[j] = known[name] / z[Z_TORQUE_SCALE]
     if not (known and "C1" in known):
         v[0] = z[0] + v[1] ** 2 / v[2]
     return v
 
 
 def to_z(v: np.ndarray, k: float = 1.0) -> np.ndarray:
-    spring = np.asarray(v[9:11], dtype=float) if len(v) > 9 else np.zeros(2)
-    z = np.concatenate([np.array(v[:9], dtype=float), [k], spring])
+    spring = np.asarray(v[K_THETA : T_CABLE + 1], dtype=float) if len(v) > N_RIGID else np.zeros(2)
+    z = np.concatenate([np.array(v[:N_RIGID], dtype=float), [k], spring])
     z[0] = v[0] - v[1] ** 2 / v[2]
     return z
 
@@ -387,12 +401,12 @@ def _start(initial: np.ndarray, ref: np.ndarray) -> np.ndarray:
             x[k] = ref[k]
     if not x[0] > x[1] ** 2 / x[2]:
         x[:4] = ref[:4]
-    x[4:8] = np.where(np.isfinite(x[4:8]) & (x[4:8] > 0), x[4:8], 0.0)
-    x[8] = x[8] if np.isfinite(x[8]) and abs(x[8]) < 0.1 else 0.0
-    if len(x) < 11:
-        x = np.concatenate([x, ref[len(x) : 11]])
-    x[9] = x[9] if np.isfinite(x[9]) and x[9] >= 0 else ref[9]
-    x[10] = x[10] if np.isfinite(x[10]) else ref[10]
+    x[FRICTION] = np.where(np.isfinite(x[FRICTION]) & (x[FRICTION] > 0), x[FRICTION], 0.0)
+    x[ALPHA_OFFSET] = x[ALPHA_OFFSET] if np.isfinite(x[ALPHA_OFFSET]) and abs(x[ALPHA_OFFSET]) < 0.1 else 0.0
+    if len(x) < len(NAMES):
+        x = np.concatenate([x, ref[len(x) : len(NAMES)]])
+    x[K_THETA] = x[K_THETA] if np.isfinite(x[K_THETA]) and x[K_THETA] >= 0 else ref[K_THETA]
+    x[T_CABLE] = x[T_CABLE] if np.isfinite(x[T_CABLE]) else ref[T_CABLE]
     return x
 
 
@@ -495,8 +509,8 @@ def prediction_error_fit(
         if not x[0] > x[1] ** 2 / x[2]:
             x[0] = 1.05 * x[1] ** 2 / x[2]
         X = X_guess.copy()
-        X[:, 2] += x[8]
-        X, r, _ = sh.fit_x0(param_row(x, br), x[8], X, iters=5)
+        X[:, 2] += x[ALPHA_OFFSET]
+        X, r, _ = sh.fit_x0(param_row(x, br), x[ALPHA_OFFSET], X, iters=5)
         starts.append((float(np.sum(r**2)), x, X))
     _, x_start, X_start = min(starts, key=lambda c: c[0])  # the start that predicts better
     zs = np.concatenate([to_z(x_start, k0), [base.deadband, min(base.delay, win.max_delay)]])
@@ -514,7 +528,7 @@ def prediction_error_fit(
         / scale
     )
     hi_all = np.full(14, np.inf)
-    hi_all[13] = win.max_delay / scale[13]
+    hi_all[Z_DELAY] = win.max_delay / scale[Z_DELAY]
     free_j = [
         j
         for j in range(14)
@@ -544,11 +558,11 @@ def prediction_error_fit(
     def amp(zf) -> tuple[float, float]:
         """(deadband [V], delay [s]) at zf."""
         z = full(zf)
-        return float(z[12]), float(min(max(z[13], 0.0), win.max_delay))
+        return float(z[Z_DEADBAND]), float(min(max(z[Z_DELAY], 0.0), win.max_delay))
 
     def replicates(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Constants (NAMES order) and torque scale k of each bootstrap replicate."""
-        return np.array([values(z) for z in Z]), np.array([full(z)[9] for z in Z])
+        return np.array([values(z) for z in Z]), np.array([full(z)[Z_TORQUE_SCALE] for z in Z])
 
     state = {"x0": X_start}
 
@@ -556,7 +570,7 @@ def prediction_error_fit(
         v = values(zf)
         if amp_free:
             sh.u, sh.u_old, sh.F = win.inputs(*amp(zf))
-        X, r, Jx = sh.fit_x0(param_row(v, br), v[8], state["x0"], iters=2)
+        X, r, Jx = sh.fit_x0(param_row(v, br), v[ALPHA_OFFSET], state["x0"], iters=2)
         state.update(x0=X, z=zf.copy(), r=r, Jx=Jx)
         return v, X, r, Jx
 
@@ -582,7 +596,7 @@ def prediction_error_fit(
             rows.append(param_row(values(dz), br))
         n = len(rows)
         sims = sh.angles(np.stack(rows), np.repeat(np.arange(n), W), np.tile(X, (n, 1)), np.tile(np.arange(W), n))
-        res = sh.residual(sims, np.tile(np.arange(W), n), v[8]).reshape(n, W, -1)
+        res = sh.residual(sims, np.tile(np.arange(W), n), v[ALPHA_OFFSET]).reshape(n, W, -1)
         Jg = np.zeros((W, r.shape[1], len(free)))
         for c, (i, h) in enumerate(zip(fd, steps)):
             Jg[:, :, i] = (res[c] - r) / h
@@ -603,12 +617,12 @@ def prediction_error_fit(
                 U=tuple(np.concatenate([x[c] for x in Us]) for c in range(3)),
                 held=np.tile(win.held, na),
             )
-            res = sh.residual(sims, np.tile(np.arange(W), na), v[8]).reshape(na, W, -1)
+            res = sh.residual(sims, np.tile(np.arange(W), na), v[ALPHA_OFFSET]).reshape(na, W, -1)
             for c, (i, h) in enumerate(zip(fd_amp, hs)):
                 Jg[:, :, i] = (res[c] - r) / h
         if 8 in free:
             d_off = np.zeros((W, r.shape[1] // 2, 2))
-            d_off[..., 1] = -scale[8] / q
+            d_off[..., 1] = -scale[ALPHA_OFFSET] / q
             Jg[:, :, list(free).index(8)] = d_off.reshape(W, -1)
         Q, _ = np.linalg.qr(Jx)
         Jp = Jg - np.einsum("wri,wij->wrj", Q, np.einsum("wri,wrj->wij", Q, Jg))
@@ -634,7 +648,7 @@ def prediction_error_fit(
     db_v, dl_v = amp(sol.x)
     amp_std = robust_std(boot_amp)
     info = {
-        "torque_scale": float(full(sol.x)[9]),
+        "torque_scale": float(full(sol.x)[Z_TORQUE_SCALE]),
         "torque_scale_std": float(robust_std(kb[:, None])[0]),
         "torque_scale_fitted": 9 in free,
         "active_bounds": active,
@@ -704,14 +718,14 @@ def kstep_fit(
     mask = np.zeros(win.u.shape[1] + 1)
     mask[: nobs + 1] = 1.0
     X0 = win.x0.copy()
-    X0[:, 2] += values[8]
+    X0[:, 2] += values[ALPHA_OFFSET]
     prow = param_row(np.asarray(values, dtype=float), beta(base))
-    X, _, _ = sh.fit_x0(prow, values[8], X0, iters=3, mask=mask)
+    X, _, _ = sh.fit_x0(prow, values[ALPHA_OFFSET], X0, iters=3, mask=mask)
     sim = sh.angles(prow[None, :], np.zeros(len(win), np.int64), X, np.arange(len(win)))
     out = {}
     for h in horizons:
         k = nobs + int(round(h / win.dt))
-        q = {"alpha": nrmse_fit(win.alpha[:, k], sim[:, k, 1] - values[8])}
+        q = {"alpha": nrmse_fit(win.alpha[:, k], sim[:, k, 1] - values[ALPHA_OFFSET])}
         if not held:
             q = {"theta": nrmse_fit(win.theta[:, k], sim[:, k, 0]), **q}
         out[float(h)] = q

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from furuta_gym.sim.yamlio import dump_yaml
 
+from .columns import K_THETA, N_CONSTANTS
 from .fit import NAMES, UNITS, Identification, is_arm_held, simulate_log, theta_rest_interval
 from .known import torque_per_volt, torque_scale_name
 from .signals import wrap_hanging
@@ -33,7 +34,7 @@ def _rest_line(result: Identification) -> str:
         return "arm spring: none (K_theta = 0)"
     v, sd = rest
     return (
-        f"arm spring: K_theta = {result.estimate.values[9]:.4g} N m/rad about theta_rest = T_cable / K_theta = "
+        f"arm spring: K_theta = {result.estimate.values[K_THETA]:.4g} N m/rad about theta_rest = T_cable / K_theta = "
         f"{v:.4g} rad [{v - 1.96 * sd:.4g}, {v + 1.96 * sd:.4g}]"
     )
 
@@ -136,7 +137,7 @@ def table(result: Identification) -> str:
         cut = sorted(result.sensitivity)
         lines.append("derivative-filter sensitivity (estimate at each cutoff [Hz]):")
         lines.append(f"  {'name':13s} " + " ".join(f"{c:>11g}" for c in cut))
-        for k, name in enumerate(NAMES[:8]):
+        for k, name in enumerate(NAMES[:N_CONSTANTS]):
             lines.append(f"  {name:13s} " + " ".join(f"{result.sensitivity[c][k]:11.5g}" for c in cut))
     if result.warnings:
         lines.append(f"warnings ({len(result.warnings)}):")

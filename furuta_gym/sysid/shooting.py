@@ -27,8 +27,6 @@ from furuta_gym.sim.params import FurutaParams
 SIGN_EPS = 0.01
 #: Largest integration substep [s].
 MAX_SUBSTEP = 1e-3
-#: Columns of a parameter row: C1, C2, C3, C4, b, B_theta, Tf_theta, B_alpha, Tf_alpha, K_theta, T_cable.
-N_PARAMS = 11
 
 
 def motor_model(base: FurutaParams) -> np.ndarray:
@@ -78,7 +76,7 @@ def _rk4(p, a, b_, c_, e, u, h, n, hl, g, d, tmax, eps):
 def simulate_batch(P, pidx, X0, U, widx, held, motor, dt, nsub, eps, out, U_old, F):
     """Angles of each rollout r at samples 0..L into out[r] (L+1, 2): theta, alpha (true frame).
 
-    P (np, N_PARAMS) parameter rows, pidx (nr,) row of each rollout; X0 (nr, 4) initial states; U (nw, L)
+    P (np, columns.N_PARAMS) parameter rows (`columns.PARAM_COLUMNS`), pidx (nr,) row of each rollout; X0 (nr, 4) initial states; U (nw, L)
     inputs and held (nw,) arm-held flags per window, widx (nr,) window of each rollout; motor (3,)
     g, d, T_max; dt sample period [s], nsub substeps per sample, eps sign scale [rad/s]. A delayed
     input (a staircase delayed by a fraction F[w] of a sample more than U's whole samples): over the

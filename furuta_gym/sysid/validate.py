@@ -23,6 +23,7 @@ from furuta_gym.sim.params import FurutaParams, as_params
 from furuta_gym.sim.randomization import ProcessNoise
 
 from . import pem, replica
+from .columns import ALPHA_OFFSET
 from .fit import is_arm_held, skip_start
 from .logs import Log
 from .signals import DEFAULT_CUTOFF
@@ -119,7 +120,11 @@ def _replica(
             return {"error": "the log names no controller (# controller: line)"}
         runs = [
             pem.kstep_fit(
-                values, p, replica.replica_log(p, log, controller, process_noise, values[8], cpr, s), horizons, **kw
+                values,
+                p,
+                replica.replica_log(p, log, controller, process_noise, values[ALPHA_OFFSET], cpr, s),
+                horizons,
+                **kw,
             )
             for s in range(seeds)
         ]
