@@ -22,7 +22,6 @@ from furuta_gym.sim.rewards import RewardConfig
 from furuta_gym.sim.sensors import SensorConfig
 from furuta_gym.sim.task import (
     CONTROL_FREQ,
-    TORQUE,
     FurutaTask,
     TaskConfig,
     TaskOwner,
@@ -169,7 +168,7 @@ class FurutaEnv(TaskOwner, MujocoEnv, EzPickle):
         act = self.task.actuate(action, self._theta_dot)  # raises on NaN before anything changes
         if self._per_step:
             self.plant.perturb(self.np_random)
-        self.plant.period(act[:, TORQUE], self.task.actuation)
+        self.plant.period(act, self.task.actuation)
         obs, values, flags = self.task.finish_period(self._qpos, self._qvel, act, (self.np_random,))
         reward, terminated, truncated, info = self._get_rew(values, flags)
         if self.render_mode == "human":

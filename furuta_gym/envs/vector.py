@@ -38,7 +38,7 @@ from gymnasium.vector.utils import batch_space
 from furuta_gym.sim.model import build_model
 from furuta_gym.sim.params import FurutaParams
 from furuta_gym.sim.plant import BatchPlant
-from furuta_gym.sim.task import STATE_KEYS, TORQUE, TaskOwner, action_space, observation_space, state_info, terms
+from furuta_gym.sim.task import STATE_KEYS, TaskOwner, action_space, observation_space, state_info, terms
 
 from .base import build_task, env_class
 
@@ -225,7 +225,7 @@ class FurutaVecEnv(TaskOwner, VecEnvInterface):
         act = self.task.actuate(a.reshape(n), self.qvel[:, 0])  # raises on NaN before anything changes
         if self._per_step:
             self.plant.perturb(self.rngs)
-        self.plant.period(act[:, TORQUE], self.task.actuation)
+        self.plant.period(act, self.task.actuation)
         obs, values, flags = self.task.finish_period(self.qpos, self.qvel, act, self.rngs)
         reward, terminated, truncated = values[:, 0], flags[:, 0], flags[:, 1]
         info = terms(values, flags)

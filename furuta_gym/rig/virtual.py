@@ -53,6 +53,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from furuta_gym.sim.actuator import TORQUE
 from furuta_gym.sysid.synth import ARM_HELD_ARMATURE
 
 from . import protocol as P
@@ -156,7 +157,7 @@ class Plant:
         self.actuation = plant.Actuation(1, tick_s, amp, amp.latency + split_delay(self.params.delay, tick_s)[0])
         self.actuation.reset(0, self.params, amp.latency, amp.deadband)
         self._armature = float(self.model.dof_armature[0])
-        self._action, self._out, self._torque = np.zeros(1), np.zeros((1, 4)), np.zeros(1)
+        self._action, self._out = np.zeros(1), np.zeros((1, 4))
         self._theta_dot = self.physics.theta_dot
         self._counts_per_rad = self.params.encoder_cpr / (2 * math.pi)
         self.arm_held = False
@@ -193,8 +194,9 @@ class Plant:
         """One tick of the plant with the amplifier input `applied_mV` [mV]."""
         self._action[0] = self.motor_sign * applied_mV * 1e-3 / self.params.V_cmd_max
         self.actuation.drive(self._action, self._theta_dot, self._out)
-        self._torque[0] = 0.0 if self.arm_held else self._out[0, 3]
-        self.physics.period(self._torque, self.actuation)
+        if self.arm_held:  # the motor's torque is not transmitted
+            self._out[0, TORQUE] = 0.0
+        self.physics.period(self._out, self.actuation)
 
     def state(self) -> tuple[float, float, float, float]:
         """True (theta, alpha, theta_dot, alpha_dot)."""

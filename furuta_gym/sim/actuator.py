@@ -51,6 +51,11 @@ class AmplifierConfig:
             raise ValueError(f"latency must be a whole number of control periods >= 0, got {self.latency!r}")
 
 
+#: Columns of `drive`'s output (`FurutaTask.actuate`'s result): the clipped action, V_in [V], current [A],
+#: torque [N m].
+ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
+TORQUE = ACTUATOR_COLUMNS.index("torque")
+
 _MOTOR_FIELDS = ("K_T", "K_A", "R", "i_max", "V_supply", "V_cmd_max", "voltage_mode")
 _K_T, _K_A, _R, _I_MAX, _V_SUPPLY, _V_CMD_MAX, _VOLTAGE_MODE = range(len(_MOTOR_FIELDS))  # their columns
 

@@ -22,7 +22,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from .actuator import AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels, split_delay
+from .actuator import TORQUE, AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels, split_delay
 from .model import BADQACC, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
 from .params import FurutaParams
 from .randomization import DomainRandomization, ProcessNoise
@@ -100,15 +100,16 @@ class PeriodStep:
 
     frame_skip: int
 
-    def period(self, torque: np.ndarray, actuation: Actuation | None = None) -> None:
-        """The physics of one period under this period's torque (n,) [N m], split by `actuation`'s
-        fractional delay (`Actuation.pieces`; None: none); RuntimeError if it diverged."""
+    def period(self, act: np.ndarray, actuation: Actuation | None = None) -> None:
+        """The physics of one period under this period's actuator output act (n, 4) (`actuator.drive`'s,
+        ACTUATOR_COLUMNS: its torque [N m]), split by `actuation`'s fractional delay (`Actuation.pieces`;
+        None: none); RuntimeError if it diverged."""
         if actuation is not None and actuation.fractional:
-            for steps, piece in actuation.pieces(torque, self.frame_skip):
+            for steps, piece in actuation.pieces(act[:, TORQUE], self.frame_skip):
                 self._set_torque(piece)
                 self._advance(steps)
         else:
-            self._set_torque(torque)
+            self._set_torque(act[:, TORQUE])
             self._advance(self.frame_skip)
         self._check()
 
@@ -206,6 +207,13 @@ class Plant(PeriodStep):
             self._step(self.model, self.data, steps)
         self._check()
 
+    def period(self, act: np.ndarray, actuation: Actuation | None = None) -> None:
+        if actuation is not None and actuation.fractional:
+            return super().period(act, actuation)
+        self._ctrl[0] = act[0, TORQUE]  # the env's hot path: one rig, the torque held over the period
+        self._step(self.model, self.data, self.frame_skip)
+        self._check()
+
     def _set_torque(self, torque: np.ndarray) -> None:
         self._ctrl[0] = torque[0]
 
@@ -288,9 +296,9 @@ class BatchPlant(PeriodStep):
             self._timesteps[:] = timesteps
         self.qvel[:, 1] += np.array(pushes)
 
-    def period(self, torque: np.ndarray, actuation: Actuation | None = None) -> None:
+    def period(self, act: np.ndarray, actuation: Actuation | None = None) -> None:
         self._bad_before = self.batch.warning[:, BADQACC, 1].copy()
-        super().period(torque, actuation)
+        super().period(act, actuation)
 
     def _set_torque(self, torque: np.ndarray) -> None:
         self.ctrl[:, 0] = torque

@@ -22,7 +22,7 @@ from typing import Any, NamedTuple, Sequence
 import numpy as np
 from gymnasium import spaces
 
-from .actuator import AmplifierConfig, drive, split_delay
+from .actuator import ACTUATOR_COLUMNS, TORQUE, AmplifierConfig, drive, split_delay
 from .compiled import kernel
 from .params import FurutaParams
 from .plant import Actuation
@@ -67,9 +67,8 @@ _OBS_HIGH = {
     "alpha_dot": np.inf,
     COMMAND_COLUMN: 1.0,
 }
-#: Columns of `FurutaTask.actuate`'s result.
-ACTUATOR_COLUMNS = ("action", "voltage", "current", "torque")
-_ACTION, _VOLTAGE, _CURRENT, TORQUE = (ACTUATOR_COLUMNS.index(k) for k in ("action", "voltage", "current", "torque"))
+#: Columns of `FurutaTask.actuate`'s result (`actuator.drive`'s output).
+_ACTION, _VOLTAGE, _CURRENT = (ACTUATOR_COLUMNS.index(k) for k in ("action", "voltage", "current"))
 #: Columns of `FurutaTask.finish_period`'s values: the step reward (penalty included), then info entries:
 #: the true state (STATE_KEYS but time), the actuator's output (ACTUATOR_COLUMNS but the action), the
 #: reward terms and the time upright [s].
