@@ -21,6 +21,7 @@ from typing import Any, Sequence
 import mujoco
 import mujoco.batch
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .actuator import TORQUE, AmplifierConfig, CommandDelay, MotorConstants, drive, pwm_levels, split_delay
 from .model import BADQACC, DEFAULT_INTEGRATOR, DEFAULT_TIMESTEP, apply_params, build_model
@@ -169,9 +170,7 @@ class Plant(PeriodStep):
         plant.params = params
         return plant
 
-    def start(
-        self, qpos: Sequence[float], qvel: Sequence[float], params: FurutaParams | None = None, forward: bool = True
-    ) -> None:
+    def start(self, qpos: ArrayLike, qvel: ArrayLike, params: FurutaParams | None = None, forward: bool = True) -> None:
         """Start an episode at (qpos, qvel) (`place`), on `params` when given (`apply_params` edits the model
         in place); the process noise restarts stationary."""
         if params is not None:
@@ -180,7 +179,7 @@ class Plant(PeriodStep):
         self.arm_torque = None
         self.place(qpos, qvel, forward)
 
-    def place(self, qpos: Sequence[float], qvel: Sequence[float], forward: bool = True) -> None:
+    def place(self, qpos: ArrayLike, qvel: ArrayLike, forward: bool = True) -> None:
         """Put the rig at (qpos, qvel) [rad, rad/s] (then `mj_forward`, unless not `forward`): a start, a hand."""
         self.data.qpos[:] = qpos
         self.data.qvel[:] = qvel
