@@ -3,15 +3,17 @@
 `FurutaTask` owns everything the real rig's hardware and controller loop add to the physics: the
 amplifier and motor (`actuator`), the encoders and velocity estimator (`sensors`), the reward
 (`rewards`), and the episode rules (start state, termination, success). It never touches MuJoCo: the
-single environment (n = 1, one MjData) and the batched simulator (n rigs, `mujoco.batch`) step the
-physics themselves and pass the state in, so the two run the same code and cannot drift apart.
+single environment (n = 1, one MjData: `plant.Plant`) and the batched simulator (n rigs, `mujoco.batch`:
+`plant.BatchPlant`) step the physics, one period step written once (`plant`), and pass the state in, so
+the two run the same code and cannot drift apart.
 
 Each control period costs two calls of compiled (numba) kernels over the n rigs: `actuate`
 (`actuator.drive`) before the physics, and `finish_period` after it, one kernel that runs the encoders
 and estimator (`sensors.read_and_estimate`), builds the observations and applies the reward and the
 episode rules. So the realism costs a few microseconds per step at n = 1 and vectorizes at any n.
-The state they update lives in arrays owned by this object, its `delay` and its `encoders`, which
-the kernels receive as ready-made argument tuples.
+The state they update lives in arrays owned by this object, its `actuation` (`plant.Actuation`: the
+motor constants, deadband and delay line) and its `encoders`, which the kernels receive as ready-made
+argument tuples.
 """
 
 from __future__ import annotations
