@@ -135,3 +135,37 @@ def test_the_virtual_rig_and_the_env_step_the_same_plant_with_the_rigs_deadband_
     assert np.abs(env[:, 0]).max() > 0.01  # the arm moved
     plain, _ = _env_and_virtual_rig_trajectories(rig.replace(deadband=0.0, delay=0.0), 0.02, 1, mV)
     assert np.abs(plain - env).max() > 1e-3
+
+
+def test_actuation_pieces_split_the_period_where_each_rigs_delay_ends():
+    """`Actuation.pieces`: rig 0 without a fractional delay gets this period's torque throughout, rig 1
+    (0.4 of a 20-step period) the previous period's over the first 8 steps, rig 2 (0.25) over the first 5."""
+    from furuta_gym.sim.actuator import AmplifierConfig
+    from furuta_gym.sim.plant import Actuation
+
+    base = as_params("qube-servo-2")
+    act = Actuation(3, 0.01, AmplifierConfig(), 2)
+    for i, delay in enumerate((0.0, 0.014, 0.0025)):
+        act.reset(i, base.replace(delay=delay), 0, 0.0)
+    assert act.fractional and act.delay.latency.tolist() == [0, 1, 0]
+    assert act.pieces(np.array([1.0, 2.0, 3.0]), 20)[0][1].tolist() == [1.0, 0.0, 0.0]  # none held yet
+    pieces = act.pieces(np.array([4.0, 5.0, 6.0]), 20)
+    assert [s for s, _ in pieces] == [5, 3, 12]
+    assert [t.tolist() for _, t in pieces] == [[4.0, 2.0, 3.0], [4.0, 2.0, 6.0], [4.0, 5.0, 6.0]]
+    plain = Actuation(1, 0.01, AmplifierConfig(), 0)
+    plain.reset(0, base, 0, 0.0)
+    assert not plain.fractional and [s for s, _ in plain.pieces(np.array([1.0]), 20)] == [20]
+
+
+def test_step_info_decodes_a_step_as_terms_does():
+    """`task.step_info` (the env's and FurutaReal-v0's info decoding): the same entries as `terms`, as scalars."""
+    from furuta_gym.sim.task import INFO_KEYS, step_info, terms
+
+    env = gym.make("Furuta-v0").unwrapped
+    env.reset(seed=0)
+    act = env.task.actuate(np.array([0.4]), env.plant.theta_dot)
+    env.plant.period(act, env.task.actuation)
+    _, values, flags = env.task.finish_period(env.plant.qpos, env.plant.qvel, act, (env.np_random,))
+    reward, terminated, truncated, info = step_info(values, flags)
+    assert tuple(info) == INFO_KEYS and reward == values[0, 0] and (terminated, truncated) == (False, False)
+    assert all(info[k] == v[0] and type(info[k]) in (float, bool) for k, v in terms(values, flags).items())
