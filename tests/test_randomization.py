@@ -205,6 +205,8 @@ def test_yaml_round_trip_and_make_with_path(tmp_path):
         ({"colour": 1}, "unknown randomization key"),
         ({"params": {"m2": [0.9, 1.1]}}, "must be a mapping"),
         ({"control_jitter": 0.5}, "control_jitter"),
+        ({"params": {"delay": {"dist": "uniform", "low": -1e-3, "high": 1e-3, "relative": False}}}, "'delay' must not"),
+        ({"params": {"K_theta": {"dist": "uniform", "low": -1e-4, "high": 0, "relative": False}}}, "'K_theta' must"),
     ],
 )
 def test_bad_randomization_specs(spec, match):
@@ -275,7 +277,20 @@ PRESET_TABLE = {
         "velocity_noise_std": ("uniform", 0.0, 0.1),
     },
 }
-PER_STEP_TABLE = {"none": (0.0, 0.0, 0.0), "default": (0.0, 0.0, 0.0), "wide": (0.05, 0.2, 0.5)}
+PRESET_TABLE["qube-real"] = {
+    **PRESET_TABLE["default"],
+    "K_theta": ("uniform", 0.0, 1e-3),
+    "theta_rest": ("uniform", -0.3, 0.3),
+    "delay": ("uniform", 0.0, 2e-3),
+}
+#: The params drawn as absolute values (the rest as factors of the nominal rig).
+ABSOLUTE_PARAMS = {"qube-real": {"K_theta", "theta_rest", "delay"}}
+PER_STEP_TABLE = {
+    "none": (0.0, 0.0, 0.0),
+    "default": (0.0, 0.0, 0.0),
+    "wide": (0.05, 0.2, 0.5),
+    "qube-real": (0.0, 0.0, 0.0),
+}
 
 
 @pytest.mark.parametrize("preset", sorted(PRESETS))
@@ -286,7 +301,7 @@ def test_every_draw_of_every_preset_has_its_documented_bounds(preset):
     assert set(draws) == set(PRESET_TABLE[preset])
     for key, (kind, low, high) in PRESET_TABLE[preset].items():
         d = draws[key]
-        assert d.dist == kind and d.relative == (key in r.params), key
+        assert d.dist == kind and d.relative == (key in r.params and key not in ABSOLUTE_PARAMS.get(preset, ())), key
         assert d.bounds == pytest.approx((low, high), rel=1e-12, abs=1e-15), key
     assert (r.control_jitter, r.push_rate_hz, r.push_std) == PER_STEP_TABLE[preset]
     # and the draws stay inside them (relative: as factors of the nominal rig)
@@ -296,6 +311,9 @@ def test_every_draw_of_every_preset_has_its_documented_bounds(preset):
         for key in set(r.params) & {"m1", "l1", "m2", "l2", "J", "K_T", "K_A", "R", "g"}:
             _, low, high = PRESET_TABLE[preset][key]
             assert low <= getattr(rig, key) / getattr(nominal, key) <= high, key
+        for key in ABSOLUTE_PARAMS.get(preset, ()):
+            _, low, high = PRESET_TABLE[preset][key]
+            assert low <= getattr(rig, key) <= high, key
         if r.variation:
             assert PRESET_TABLE[preset]["latency"][1] <= v.latency <= PRESET_TABLE[preset]["latency"][2]
             assert PRESET_TABLE[preset]["deadband"][1] <= v.deadband <= PRESET_TABLE[preset]["deadband"][2]
@@ -343,3 +361,38 @@ def test_drawn_latency_deadband_and_index_offset_reach_info_and_observation(batc
 
 def wrap(x):
     return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_drawn_spring_and_delay_reach_the_model_and_the_delay_line(batched):
+    """qube-real draws the cable spring into the MuJoCo model (joint stiffness, spring reference) and a
+    rig delay the task's delay line holds: a delay randomization that reaches past a control period
+    sizes the line for it (a relative one over the nominal's delay); seeded."""
+    import mujoco
+
+    env = gym.make("FurutaBalance-v0", randomization="qube-real").unwrapped
+    env.reset(seed=3)
+    rig = env.params
+    theta = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_JOINT, "theta")
+    assert 0 < rig.K_theta <= 1e-3 and abs(rig.theta_rest) <= 0.3 and 0 < rig.delay <= 2e-3
+    assert env.model.jnt_stiffness[theta] == rig.K_theta
+    assert env.model.qpos_spring[env.model.jnt_qposadr[theta]] == rig.theta_rest
+    env.reset(seed=3)
+    assert env.params == rig
+    long = {"params": {"delay": {"dist": "uniform", "low": 1.0, "high": 3.0}}}  # up to 3 x 12 ms: 3 periods
+    kw = dict(params=FurutaParams().replace(delay=0.012), randomization=long)
+    from furuta_gym.envs.vector import make_vec
+
+    e = make_vec("Furuta-v0", 2, **kw) if batched else gym.make("Furuta-v0", **kw)
+    task = e.task if batched else e.unwrapped.task
+    assert task.delay.queue.shape[1] >= 3 + 1
+    if batched:
+        e.seed(0)
+        e.reset()
+        e.step(np.zeros((2, 1)))
+        delays = [p.delay for p in e.get_attr("params")]
+    else:
+        e.reset(seed=0)
+        e.step(np.zeros(1, np.float32))
+        delays = [e.unwrapped.params.delay]
+    assert all(0.012 <= d <= 0.036 for d in delays), delays

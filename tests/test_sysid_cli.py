@@ -130,3 +130,46 @@ def test_sysid_cli_closed_loop_with_known_parts(tmp_path, capsys):
     p = as_params(str(out))
     assert abs(p.C4 / rig.C4 - 1) < 0.03 and abs(p.K_T * p.K_A / p.R / (rig.K_T * rig.K_A / rig.R) - 1) < 0.05
     assert "# warning:" in out.read_text()
+
+
+def test_randomization_out_carries_the_fitted_deadband_delay_and_spring(tmp_path, capsys):
+    """`sysid --spring --deadband --delay --randomization-out` on a closed-loop log of a QUBE with a cable,
+    a deadband and a 1 ms delay: the YAML loads, holds the rig's deadband and delay as factors over
+    their 95 % intervals (the identification section's), and FurutaBalance-v0 with it draws the rig's
+    deadband and delay inside those intervals, the same for the same seed."""
+    import gymnasium as gym
+    import yaml
+
+    from furuta_gym.sim.randomization import as_randomization
+    from furuta_gym.sysid import closedloop
+
+    truth = as_params("qube-servo-2").replace(deadband=0.05, delay=1e-3, K_theta=6e-4, theta_rest=-0.15)
+    path = closedloop.balance_log(truth, 6.0, seed=5).to_csv(tmp_path / "balance.csv")
+    out, dr_path = tmp_path / "qube.yaml", tmp_path / "dr.yaml"
+    argv = ["sysid", str(path), "--base", "qube-servo-2", "--no-sensitivity", "--max-windows", "40"]
+    argv += ["--spring", "--deadband", "--delay", "--out", str(out), "--randomization-out", str(dr_path)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    dr = as_randomization(str(dr_path))
+    amp = yaml.safe_load(out.read_text())["identification"]["amplifier"]
+    rig = as_params(str(out))
+    assert rig.deadband == amp["deadband"] > 0 and rig.delay == amp["delay"] > 0
+    interval = {k: (amp[k] - 1.96 * amp[f"{k}_std"], amp[k] + 1.96 * amp[f"{k}_std"]) for k in ("deadband", "delay")}
+    for k in ("deadband", "delay"):
+        lo, hi = dr.params[k].bounds
+        assert dr.params[k].relative and lo < 1 < hi
+        assert lo * getattr(rig, k) == pytest.approx(max(interval[k][0], 0.05 * getattr(rig, k)))
+        assert hi * getattr(rig, k) == pytest.approx(interval[k][1])
+    rest = dr.params["theta_rest"]  # the spring is resolved on this log: its rest angle as absolute angles
+    assert not rest.relative and rest.low < rig.theta_rest < rest.high and "K_theta" in dr.params
+    env = gym.make("FurutaBalance-v0", params=str(out), randomization=str(dr_path)).unwrapped
+
+    def drawn(seed):
+        env.reset(seed=seed)
+        return env.params.deadband, env.params.delay
+
+    draws = [drawn(s) for s in range(4)]
+    assert drawn(2) == draws[2] and len(set(draws)) == 4
+    for db, dl in draws:
+        assert interval["deadband"][0] <= db <= interval["deadband"][1]
+        assert max(interval["delay"][0], 0.0) <= dl <= interval["delay"][1]

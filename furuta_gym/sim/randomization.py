@@ -11,6 +11,14 @@ m2 l2^2 (transverse, product entry as m2 l2) and as m2 (axial), the arm's I1zz a
 `inertia` factor scales the whole pendulum tensor at once, so it stays positive definite and obeys the
 triangle inequality. l21 is kept <= l2.
 
+The rig's own arm spring and amplifier input (FurutaParams' K_theta, theta_rest, deadband [V], delay
+[s], what `furuta-gym sysid --spring --deadband --delay` identifies) are params like the others, drawn
+only where a randomization names them (the `default` and `wide` presets do not: they draw exactly
+what they drew before these terms existed); `variation`'s `deadband` and `latency` are the env's
+amplifier options, in series with the rig's. Preset `qube-real`: `default` plus a cable spring, a
+fractional input delay and the process noise, absolute ranges around what the DECAR QUBE-Servo 2
+logs gave (reports/2026-12-22-sysid-real-logs.md; QUBE-sized torques).
+
 Per-step randomness (options of the same object): `control_jitter` (relative std of the control
 period; the physics runs a period of T (1 + e) while the estimator still divides by T) and pushes
 (`push_rate_hz` Poisson-rate impulses on the pendulum, each a jump of alpha_dot with std
@@ -158,7 +166,12 @@ _DIRECT = (
     "K_A",
     "R",
     "g",
+    "theta_rest",
+    "deadband",
+    "delay",
 )
+#: FurutaParams fields that must stay >= 0 (an absolute draw of one must not go below 0).
+_NON_NEGATIVE_PARAMS = ("K_theta", "deadband", "delay")
 _PARAM_KEYS = _DIRECT + ("inertia", "I1zz")
 _VARIATION_KEYS = ("latency", "deadband", "encoder_offset", "angle_noise_std", "velocity_noise_std")
 
@@ -193,6 +206,8 @@ class DomainRandomization:
         for key, d in self.params.items():
             if d.bounds[0] <= 0 and d.relative:
                 raise ValueError(f"relative factor for {key!r} must stay > 0, got bounds {d.bounds}")
+            if key in _NON_NEGATIVE_PARAMS and not d.relative and d.bounds[0] < 0:
+                raise ValueError(f"params {key!r} must not go below 0, got absolute bounds {d.bounds}")
         for name in ("control_jitter", "push_rate_hz", "push_std"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
@@ -230,6 +245,13 @@ class DomainRandomization:
     def max_latency(self, base: int = 0) -> int:
         d = self.variation.get("latency")
         return int(max(base, d.bounds[1])) if d is not None else base
+
+    def max_delay(self, nominal: FurutaParams) -> float:
+        """The longest rig input delay [s] (FurutaParams.delay) a draw gives on `nominal`."""
+        d = self.params.get("delay")
+        if d is None:
+            return nominal.delay
+        return max(nominal.delay, d.bounds[1] * nominal.delay if d.relative else d.bounds[1])
 
     # ------------------------------------------------------------------ sampling
     def sample(
@@ -397,10 +419,25 @@ PRESETS: dict[str, DomainRandomization] = {
         push_std=0.5,
     ),
 }
+#: `default` plus the terms the real QUBE-Servo 2 logs showed (reports/2026-12-22-sysid-real-logs.md):
+#: a cable spring (identified 1e-4 to 6e-4 N m/rad, rest angles within 0.3 rad of 0), an input delay
+#: (0.9 to 1.1 ms; the env's `latency` adds whole periods) and an arm torque (1.5e-4 to 3e-4 N m RMS,
+#: 0.024 to 0.05 s); the identified amplifier deadband (0.06 to 0.08 V) lies inside default's 0 to 0.2 V.
+PRESETS["qube-real"] = DomainRandomization(
+    name="qube-real",
+    params={
+        **PRESETS["default"].params,
+        "K_theta": uniform(0.0, 1e-3, relative=False),
+        "theta_rest": uniform(-0.3, 0.3, relative=False),
+        "delay": uniform(0.0, 2e-3, relative=False),
+    },
+    variation=PRESETS["default"].variation,
+    process_noise=ProcessNoise(2.5e-4, 0.035),
+)
 
 
 def as_randomization(spec: "DomainRandomization | str | Path | Mapping[str, Any] | None") -> DomainRandomization:
-    """Accept an object, a preset name ("none", "default", "wide"), a YAML path or a mapping."""
+    """Accept an object, a preset name ("none", "default", "wide", "qube-real"), a YAML path or a mapping."""
     if spec is None:
         return PRESETS["none"]
     if isinstance(spec, DomainRandomization):

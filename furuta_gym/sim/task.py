@@ -237,7 +237,8 @@ class FurutaTask:
         self.nominal = FurutaParams() if nominal is None else nominal
         if max_latency is None:
             max_latency = (
-                self.randomization.max_latency(amplifier.latency) + split_delay(self.nominal.delay, control_period)[0]
+                self.randomization.max_latency(amplifier.latency)
+                + split_delay(self.randomization.max_delay(self.nominal), control_period)[0]
             )
         self.delay = CommandDelay(num_envs, max_latency)
         self.encoders = Encoders(num_envs, sensors, control_period)
