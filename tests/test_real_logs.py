@@ -198,6 +198,11 @@ def test_shipped_randomization_is_centred_on_the_calibrated_rig():
     assert env.params != rig and env.params.drive == rig.drive and env.data.qfrc_applied[0] != 0.0
     lo, hi = dr.params["m2"].bounds
     assert lo <= env.params.m2 / rig.m2 <= hi
+    amp = yaml.safe_load(DECAR_RIG.read_text())["identification"]["amplifier"]
+    for k in ("deadband", "delay"):  # the rig's amplifier input drawn over the fit's 95 % interval
+        assert amp[k] - 1.96 * amp[f"{k}_std"] <= getattr(env.params, k) <= amp[k] + 1.96 * amp[f"{k}_std"], k
+    assert "B_alpha" not in dr.params  # on its bound in the fit: no interval to draw from
+    assert dr.params["theta_rest"].low <= env.params.theta_rest <= dr.params["theta_rest"].high
 
 
 def test_the_logged_controller_recomputes_the_real_command():

@@ -16,14 +16,6 @@ params:
     std: 0.0
     values: []
     relative: true
-  B_alpha:
-    dist: uniform
-    low: 0.05
-    high: 2.530743320075694e+37
-    mean: 1.0
-    std: 0.0
-    values: []
-    relative: true
   K_theta:
     dist: uniform
     low: 0.05
@@ -52,6 +44,30 @@ params:
     dist: uniform
     low: 0.814219367115672
     high: 1.1857806328843281
+    mean: 1.0
+    std: 0.0
+    values: []
+    relative: true
+  theta_rest:
+    dist: uniform
+    low: -1.7193910693364818
+    high: 0.12034209773649207
+    mean: 1.0
+    std: 0.0
+    values: []
+    relative: false
+  deadband:
+    dist: uniform
+    low: 0.755599639039602
+    high: 1.244400360960398
+    mean: 1.0
+    std: 0.0
+    values: []
+    relative: true
+  delay:
+    dist: uniform
+    low: 0.642272823848175
+    high: 1.357727176151825
     mean: 1.0
     std: 0.0
     values: []
