@@ -218,3 +218,28 @@ def test_the_logged_controller_recomputes_the_real_command():
         assert set(log.extra) == {"target_theta", "target_alpha", "feedforward"}
         err = replica.controller_voltage(log, replica.controller_of(log)) - log.voltage
         assert np.sqrt(np.mean(err[50:] ** 2)) < 0.01, (path.name, np.sqrt(np.mean(err[50:] ** 2)))
+
+
+def test_validate_plots_write_predicted_against_measured_pngs(tmp_path, capsys):
+    """`sysid validate ... --plots DIR` writes, per log, the k-step predictions against the logged angles
+    and (with --replica) the log beside its closed-loop replica, non-empty PNGs it names; a DIR that
+    cannot be a directory is refused before any scoring."""
+    from furuta_gym.cli import main
+
+    log = HERE / "decar_qube" / "balance_317_133_447.csv.gz"
+    out = tmp_path / "plots" / "here"
+    argv = ["sysid", "validate", str(DECAR_RIG), str(log), "--counts-per-rev", "2048", "--skip", "1"]
+    argv += ["--stride", "0.5", "--replica", "1", "--plots", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    pngs = sorted(out.iterdir())
+    assert [p.name for p in pngs] == ["balance_317_133_447_kstep.png", "balance_317_133_447_replica.png"]
+    for p in pngs:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, p
+        assert str(p) in text
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    assert main(argv[:-1] + [str(blocker / "sub")]) == 2
+    err = capsys.readouterr()
+    assert f"plots directory {str(blocker / 'sub')!r} cannot be used" in err.err and "k-step" not in err.out

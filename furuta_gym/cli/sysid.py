@@ -137,6 +137,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "plus the process noise of PARAMS' identification section, under the log's controller; default 0)",
     )
     p.add_argument(
+        "--plots",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="validate: write predicted-vs-measured PNGs to DIR (made if missing): per log theta and alpha "
+        "against time with the 0.1 / 0.25 / 0.5 s predictions, and beside its replica with --replica",
+    )
+    p.add_argument(
         "--arm-limit",
         type=_arm_limit,
         default=ARM_LIMIT_RAD,
@@ -223,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
 def run_validate(args: argparse.Namespace) -> int:
     """``furuta-gym sysid validate PARAMS LOG...``."""
     from furuta_gym.sysid.logs import load_log
-    from furuta_gym.sysid.validate import table, validate, write_json
+    from furuta_gym.sysid.validate import plot_dir, plot_validation, table, validate, write_json
 
     if len(args.logs) < 3:
         raise SystemExit("furuta-gym sysid validate: give PARAMS (preset or YAML) and at least one log")
@@ -231,6 +239,8 @@ def run_validate(args: argparse.Namespace) -> int:
     logs = [load_log(path, args.counts_per_rev, args.alpha_ref) for path in args.logs[2:]]
     if args.replica < 0:
         raise SystemExit(f"furuta-gym sysid validate: --replica must be >= 0, got {args.replica}")
+    if args.plots is not None:
+        plot_dir(args.plots)  # a bad DIR fails before the scoring
     noise = process_noise_of(args.logs[1]) if args.replica else None
     if args.replica:
         print(f"closed-loop replicas with process noise {noise or 'none (PARAMS records none)'}")
@@ -247,6 +257,19 @@ def run_validate(args: argparse.Namespace) -> int:
     print(table(result))
     if args.json:
         print(f"wrote {write_json(result, args.json)}")
+    if args.plots is not None:
+        paths = plot_validation(
+            params,
+            logs,
+            args.plots,
+            stride=args.stride,
+            alpha_offset=args.alpha_offset,
+            skip=args.skip,
+            replica_plot=bool(args.replica),
+            process_noise=noise,
+            cpr=args.counts_per_rev,
+        )
+        print("wrote " + ", ".join(map(str, paths)))
     return 0
 
 

@@ -678,6 +678,57 @@ def _kstep_windows(
     return win, int(round(observe / win.dt))
 
 
+def _kstep_sim(
+    values: np.ndarray,
+    base: FurutaParams,
+    log: Log,
+    H: float,
+    held: bool,
+    observe: float,
+    stride: float,
+    max_starts: int | None,
+    cutoff: float,
+) -> tuple[Windows, int, np.ndarray]:
+    """(windows, observer samples, simulated angles (W, L + 1, 2) [rad]) of `kstep_fit`'s predictions."""
+    from .split import beta
+
+    win, nobs = _kstep_windows(log, base, H, held, observe, stride, max_starts, cutoff)
+    sh = Shooter(win, count_resolution(base.encoder_cpr))
+    mask = np.zeros(win.u.shape[1] + 1)
+    mask[: nobs + 1] = 1.0
+    X0 = win.x0.copy()
+    X0[:, 2] += values[8]
+    prow = param_row(np.asarray(values, dtype=float), beta(base))
+    X, _, _ = sh.fit_x0(prow, values[8], X0, iters=3, mask=mask)
+    sim = sh.angles(prow[None, :], np.zeros(len(win), np.int64), X, np.arange(len(win)))
+    return win, nobs, sim
+
+
+def kstep_predictions(
+    values: np.ndarray,
+    base: FurutaParams | str,
+    log: Log,
+    horizons: Sequence[float] = HORIZONS,
+    held: bool = False,
+    observe: float = OBSERVE,
+    stride: float = 0.02,
+    max_starts: int | None = 60,
+    cutoff: float = DEFAULT_CUTOFF,
+) -> dict[float, dict[str, np.ndarray]]:
+    """`kstep_fit`'s predictions themselves: per horizon [s], the time each prediction is for ("t" [s],
+    t0 + horizon on the log's clock) and per angle the logged and the predicted values [rad] there
+    (alpha in the log's convention, the model's offset taken off)."""
+    win, nobs, sim = _kstep_sim(values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff)
+    out: dict[float, dict[str, np.ndarray]] = {}
+    for h in horizons:
+        k = nobs + int(round(h / win.dt))
+        q = {"t": log.t[win.start + k], "alpha": win.alpha[:, k], "alpha_predicted": sim[:, k, 1] - values[8]}
+        if not held:
+            q.update(theta=win.theta[:, k], theta_predicted=sim[:, k, 0])
+        out[float(h)] = q
+    return out
+
+
 def kstep_fit(
     values: np.ndarray,
     base: FurutaParams | str,
@@ -696,18 +747,7 @@ def kstep_fit(
     the logged command; the prediction of each angle `horizon` s after t0 is compared with the log.
     The log's own noise bounds what any model can score: see `kstep_ceiling`.
     """
-    base = as_params(base)
-    from .split import beta
-
-    win, nobs = _kstep_windows(log, base, max(horizons), held, observe, stride, max_starts, cutoff)
-    sh = Shooter(win, count_resolution(base.encoder_cpr))
-    mask = np.zeros(win.u.shape[1] + 1)
-    mask[: nobs + 1] = 1.0
-    X0 = win.x0.copy()
-    X0[:, 2] += values[8]
-    prow = param_row(np.asarray(values, dtype=float), beta(base))
-    X, _, _ = sh.fit_x0(prow, values[8], X0, iters=3, mask=mask)
-    sim = sh.angles(prow[None, :], np.zeros(len(win), np.int64), X, np.arange(len(win)))
+    win, nobs, sim = _kstep_sim(values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff)
     out = {}
     for h in horizons:
         k = nobs + int(round(h / win.dt))

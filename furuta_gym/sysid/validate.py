@@ -9,11 +9,14 @@ judged on data not used to build it. With `replica` seeds, each log whose ``# co
 names a known controller is also replayed in closed loop (`replica.replica_log`: the rig, its
 process noise, the log's controller and references) and the same model scored on the replicas: the
 fair reference for an unstable plant under feedback (the median over the seeds per log).
+`plot_validation` draws what the scores summarize: the logged angles against time beside each
+horizon's predictions, and beside the log's closed-loop replica (matplotlib, Agg backend).
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -25,7 +28,7 @@ from furuta_gym.sim.randomization import ProcessNoise
 from . import pem, replica
 from .fit import is_arm_held, skip_start
 from .logs import Log
-from .signals import DEFAULT_CUTOFF
+from .signals import DEFAULT_CUTOFF, nrmse_fit
 
 #: Spacing of the k-step starts [s].
 DEFAULT_STRIDE = 0.02
@@ -167,3 +170,106 @@ def write_json(result: dict[str, Any], path: str | Path) -> Path:
     path = Path(path)
     path.write_text(json.dumps(result, indent=2, sort_keys=True, default=float) + "\n")
     return path
+
+
+def plot_dir(path: str | Path) -> Path:
+    """`path` as a directory for the plots, made if missing; ValueError naming it if it cannot be."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError, PermissionError, OSError) as exc:
+        raise ValueError(f"plots directory {str(path)!r} cannot be used: {exc.strerror or exc}") from None
+    if not path.is_dir():
+        raise ValueError(f"plots directory {str(path)!r} is not a directory")
+    return path
+
+
+def plot_validation(
+    params: FurutaParams | str,
+    logs: Sequence[Log],
+    directory: str | Path,
+    horizons: Sequence[float] = pem.HORIZONS,
+    stride: float = DEFAULT_STRIDE,
+    alpha_offset: float = 0.0,
+    skip: float = 0.0,
+    cutoff: float = DEFAULT_CUTOFF,
+    max_starts: int | None = None,
+    replica_plot: bool = False,
+    process_noise: ProcessNoise | None = None,
+    cpr: int | None = None,
+) -> list[Path]:
+    """PNGs of `validate`'s evidence in `directory`; returns the paths written.
+
+    Per log, NAME_kstep.png: theta and alpha [rad] against time [s], logged and predicted `h` s ahead
+    for each horizon (the prediction made at t - h from the log up to then; the whole log and a 2 s
+    excerpt from its middle; y limits at the logged range, so a diverging prediction leaves the
+    plot). With `replica_plot`, NAME_replica.png: the logged angles beside the closed-loop replica's
+    (`replica.replica_log`, seed 0, the same as `validate`'s first), where the log names its controller.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = plot_dir(directory)
+    p = as_params(params)
+    values = rig_values(p, alpha_offset)
+    written: list[Path] = []
+    for log in skip_start(logs, skip):
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", log.name) or "log"
+        held = is_arm_held(log, p.encoder_cpr)
+        pred = pem.kstep_predictions(values, p, log, horizons, held, pem.OBSERVE, stride, max_starts, cutoff)
+        angles = ("alpha",) if held else ("theta", "alpha")
+        mid = 0.5 * (log.t[0] + log.t[-1])
+        fig, axes = plt.subplots(len(angles), 2, figsize=(15, 3.2 * len(angles)), squeeze=False)
+        for i, a in enumerate(angles):
+            y = np.unwrap(log.alpha) if a == "alpha" else log.theta
+            lo, hi = float(y.min()), float(y.max())
+            pad = 0.15 * max(hi - lo, 1e-3)
+            for j, (t0, t1) in enumerate(((log.t[0], log.t[-1]), (mid - 1.0, mid + 1.0))):
+                ax = axes[i, j]
+                ax.plot(log.t, y, color="k", lw=1.0, label="logged")
+                for h, q in pred.items():
+                    fit = nrmse_fit(q[a], q[f"{a}_predicted"])
+                    ax.plot(q["t"], q[f"{a}_predicted"], lw=0.8, label=f"{h:g} s ahead (fit {fit:.1f} %)")
+                ax.set_xlim(t0, t1)
+                ax.set_ylim(lo - pad, hi + pad)
+                ax.set_ylabel(f"{a} [rad]")
+                ax.grid(alpha=0.3)
+            axes[i, 0].legend(fontsize=7, loc="upper right")
+        for ax in axes[-1]:
+            ax.set_xlabel("t [s]")
+        axes[0, 0].set_title(f"{log.name}: k-step-ahead predictions, every start {stride:g} s apart")
+        axes[0, 1].set_title("2 s from the middle")
+        fig.tight_layout()
+        written.append(out_dir / f"{stem}_kstep.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+        controller = replica.controller_of(log) if replica_plot else None
+        if controller is None:
+            continue
+        try:
+            rep = replica.replica_log(p, log, controller, process_noise, values[8], cpr, 0)
+        except ValueError:
+            continue  # the replica fell: `validate` reports why
+        fig, axes = plt.subplots(len(angles), 1, figsize=(15, 3.0 * len(angles)), squeeze=False)
+        for i, a in enumerate(angles):
+            logged = np.unwrap(log.alpha) if a == "alpha" else log.theta
+            copy = np.unwrap(rep.alpha) if a == "alpha" else rep.theta
+            ax = axes[i, 0]
+            ax.plot(log.t, logged, color="k", lw=1.0, label="logged")
+            ax.plot(rep.t, copy, color="tab:red", lw=0.8, label="closed-loop replica (seed 0)")
+            ax.set_ylabel(f"{a} [rad]")
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, loc="upper right")
+        axes[0, 0].set_title(
+            f"{log.name}: the log beside its closed-loop replica (the rig, "
+            f"{'its process noise, ' if process_noise is not None and process_noise.rms > 0 else ''}"
+            "the log's controller and references)"
+        )
+        axes[-1, 0].set_xlabel("t [s]")
+        fig.tight_layout()
+        written.append(out_dir / f"{stem}_replica.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+    return written
