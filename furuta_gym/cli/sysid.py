@@ -19,6 +19,18 @@ def _arm_limit(text: str) -> float | None:
     return value
 
 
+def _skip(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0 or 'auto', got {text!r}")
+    return value
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sysid",
@@ -85,11 +97,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--skip",
-        type=float,
+        type=_skip,
         default=0.0,
-        metavar="SECONDS",
+        metavar="SECONDS|auto",
         help="leave out the first SECONDS of every log, in the fit and its scores (start-up or "
-        "hand-release transients; default 0)",
+        "hand-release transients; default 0); 'auto': each closed-loop log's start-up transient, "
+        "detected (the command at the rail or pushing a still arm, until it settles)",
     )
     p.add_argument(
         "--no-sensitivity",

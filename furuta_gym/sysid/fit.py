@@ -53,7 +53,7 @@ from furuta_gym.sim.model import DEFAULT_TIMESTEP, substeps
 from furuta_gym.sim.params import FurutaParams, as_params, b_theta_min
 from furuta_gym.sim.sensors import count_resolution
 
-from . import noise, pem
+from . import noise, pem, transient
 from .diagnose import encoder_cpr, is_closed_loop, log_warnings, nonpositive_causes
 from .known import Known
 from .known import resolve as resolve_known
@@ -475,7 +475,8 @@ class Identification:
     k-step-ahead prediction fit [%] per log, horizon [s] and angle, and kstep_ceiling what a perfect
     prediction would score there against the log's noisy readings; warnings: one line per problem;
     sensitivity: the estimate at each derivative-filter cutoff tried [Hz]; skip: seconds left out at
-    the start of every log (fit and scores); process_noise: the arm torque the fitted model leaves
+    the start of every log (fit and scores), or "auto" (each log's detected start-up transient;
+    skips: the seconds left out of each log); process_noise: the arm torque the fitted model leaves
     unexplained (`noise.estimate`: RMS [N m], correlation time [s]), None where no log has the arm free.
     """
 
@@ -496,8 +497,9 @@ class Identification:
     known: Known = field(default_factory=Known)
     sensitivity: dict[float, np.ndarray] = field(default_factory=dict)
     base: FurutaParams | None = None
-    skip: float = 0.0
+    skip: float | str = 0.0
     process_noise: ProcessNoiseEstimate | None = None
+    skips: dict[str, float] = field(default_factory=dict)
 
     @property
     def alpha_offset(self) -> float:
@@ -601,19 +603,31 @@ def scale_torque(params: FurutaParams, k: float) -> FurutaParams:
     return params.replace(K_T=params.K_T * k)
 
 
-def skip_start(logs: Sequence[Log], skip: float) -> list[Log]:
-    """`logs` without their first `skip` s (names kept); skip = 0 returns them as they are."""
+def start_skips(logs: Sequence[Log], skip: float | str) -> list[float]:
+    """Seconds to leave out at the start of each log: `skip` for every one, or with skip = "auto" each
+    closed-loop log's detected start-up transient (`transient.start_transient`; 0 for open-loop logs)."""
+    if isinstance(skip, str):
+        if skip != transient.AUTO:
+            raise ValueError(f"skip must be a number of seconds >= 0 or 'auto', got {skip!r}")
+        return [transient.start_transient(log) if is_closed_loop(log) else 0.0 for log in logs]
     if not (np.isfinite(skip) and skip >= 0):
-        raise ValueError(f"skip must be a number of seconds >= 0, got {skip!r}")
-    if skip == 0:
-        return list(logs)
+        raise ValueError(f"skip must be a number of seconds >= 0 or 'auto', got {skip!r}")
+    return [float(skip)] * len(logs)
+
+
+def skip_start(logs: Sequence[Log], skip: float | str) -> list[Log]:
+    """`logs` without their first `skip` s (names kept; "auto": each its detected start-up transient,
+    `start_skips`); a log with 0 to skip is returned as it is."""
     out = []
-    for log in logs:
-        if skip >= log.duration - MIN_DURATION:
+    for log, s in zip(logs, start_skips(logs, skip)):
+        if s == 0:
+            out.append(log)
+            continue
+        if s >= log.duration - MIN_DURATION:
             raise ValueError(
-                f"{log.name}: skip {skip:g} s leaves less than {MIN_DURATION:g} s of its {log.duration:.3g} s"
+                f"{log.name}: skip {s:g} s leaves less than {MIN_DURATION:g} s of its {log.duration:.3g} s"
             )
-        out.append(check_log(log.slice(skip, np.inf, name=log.name)))
+        out.append(check_log(log.slice(s, np.inf, name=log.name)))
     return out
 
 
@@ -659,7 +673,7 @@ def identify(
     pem_nfev: int = 30,
     horizons: Sequence[float] = pem.HORIZONS,
     spring: bool = False,
-    skip: float = 0.0,
+    skip: float | str = 0.0,
     progress: Callable[[str], object] | None = None,
     deadband: bool = False,
     delay: bool = False,
@@ -672,7 +686,8 @@ def identify(
     parts (``["m2=0.024", ...]`` or a mapping, see `known`). sensitivity: other derivative-filter
     cutoffs [Hz] to refit at; a constant that moves more than its 95 % interval gets a warning.
     spring: fit the arm spring K_theta and T_cable too (prediction error only). skip: seconds left
-    out at the start of every log, in the fit and in its scores (start-up or hand-release transients).
+    out at the start of every log, in the fit and in its scores (start-up or hand-release transients),
+    or "auto": each closed-loop log's detected start-up transient (`transient`).
     progress: called with one line at the start of each phase (the fit, each refit, each log's
     scoring), saying what it does, the time so far and an estimate of what is left.
     deadband, delay: fit the amplifier's deadband [V] and the input delay [s] too (prediction error
@@ -689,6 +704,7 @@ def identify(
         raise ValueError("identify needs at least one log")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    skips = dict(zip((log.name for log in logs), start_skips(logs, skip)))
     logs = skip_start(logs, skip)
     base0 = as_params(base)
     base, kn = resolve_known(base0, known)
@@ -815,7 +831,8 @@ def identify(
         known=kn,
         sensitivity=sens if len(sens) > 1 else {},
         base=base,
-        skip=float(skip),
+        skip=skip if isinstance(skip, str) else float(skip),
+        skips=skips,
         process_noise=process_noise,
     )
     say(f"fit and scores done in {time.perf_counter() - start:.1f} s")

@@ -38,6 +38,14 @@ def _rest_line(result: Identification) -> str:
     )
 
 
+def skip_words(result: Identification) -> str:
+    """What `--skip` left out of each log, in words."""
+    if isinstance(result.skip, str):
+        each = ", ".join(f"{name} {s:.3g} s" for name, s in result.skips.items())
+        return f"the detected start-up transient of each log ({each})"
+    return f"the first {result.skip:g} s of every log"
+
+
 def amplifier_record(result: Identification) -> dict[str, float]:
     """The identified amplifier input terms with their bootstrap stds: deadband [V], delay [s] (empty if
     neither was fitted)."""
@@ -93,7 +101,7 @@ def table(result: Identification) -> str:
     est, ls = result.estimate, result.least_squares
     closed = [n for n, c in result.closed_loop.items() if c]
     why = f" (closed-loop or balanced logs: {', '.join(closed)})" if closed and "prediction" in est.method else ""
-    skipped = f"; the first {result.skip:g} s of every log left out" if result.skip else ""
+    skipped = f"; {skip_words(result)} left out" if result.skip else ""
     lines = [
         f"identified by {est.method}{why}{skipped}; least-squares start in brackets",
         "95 % CI: bootstrap over logs and their windows/segments (covers window-to-window model error, not only noise)",
@@ -152,7 +160,10 @@ def yaml_header(result: Identification) -> str:
         f"# by {est.method}; masses and lengths split from them (furuta_gym.sysid.split). 95 % intervals:",
     ]
     if result.skip:
-        lines.insert(1, f"# the first {result.skip:g} s of every log left out of the fit and its scores (--skip)")
+        lines.insert(
+            1,
+            f"# {skip_words(result)} left out of the fit and its scores (--skip{' auto' if isinstance(result.skip, str) else ''})",
+        )
     for name, (lo, hi) in est.ci95().items():
         k = NAMES.index(name)
         lines.append(f"#   {name} = {est.values[k]:.6g} [{lo:.6g}, {hi:.6g}] {UNITS[name]}")

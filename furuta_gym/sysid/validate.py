@@ -26,7 +26,7 @@ from furuta_gym.sim.params import FurutaParams, as_params
 from furuta_gym.sim.randomization import ProcessNoise
 
 from . import pem, replica
-from .fit import is_arm_held, skip_start
+from .fit import is_arm_held, skip_start, start_skips
 from .logs import Log
 from .signals import DEFAULT_CUTOFF, nrmse_fit
 
@@ -49,7 +49,7 @@ def validate(
     horizons: Sequence[float] = pem.HORIZONS,
     stride: float = DEFAULT_STRIDE,
     alpha_offset: float = 0.0,
-    skip: float = 0.0,
+    skip: float | str = 0.0,
     cutoff: float = DEFAULT_CUTOFF,
     max_starts: int | None = None,
     replicas: int = 0,
@@ -59,11 +59,12 @@ def validate(
     """k-step fit [%] of `params` on each of `logs` and the median over them, with noise ceilings.
 
     alpha_offset [rad]: true minus logged pendulum angle (the fit's `alpha_offset`); skip [s]: left
-    out at the start of every log; max_starts: at most this many starts per log, spread evenly (None:
+    out at the start of every log, or "auto" (each log's detected start-up transient; "skips": the
+    seconds left out of each); max_starts: at most this many starts per log, spread evenly (None:
     every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none),
     encoders of `cpr` counts/rev (default the rig's). Returns {"logs": {name: {"starts", "kstep",
     "ceiling"[, "replica": {"kstep", "seeds"} or {"error"}]}},
-    "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "alpha_offset"}; kstep and ceiling
+    "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "skips", "alpha_offset"}; kstep and ceiling
     map horizon [s] -> angle -> %.
     """
     if not logs:
@@ -71,9 +72,10 @@ def validate(
     if not (np.isfinite(stride) and stride > 0):
         raise ValueError(f"stride must be a number of seconds > 0, got {stride!r}")
     p = as_params(params)
+    skips = dict(zip((log.name for log in logs), start_skips(logs, skip)))
     logs = skip_start(logs, skip)
     values = rig_values(p, alpha_offset)
-    out: dict[str, Any] = {"logs": {}}
+    out: dict[str, Any] = {"logs": {}, "skips": skips}
     for log in logs:
         held = is_arm_held(log, p.encoder_cpr)
         kw: dict[str, Any] = dict(held=held, stride=stride, max_starts=max_starts, cutoff=cutoff)
@@ -141,6 +143,11 @@ def table(result: dict[str, Any]) -> str:
         f"(state fitted to the previous {pem.OBSERVE:g} s, then the model alone); ceiling: a perfect "
         "prediction against the log's encoder noise"
     ]
+    if result.get("skip") == "auto":
+        lines.append(
+            "start-up transient left out (--skip auto): "
+            + ", ".join(f"{name} {s:.3g} s" for name, s in result["skips"].items())
+        )
     rows = [(name, r["kstep"], r["ceiling"], f" ({r['starts']} starts)") for name, r in result["logs"].items()]
     rows.append(("median", result["median"]["kstep"], result["median"]["ceiling"], ""))
     reps = {name: r.get("replica") for name, r in result["logs"].items()}
@@ -191,7 +198,7 @@ def plot_validation(
     horizons: Sequence[float] = pem.HORIZONS,
     stride: float = DEFAULT_STRIDE,
     alpha_offset: float = 0.0,
-    skip: float = 0.0,
+    skip: float | str = 0.0,
     cutoff: float = DEFAULT_CUTOFF,
     max_starts: int | None = None,
     replica_plot: bool = False,
