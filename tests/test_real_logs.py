@@ -243,3 +243,38 @@ def test_validate_plots_write_predicted_against_measured_pngs(tmp_path, capsys):
     assert main(argv[:-1] + [str(blocker / "sub")]) == 2
     err = capsys.readouterr()
     assert f"plots directory {str(blocker / 'sub')!r} cannot be used" in err.err and "k-step" not in err.out
+
+
+def test_replicas_with_each_logs_own_process_noise(tmp_path, capsys):
+    """`--replica-noise log`: each log's replica runs with the arm torque the rig leaves unexplained on
+    that log itself (`noise.estimate`, what the report's held-out rows give), recorded in the JSON; the
+    default keeps PARAMS' identification section's."""
+    import json
+    import re
+
+    import yaml
+
+    from furuta_gym import as_params
+    from furuta_gym.cli import main
+    from furuta_gym.sysid import fit, noise
+    from furuta_gym.sysid.validate import rig_values, validate
+
+    path = HERE / "decar_qube" / "balance_317_133_447.csv.gz"
+    offset = float(re.search(r"^#   alpha_offset = (\S+)", DECAR_RIG.read_text(), re.M).group(1))
+    argv = ["sysid", "validate", str(DECAR_RIG), str(path), "--counts-per-rev", "2048", "--skip", "1"]
+    argv += ["--stride", "0.5", "--replica", "1", "--alpha-offset", repr(offset), "--json", str(tmp_path / "v.json")]
+    assert main(argv + ["--replica-noise", "log"]) == 0
+    assert "replica process noise, the log's own:" in capsys.readouterr().out
+    got = json.loads((tmp_path / "v.json").read_text())
+    rep = got["logs"]["balance_317_133_447"]["replica"]
+    rig = as_params(str(DECAR_RIG))
+    log = fit.skip_start([load_log(path, counts_per_rev=2048)], 1.0)[0]
+    own = noise.estimate([log], rig, rig_values(rig, offset))
+    assert rep["process_noise"] == {"rms": own.rms, "tau": own.tau} and got["replica_noise"] == "log"
+    fitted = yaml.safe_load(DECAR_RIG.read_text())["identification"]["process_noise"]
+    assert own.rms > 1.5 * fitted["rms"]  # measured 3.1e-4 against 1.5e-4 N m (report)
+    assert main(argv) == 0
+    rep = json.loads((tmp_path / "v.json").read_text())["logs"]["balance_317_133_447"]["replica"]
+    assert rep["process_noise"] == {"rms": fitted["rms"], "tau": fitted["tau"]}
+    with pytest.raises(ValueError, match="process_noise must be a ProcessNoise, None or 'log'"):
+        validate(rig, [log], replicas=1, process_noise="mine")

@@ -150,6 +150,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "plus the process noise of PARAMS' identification section, under the log's controller; default 0)",
     )
     p.add_argument(
+        "--replica-noise",
+        choices=("fitted", "log"),
+        default="fitted",
+        help="validate: the replicas' process noise: 'fitted', PARAMS' identification section (the fitted "
+        "logs'); 'log', each log's own, estimated with PARAMS on it (a session's own arm torque)",
+    )
+    p.add_argument(
         "--plots",
         type=Path,
         default=None,
@@ -255,7 +262,9 @@ def run_validate(args: argparse.Namespace) -> int:
     if args.plots is not None:
         plot_dir(args.plots)  # a bad DIR fails before the scoring
     noise = process_noise_of(args.logs[1]) if args.replica else None
-    if args.replica:
+    if args.replica and args.replica_noise == "log":
+        print("closed-loop replicas with each log's own process noise (estimated with PARAMS on it)")
+    elif args.replica:
         print(f"closed-loop replicas with process noise {noise or 'none (PARAMS records none)'}")
     result = validate(
         params,
@@ -264,7 +273,7 @@ def run_validate(args: argparse.Namespace) -> int:
         alpha_offset=args.alpha_offset,
         skip=args.skip,
         replicas=args.replica,
-        process_noise=noise,
+        process_noise="log" if args.replica_noise == "log" else noise,
         cpr=args.counts_per_rev,
     )
     print(table(result))
@@ -279,7 +288,7 @@ def run_validate(args: argparse.Namespace) -> int:
             alpha_offset=args.alpha_offset,
             skip=args.skip,
             replica_plot=bool(args.replica),
-            process_noise=noise,
+            process_noise="log" if args.replica_noise == "log" else noise,
             cpr=args.counts_per_rev,
         )
         print("wrote " + ", ".join(map(str, paths)))

@@ -25,7 +25,7 @@ import numpy as np
 from furuta_gym.sim.params import FurutaParams, as_params
 from furuta_gym.sim.randomization import ProcessNoise
 
-from . import pem, replica
+from . import noise, pem, replica
 from .fit import is_arm_held, skip_start, start_skips
 from .logs import Log
 from .signals import DEFAULT_CUTOFF, nrmse_fit
@@ -53,7 +53,7 @@ def validate(
     cutoff: float = DEFAULT_CUTOFF,
     max_starts: int | None = None,
     replicas: int = 0,
-    process_noise: ProcessNoise | None = None,
+    process_noise: ProcessNoise | str | None = None,
     cpr: int | None = None,
 ) -> dict[str, Any]:
     """k-step fit [%] of `params` on each of `logs` and the median over them, with noise ceilings.
@@ -61,7 +61,8 @@ def validate(
     alpha_offset [rad]: true minus logged pendulum angle (the fit's `alpha_offset`); skip [s]: left
     out at the start of every log, or "auto" (each log's detected start-up transient; "skips": the
     seconds left out of each); max_starts: at most this many starts per log, spread evenly (None:
-    every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none),
+    every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none;
+    "log": each log's own, `noise.estimate` of the rig on that log, e.g. another session's),
     encoders of `cpr` counts/rev (default the rig's). Returns {"logs": {name: {"starts", "kstep",
     "ceiling"[, "replica": {"kstep", "seeds"} or {"error"}]}},
     "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "skips", "alpha_offset"}; kstep and ceiling
@@ -69,6 +70,8 @@ def validate(
     """
     if not logs:
         raise ValueError("validate needs at least one log")
+    if isinstance(process_noise, str) and process_noise != LOG_NOISE:
+        raise ValueError(f"process_noise must be a ProcessNoise, None or {LOG_NOISE!r}, got {process_noise!r}")
     if not (np.isfinite(stride) and stride > 0):
         raise ValueError(f"stride must be a number of seconds > 0, got {stride!r}")
     p = as_params(params)
@@ -86,7 +89,13 @@ def validate(
             "ceiling": pem.kstep_ceiling(p, log, horizons, **kw),
         }
         if replicas:
-            out["logs"][log.name]["replica"] = _replica(p, log, values, horizons, replicas, process_noise, cpr, kw)
+            pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
+            rep = _replica(p, log, values, horizons, replicas, pn if not isinstance(pn, str) else None, cpr, kw)
+            if isinstance(pn, ProcessNoise):
+                rep["process_noise"] = {"rms": pn.rms, "tau": pn.tau}
+            elif isinstance(pn, str):
+                rep = {"error": pn}
+            out["logs"][log.name]["replica"] = rep
     med: dict[str, Any] = {}
     if replicas and all("kstep" in r.get("replica", {}) for r in out["logs"].values()):
         med["replica"] = {
@@ -104,7 +113,22 @@ def validate(
                 a: float(np.median([r[what][float(h)][a] for r in out["logs"].values()])) for a in angles
             }
     out.update(median=med, horizons=[float(h) for h in horizons], stride=stride, skip=skip, alpha_offset=alpha_offset)
+    if replicas:
+        out["replica_noise"] = LOG_NOISE if process_noise == LOG_NOISE else "fitted"
     return out
+
+
+#: `validate`'s process_noise for each log's own estimate.
+LOG_NOISE = "log"
+
+
+def _own_noise(p: FurutaParams, log: Log, values: np.ndarray, held: bool, cutoff: float) -> ProcessNoise | str:
+    """The arm torque the rig leaves unexplained on `log` itself (`noise.estimate`), or why there is none."""
+    try:
+        est = noise.estimate([log], p, values, [held], cutoff)
+    except ValueError as exc:
+        return f"no process noise estimated on the log: {exc}"
+    return ProcessNoise(est.rms, est.tau) if np.isfinite(est.tau) and est.rms > 0 else ProcessNoise()
 
 
 def _replica(
@@ -164,6 +188,9 @@ def table(result: dict[str, Any]) -> str:
             lines.append(f"  {name if i == 0 else '':24s} {h:g} s ahead: {cells}{extra if i == 0 else ''}")
         if "error" in rep:
             lines.append(f"  {'':24s} no closed-loop replica: {rep['error']}")
+        elif result.get("replica_noise") == LOG_NOISE and "process_noise" in rep:
+            pn = rep["process_noise"]
+            lines.append(f"  {'':24s} replica process noise, the log's own: {pn['rms']:.3g} N m, tau {pn['tau']:.3g} s")
     if any(reps.values()):
         lines.append(
             "replica: the same model scored on closed-loop replicas of the log (the rig, its process noise, the "
@@ -202,7 +229,7 @@ def plot_validation(
     cutoff: float = DEFAULT_CUTOFF,
     max_starts: int | None = None,
     replica_plot: bool = False,
-    process_noise: ProcessNoise | None = None,
+    process_noise: ProcessNoise | str | None = None,
     cpr: int | None = None,
 ) -> list[Path]:
     """PNGs of `validate`'s evidence in `directory`; returns the paths written.
@@ -211,7 +238,8 @@ def plot_validation(
     for each horizon (the prediction made at t - h from the log up to then; the whole log and a 2 s
     excerpt from its middle; y limits at the logged range, so a diverging prediction leaves the
     plot). With `replica_plot`, NAME_replica.png: the logged angles beside the closed-loop replica's
-    (`replica.replica_log`, seed 0, the same as `validate`'s first), where the log names its controller.
+    (`replica.replica_log`, seed 0, the same as `validate`'s first; `process_noise` as there), where the
+    log names its controller.
     """
     import matplotlib
 
@@ -255,8 +283,11 @@ def plot_validation(
         controller = replica.controller_of(log) if replica_plot else None
         if controller is None:
             continue
+        pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
+        if isinstance(pn, str):
+            continue  # no noise estimated on the log: `validate` reports why
         try:
-            rep = replica.replica_log(p, log, controller, process_noise, values[8], cpr, 0)
+            rep = replica.replica_log(p, log, controller, pn, values[8], cpr, 0)
         except ValueError:
             continue  # the replica fell: `validate` reports why
         fig, axes = plt.subplots(len(angles), 1, figsize=(15, 3.0 * len(angles)), squeeze=False)
@@ -271,7 +302,7 @@ def plot_validation(
         axes[0, 0].legend(fontsize=7, loc="upper right")
         axes[0, 0].set_title(
             f"{log.name}: the log beside its closed-loop replica (the rig, "
-            f"{'its process noise, ' if process_noise is not None and process_noise.rms > 0 else ''}"
+            f"{f'process noise {pn.rms:.3g} N m, {pn.tau:.3g} s, ' if pn is not None and pn.rms > 0 else ''}"
             "the log's controller and references)"
         )
         axes[-1, 0].set_xlabel("t [s]")
