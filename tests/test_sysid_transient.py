@@ -47,6 +47,8 @@ def test_skip_auto_leaves_open_loop_logs_whole_and_names_what_it_cannot_find():
         start_transient(fading)
     with pytest.raises(ValueError, match="skip must be a number of seconds >= 0 or 'auto'"):
         fit.start_skips([log], "sometimes")
+    with pytest.raises(ValueError, match="settle must be > 0"):
+        start_transient(log, settle=0.0)
 
 
 def test_validate_skip_auto_scores_each_log_from_its_own_transient_end(capsys):

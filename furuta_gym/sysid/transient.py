@@ -61,6 +61,9 @@ def start_transient(
     the arm encoder's counts/rev (default: the log's grid, else 4096)."""
     from .diagnose import encoder_cpr
 
+    for name, x in (("window", window), ("settle", settle), ("factor", factor)):
+        if not (np.isfinite(x) and x > 0):
+            raise ValueError(f"start_transient: {name} must be > 0, got {x!r}")
     n = max(1, int(round(window / log.dt)))
     m = max(1, int(round(settle / log.dt)))
     v = np.asarray(log.voltage, dtype=float)
