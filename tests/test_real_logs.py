@@ -198,6 +198,11 @@ def test_shipped_randomization_is_centred_on_the_calibrated_rig():
     assert env.params != rig and env.params.drive == rig.drive and env.data.qfrc_applied[0] != 0.0
     lo, hi = dr.params["m2"].bounds
     assert lo <= env.params.m2 / rig.m2 <= hi
+    amp = yaml.safe_load(DECAR_RIG.read_text())["identification"]["amplifier"]
+    for k in ("deadband", "delay"):  # the rig's amplifier input drawn over the fit's 95 % interval
+        assert amp[k] - 1.96 * amp[f"{k}_std"] <= getattr(env.params, k) <= amp[k] + 1.96 * amp[f"{k}_std"], k
+    assert "B_alpha" not in dr.params  # on its bound in the fit: no interval to draw from
+    assert dr.params["theta_rest"].low <= env.params.theta_rest <= dr.params["theta_rest"].high
 
 
 def test_the_logged_controller_recomputes_the_real_command():
@@ -213,3 +218,63 @@ def test_the_logged_controller_recomputes_the_real_command():
         assert set(log.extra) == {"target_theta", "target_alpha", "feedforward"}
         err = replica.controller_voltage(log, replica.controller_of(log)) - log.voltage
         assert np.sqrt(np.mean(err[50:] ** 2)) < 0.01, (path.name, np.sqrt(np.mean(err[50:] ** 2)))
+
+
+def test_validate_plots_write_predicted_against_measured_pngs(tmp_path, capsys):
+    """`sysid validate ... --plots DIR` writes, per log, the k-step predictions against the logged angles
+    and (with --replica) the log beside its closed-loop replica, non-empty PNGs it names; a DIR that
+    cannot be a directory is refused before any scoring."""
+    from furuta_gym.cli import main
+
+    log = HERE / "decar_qube" / "balance_317_133_447.csv.gz"
+    out = tmp_path / "plots" / "here"
+    argv = ["sysid", "validate", str(DECAR_RIG), str(log), "--counts-per-rev", "2048", "--skip", "1"]
+    argv += ["--stride", "0.5", "--replica", "1", "--plots", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    pngs = sorted(out.iterdir())
+    assert [p.name for p in pngs] == ["balance_317_133_447_kstep.png", "balance_317_133_447_replica.png"]
+    for p in pngs:
+        data = p.read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000, p
+        assert str(p) in text
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    assert main(argv[:-1] + [str(blocker / "sub")]) == 2
+    err = capsys.readouterr()
+    assert f"plots directory {str(blocker / 'sub')!r} cannot be used" in err.err and "k-step" not in err.out
+
+
+def test_replicas_with_each_logs_own_process_noise(tmp_path, capsys):
+    """`--replica-noise log`: each log's replica runs with the arm torque the rig leaves unexplained on
+    that log itself (`noise.estimate`, what the report's held-out rows give), recorded in the JSON; the
+    default keeps PARAMS' identification section's."""
+    import json
+    import re
+
+    import yaml
+
+    from furuta_gym import as_params
+    from furuta_gym.cli import main
+    from furuta_gym.sysid import fit, noise
+    from furuta_gym.sysid.validate import rig_values, validate
+
+    path = HERE / "decar_qube" / "balance_317_133_447.csv.gz"
+    offset = float(re.search(r"^#   alpha_offset = (\S+)", DECAR_RIG.read_text(), re.M).group(1))
+    argv = ["sysid", "validate", str(DECAR_RIG), str(path), "--counts-per-rev", "2048", "--skip", "1"]
+    argv += ["--stride", "0.5", "--replica", "1", "--alpha-offset", repr(offset), "--json", str(tmp_path / "v.json")]
+    assert main(argv + ["--replica-noise", "log"]) == 0
+    assert "replica process noise, the log's own:" in capsys.readouterr().out
+    got = json.loads((tmp_path / "v.json").read_text())
+    rep = got["logs"]["balance_317_133_447"]["replica"]
+    rig = as_params(str(DECAR_RIG))
+    log = fit.skip_start([load_log(path, counts_per_rev=2048)], 1.0)[0]
+    own = noise.estimate([log], rig, rig_values(rig, offset))
+    assert rep["process_noise"] == {"rms": own.rms, "tau": own.tau} and got["replica_noise"] == "log"
+    fitted = yaml.safe_load(DECAR_RIG.read_text())["identification"]["process_noise"]
+    assert own.rms > 1.5 * fitted["rms"]  # measured 3.1e-4 against 1.5e-4 N m (report)
+    assert main(argv) == 0
+    rep = json.loads((tmp_path / "v.json").read_text())["logs"]["balance_317_133_447"]["replica"]
+    assert rep["process_noise"] == {"rms": fitted["rms"], "tau": fitted["tau"]}
+    with pytest.raises(ValueError, match="process_noise must be a ProcessNoise, None or 'log'"):
+        validate(rig, [log], replicas=1, process_noise="mine")

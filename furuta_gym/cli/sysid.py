@@ -19,6 +19,18 @@ def _arm_limit(text: str) -> float | None:
     return value
 
 
+def _skip(text: str) -> float | str:
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value >= 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0 or 'auto', got {text!r}")
+    return value
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "sysid",
@@ -85,11 +97,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--skip",
-        type=float,
+        type=_skip,
         default=0.0,
-        metavar="SECONDS",
+        metavar="SECONDS|auto",
         help="leave out the first SECONDS of every log, in the fit and its scores (start-up or "
-        "hand-release transients; default 0)",
+        "hand-release transients; default 0); 'auto': each closed-loop log's start-up transient, "
+        "detected (the command at the rail or pushing a still arm, until it settles)",
     )
     p.add_argument(
         "--no-sensitivity",
@@ -135,6 +148,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         metavar="N",
         help="validate: also score N closed-loop replicas of each log that names its controller (the rig "
         "plus the process noise of PARAMS' identification section, under the log's controller; default 0)",
+    )
+    p.add_argument(
+        "--replica-noise",
+        choices=("fitted", "log"),
+        default="fitted",
+        help="validate: the replicas' process noise: 'fitted', PARAMS' identification section (the fitted "
+        "logs'); 'log', each log's own, estimated with PARAMS on it (a session's own arm torque)",
+    )
+    p.add_argument(
+        "--plots",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="validate: write predicted-vs-measured PNGs to DIR (made if missing): per log theta and alpha "
+        "against time with the 0.1 / 0.25 / 0.5 s predictions, and beside its replica with --replica",
     )
     p.add_argument(
         "--arm-limit",
@@ -223,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
 def run_validate(args: argparse.Namespace) -> int:
     """``furuta-gym sysid validate PARAMS LOG...``."""
     from furuta_gym.sysid.logs import load_log
-    from furuta_gym.sysid.validate import table, validate, write_json
+    from furuta_gym.sysid.validate import plot_dir, plot_validation, table, validate, write_json
 
     if len(args.logs) < 3:
         raise SystemExit("furuta-gym sysid validate: give PARAMS (preset or YAML) and at least one log")
@@ -231,8 +259,12 @@ def run_validate(args: argparse.Namespace) -> int:
     logs = [load_log(path, args.counts_per_rev, args.alpha_ref) for path in args.logs[2:]]
     if args.replica < 0:
         raise SystemExit(f"furuta-gym sysid validate: --replica must be >= 0, got {args.replica}")
+    if args.plots is not None:
+        plot_dir(args.plots)  # a bad DIR fails before the scoring
     noise = process_noise_of(args.logs[1]) if args.replica else None
-    if args.replica:
+    if args.replica and args.replica_noise == "log":
+        print("closed-loop replicas with each log's own process noise (estimated with PARAMS on it)")
+    elif args.replica:
         print(f"closed-loop replicas with process noise {noise or 'none (PARAMS records none)'}")
     result = validate(
         params,
@@ -241,12 +273,25 @@ def run_validate(args: argparse.Namespace) -> int:
         alpha_offset=args.alpha_offset,
         skip=args.skip,
         replicas=args.replica,
-        process_noise=noise,
+        process_noise="log" if args.replica_noise == "log" else noise,
         cpr=args.counts_per_rev,
     )
     print(table(result))
     if args.json:
         print(f"wrote {write_json(result, args.json)}")
+    if args.plots is not None:
+        paths = plot_validation(
+            params,
+            logs,
+            args.plots,
+            stride=args.stride,
+            alpha_offset=args.alpha_offset,
+            skip=args.skip,
+            replica_plot=bool(args.replica),
+            process_noise="log" if args.replica_noise == "log" else noise,
+            cpr=args.counts_per_rev,
+        )
+        print("wrote " + ", ".join(map(str, paths)))
     return 0
 
 

@@ -248,7 +248,8 @@ class FurutaTask:
         self.nominal = FurutaParams() if nominal is None else nominal
         if max_latency is None:
             max_latency = (
-                self.randomization.max_latency(amplifier.latency) + split_delay(self.nominal.delay, control_period)[0]
+                self.randomization.max_latency(amplifier.latency)
+                + split_delay(self.randomization.max_delay(self.nominal), control_period)[0]
             )
         #: the actuator state (`plant.Actuation`: motor constants, deadband, delay line, fractional delay)
         self.actuation = Actuation(num_envs, control_period, amplifier, max_latency)

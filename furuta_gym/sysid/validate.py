@@ -9,11 +9,14 @@ judged on data not used to build it. With `replica` seeds, each log whose ``# co
 names a known controller is also replayed in closed loop (`replica.replica_log`: the rig, its
 process noise, the log's controller and references) and the same model scored on the replicas: the
 fair reference for an unstable plant under feedback (the median over the seeds per log).
+`plot_validation` draws what the scores summarize: the logged angles against time beside each
+horizon's predictions, and beside the log's closed-loop replica (matplotlib, Agg backend).
 """
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -22,11 +25,11 @@ import numpy as np
 from furuta_gym.sim.params import FurutaParams, as_params
 from furuta_gym.sim.randomization import ProcessNoise
 
-from . import pem, replica
+from . import noise, pem, replica
 from .columns import ALPHA_OFFSET
-from .fit import is_arm_held, skip_start
+from .fit import is_arm_held, skip_start, start_skips
 from .logs import Log
-from .signals import DEFAULT_CUTOFF
+from .signals import DEFAULT_CUTOFF, nrmse_fit
 
 #: Spacing of the k-step starts [s].
 DEFAULT_STRIDE = 0.02
@@ -47,31 +50,36 @@ def validate(
     horizons: Sequence[float] = pem.HORIZONS,
     stride: float = DEFAULT_STRIDE,
     alpha_offset: float = 0.0,
-    skip: float = 0.0,
+    skip: float | str = 0.0,
     cutoff: float = DEFAULT_CUTOFF,
     max_starts: int | None = None,
     replicas: int = 0,
-    process_noise: ProcessNoise | None = None,
+    process_noise: ProcessNoise | str | None = None,
     cpr: int | None = None,
 ) -> dict[str, Any]:
     """k-step fit [%] of `params` on each of `logs` and the median over them, with noise ceilings.
 
     alpha_offset [rad]: true minus logged pendulum angle (the fit's `alpha_offset`); skip [s]: left
-    out at the start of every log; max_starts: at most this many starts per log, spread evenly (None:
-    every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none),
+    out at the start of every log, or "auto" (each log's detected start-up transient; "skips": the
+    seconds left out of each); max_starts: at most this many starts per log, spread evenly (None:
+    every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none;
+    "log": each log's own, `noise.estimate` of the rig on that log, e.g. another session's),
     encoders of `cpr` counts/rev (default the rig's). Returns {"logs": {name: {"starts", "kstep",
     "ceiling"[, "replica": {"kstep", "seeds"} or {"error"}]}},
-    "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "alpha_offset"}; kstep and ceiling
+    "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "skips", "alpha_offset"}; kstep and ceiling
     map horizon [s] -> angle -> %.
     """
     if not logs:
         raise ValueError("validate needs at least one log")
+    if isinstance(process_noise, str) and process_noise != LOG_NOISE:
+        raise ValueError(f"process_noise must be a ProcessNoise, None or {LOG_NOISE!r}, got {process_noise!r}")
     if not (np.isfinite(stride) and stride > 0):
         raise ValueError(f"stride must be a number of seconds > 0, got {stride!r}")
     p = as_params(params)
+    skips = dict(zip((log.name for log in logs), start_skips(logs, skip)))
     logs = skip_start(logs, skip)
     values = rig_values(p, alpha_offset)
-    out: dict[str, Any] = {"logs": {}}
+    out: dict[str, Any] = {"logs": {}, "skips": skips}
     for log in logs:
         held = is_arm_held(log, p.encoder_cpr)
         kw: dict[str, Any] = dict(held=held, stride=stride, max_starts=max_starts, cutoff=cutoff)
@@ -82,7 +90,13 @@ def validate(
             "ceiling": pem.kstep_ceiling(p, log, horizons, **kw),
         }
         if replicas:
-            out["logs"][log.name]["replica"] = _replica(p, log, values, horizons, replicas, process_noise, cpr, kw)
+            pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
+            rep = _replica(p, log, values, horizons, replicas, pn if not isinstance(pn, str) else None, cpr, kw)
+            if isinstance(pn, ProcessNoise):
+                rep["process_noise"] = {"rms": pn.rms, "tau": pn.tau}
+            elif isinstance(pn, str):
+                rep = {"error": pn}
+            out["logs"][log.name]["replica"] = rep
     med: dict[str, Any] = {}
     if replicas and all("kstep" in r.get("replica", {}) for r in out["logs"].values()):
         med["replica"] = {
@@ -100,7 +114,22 @@ def validate(
                 a: float(np.median([r[what][float(h)][a] for r in out["logs"].values()])) for a in angles
             }
     out.update(median=med, horizons=[float(h) for h in horizons], stride=stride, skip=skip, alpha_offset=alpha_offset)
+    if replicas:
+        out["replica_noise"] = LOG_NOISE if process_noise == LOG_NOISE else "fitted"
     return out
+
+
+#: `validate`'s process_noise for each log's own estimate.
+LOG_NOISE = "log"
+
+
+def _own_noise(p: FurutaParams, log: Log, values: np.ndarray, held: bool, cutoff: float) -> ProcessNoise | str:
+    """The arm torque the rig leaves unexplained on `log` itself (`noise.estimate`), or why there is none."""
+    try:
+        est = noise.estimate([log], p, values, [held], cutoff)
+    except ValueError as exc:
+        return f"no process noise estimated on the log: {exc}"
+    return ProcessNoise(est.rms, est.tau) if np.isfinite(est.tau) and est.rms > 0 else ProcessNoise()
 
 
 def _replica(
@@ -143,6 +172,11 @@ def table(result: dict[str, Any]) -> str:
         f"(state fitted to the previous {pem.OBSERVE:g} s, then the model alone); ceiling: a perfect "
         "prediction against the log's encoder noise"
     ]
+    if result.get("skip") == "auto":
+        lines.append(
+            "start-up transient left out (--skip auto): "
+            + ", ".join(f"{name} {s:.3g} s" for name, s in result["skips"].items())
+        )
     rows = [(name, r["kstep"], r["ceiling"], f" ({r['starts']} starts)") for name, r in result["logs"].items()]
     rows.append(("median", result["median"]["kstep"], result["median"]["ceiling"], ""))
     reps = {name: r.get("replica") for name, r in result["logs"].items()}
@@ -159,6 +193,9 @@ def table(result: dict[str, Any]) -> str:
             lines.append(f"  {name if i == 0 else '':24s} {h:g} s ahead: {cells}{extra if i == 0 else ''}")
         if "error" in rep:
             lines.append(f"  {'':24s} no closed-loop replica: {rep['error']}")
+        elif result.get("replica_noise") == LOG_NOISE and "process_noise" in rep:
+            pn = rep["process_noise"]
+            lines.append(f"  {'':24s} replica process noise, the log's own: {pn['rms']:.3g} N m, tau {pn['tau']:.3g} s")
     if any(reps.values()):
         lines.append(
             "replica: the same model scored on closed-loop replicas of the log (the rig, its process noise, the "
@@ -172,3 +209,110 @@ def write_json(result: dict[str, Any], path: str | Path) -> Path:
     path = Path(path)
     path.write_text(json.dumps(result, indent=2, sort_keys=True, default=float) + "\n")
     return path
+
+
+def plot_dir(path: str | Path) -> Path:
+    """`path` as a directory for the plots, made if missing; ValueError naming it if it cannot be."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError, PermissionError, OSError) as exc:
+        raise ValueError(f"plots directory {str(path)!r} cannot be used: {exc.strerror or exc}") from None
+    if not path.is_dir():
+        raise ValueError(f"plots directory {str(path)!r} is not a directory")
+    return path
+
+
+def plot_validation(
+    params: FurutaParams | str,
+    logs: Sequence[Log],
+    directory: str | Path,
+    horizons: Sequence[float] = pem.HORIZONS,
+    stride: float = DEFAULT_STRIDE,
+    alpha_offset: float = 0.0,
+    skip: float | str = 0.0,
+    cutoff: float = DEFAULT_CUTOFF,
+    max_starts: int | None = None,
+    replica_plot: bool = False,
+    process_noise: ProcessNoise | str | None = None,
+    cpr: int | None = None,
+) -> list[Path]:
+    """PNGs of `validate`'s evidence in `directory`; returns the paths written.
+
+    Per log, NAME_kstep.png: theta and alpha [rad] against time [s], logged and predicted `h` s ahead
+    for each horizon (the prediction made at t - h from the log up to then; the whole log and a 2 s
+    excerpt from its middle; y limits at the logged range, so a diverging prediction leaves the
+    plot). With `replica_plot`, NAME_replica.png: the logged angles beside the closed-loop replica's
+    (`replica.replica_log`, seed 0, the same as `validate`'s first; `process_noise` as there), where the
+    log names its controller.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = plot_dir(directory)
+    p = as_params(params)
+    values = rig_values(p, alpha_offset)
+    written: list[Path] = []
+    for log in skip_start(logs, skip):
+        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", log.name) or "log"
+        held = is_arm_held(log, p.encoder_cpr)
+        pred = pem.kstep_predictions(values, p, log, horizons, held, pem.OBSERVE, stride, max_starts, cutoff)
+        angles = ("alpha",) if held else ("theta", "alpha")
+        mid = 0.5 * (log.t[0] + log.t[-1])
+        fig, axes = plt.subplots(len(angles), 2, figsize=(15, 3.2 * len(angles)), squeeze=False)
+        for i, a in enumerate(angles):
+            y = np.unwrap(log.alpha) if a == "alpha" else log.theta
+            lo, hi = float(y.min()), float(y.max())
+            pad = 0.15 * max(hi - lo, 1e-3)
+            for j, (t0, t1) in enumerate(((log.t[0], log.t[-1]), (mid - 1.0, mid + 1.0))):
+                ax = axes[i, j]
+                ax.plot(log.t, y, color="k", lw=1.0, label="logged")
+                for h, q in pred.items():
+                    fit = nrmse_fit(q[a], q[f"{a}_predicted"])
+                    ax.plot(q["t"], q[f"{a}_predicted"], lw=0.8, label=f"{h:g} s ahead (fit {fit:.1f} %)")
+                ax.set_xlim(t0, t1)
+                ax.set_ylim(lo - pad, hi + pad)
+                ax.set_ylabel(f"{a} [rad]")
+                ax.grid(alpha=0.3)
+            axes[i, 0].legend(fontsize=7, loc="upper right")
+        for ax in axes[-1]:
+            ax.set_xlabel("t [s]")
+        axes[0, 0].set_title(f"{log.name}: k-step-ahead predictions, every start {stride:g} s apart")
+        axes[0, 1].set_title("2 s from the middle")
+        fig.tight_layout()
+        written.append(out_dir / f"{stem}_kstep.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+        controller = replica.controller_of(log) if replica_plot else None
+        if controller is None:
+            continue
+        pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
+        if isinstance(pn, str):
+            continue  # no noise estimated on the log: `validate` reports why
+        try:
+            rep = replica.replica_log(p, log, controller, pn, values[ALPHA_OFFSET], cpr, 0)
+        except ValueError:
+            continue  # the replica fell: `validate` reports why
+        fig, axes = plt.subplots(len(angles), 1, figsize=(15, 3.0 * len(angles)), squeeze=False)
+        for i, a in enumerate(angles):
+            logged = np.unwrap(log.alpha) if a == "alpha" else log.theta
+            copy = np.unwrap(rep.alpha) if a == "alpha" else rep.theta
+            ax = axes[i, 0]
+            ax.plot(log.t, logged, color="k", lw=1.0, label="logged")
+            ax.plot(rep.t, copy, color="tab:red", lw=0.8, label="closed-loop replica (seed 0)")
+            ax.set_ylabel(f"{a} [rad]")
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=7, loc="upper right")
+        axes[0, 0].set_title(
+            f"{log.name}: the log beside its closed-loop replica (the rig, "
+            f"{f'process noise {pn.rms:.3g} N m, {pn.tau:.3g} s, ' if pn is not None and pn.rms > 0 else ''}"
+            "the log's controller and references)"
+        )
+        axes[-1, 0].set_xlabel("t [s]")
+        fig.tight_layout()
+        written.append(out_dir / f"{stem}_replica.png")
+        fig.savefig(written[-1], dpi=90)
+        plt.close(fig)
+    return written
