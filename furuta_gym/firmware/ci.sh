@@ -13,9 +13,12 @@ set -euo pipefail
 cd "$(dirname "$0")"
 
 WARN=(-std=c11 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Wstrict-prototypes -Wmissing-prototypes -Werror)
-INC=(-Icore -Iboards/host_stub -Itests)
+INC=(-Icore -Iboards/host_stub -Itests -Icontroller)
 CORE=(core/fr_frame.c core/fr_core.c)
-TEST_SRC=("${CORE[@]}" core/fr_app.c boards/host_stub/board_stub.c tests/test_core.c)
+# the loader of controllers sent over the wire (fr_mlp.c) and the runtime it evaluates them with (fr_ctrl.c)
+LOADER=(controller/fr_mlp.c controller/fr_ctrl.c)
+TEST_SRC=("${CORE[@]}" "${LOADER[@]}" core/fr_app.c boards/host_stub/board_stub.c tests/test_core.c)
+LM=(-ffp-contract=off -lm)
 FUZZ_SRC=("${CORE[@]}" tests/fuzz_core.c)
 M7=(-mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard -mthumb)
 CC=${CC:-cc}
@@ -28,14 +31,14 @@ skip() { echo "SKIP: $*"; skipped=1; }
 
 step_host() {
     echo "== host: $CC ${WARN[*]} -O2, C unit tests"
-    "$CC" "${WARN[@]}" -O2 "${INC[@]}" "${TEST_SRC[@]}" -o "$OUT/test_core"
+    "$CC" "${WARN[@]}" -O2 "${INC[@]}" "${TEST_SRC[@]}" "${LM[@]}" -o "$OUT/test_core"
     "$OUT/test_core"
 }
 
 step_sanitize() {
     echo "== sanitize: -fsanitize=address,undefined, C unit tests"
     "$CC" "${WARN[@]}" -O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer \
-        "${INC[@]}" "${TEST_SRC[@]}" -o "$OUT/test_core_san"
+        "${INC[@]}" "${TEST_SRC[@]}" "${LM[@]}" -o "$OUT/test_core_san"
     "$OUT/test_core_san"
 }
 
@@ -54,23 +57,26 @@ step_m7() {
     if ! have arm-none-eabi-gcc; then skip "m7: arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)"; return; fi
     echo "== m7: arm-none-eabi-gcc ${M7[*]} -Os -Werror: the core and the board layer's portable part (fr_app.c)"
     local objs=()
-    for src in "${CORE[@]}" core/fr_app.c; do
+    for src in "${CORE[@]}" core/fr_app.c "${LOADER[@]}"; do
         local obj="$OUT/$(basename "${src%.c}").o"
-        arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffunction-sections -fdata-sections -Icore -c "$src" -o "$obj"
+        arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffp-contract=off -ffunction-sections -fdata-sections -Icore \
+            -Icontroller -DFR_MLP_BUFFER_BYTES=131072u -c "$src" -o "$obj"
         objs+=("$obj")
     done
     arm-none-eabi-size "${objs[@]}"
     # A linked image: the portable loop over the host-stub board (plain C), newlib-nano, no OS.
-    printf '%s\n' '#include "fr_app.h"' 'static fr_app app;' \
+    printf '%s\n' '#include "fr_app.h"' '#include "fr_mlp.h"' 'static fr_app app;' \
         'static const fr_config CFG = {4096u, 4096u, 10000, 2560, 50u, 1000u, 10000, 5585, 1304, 326,' \
         '                              3802u, 13038, 65190, 3000, 100u, 2500, 17u, 300u};' \
-        'int main(void) { fr_app_init(&app, &CFG); for (;;) fr_app_poll(&app); }' > "$OUT/m7_main.c"
-    arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffunction-sections -fdata-sections -Wl,--gc-sections \
-        --specs=nano.specs --specs=nosys.specs -Icore -Iboards/host_stub \
-        "${CORE[@]}" core/fr_app.c boards/host_stub/board_stub.c "$OUT/m7_main.c" -o "$OUT/furuta_m7.elf"
+        'int main(void) { fr_app_init(&app, &CFG); fr_set_loader(&app.core, fr_mlp_loader(131072u, 10000u, board_micros));' \
+        '                 for (;;) fr_app_poll(&app); }' > "$OUT/m7_main.c"
+    arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffp-contract=off -ffunction-sections -fdata-sections \
+        -Wl,--gc-sections --specs=nano.specs --specs=nosys.specs -Icore -Iboards/host_stub -Icontroller \
+        -DFR_MLP_BUFFER_BYTES=131072u "${CORE[@]}" core/fr_app.c "${LOADER[@]}" boards/host_stub/board_stub.c \
+        "$OUT/m7_main.c" -lm -o "$OUT/furuta_m7.elf"
     arm-none-eabi-size "$OUT/furuta_m7.elf"
     echo "(text = flash; data + bss = RAM, of which the host-stub board's test queues STUB and the loop's state app:)"
-    arm-none-eabi-nm -S --size-sort "$OUT/furuta_m7.elf" | grep -E " (app|STUB)$"
+    arm-none-eabi-nm -S --size-sort "$OUT/furuta_m7.elf" | grep -E " (app|STUB|mlp_buffer)$"
 }
 
 step_qemu() {
@@ -79,7 +85,7 @@ step_qemu() {
         return
     fi
     echo "== qemu: arm-linux-gnueabihf-gcc -static (ARMv7, hard float), C unit tests and fuzz under qemu-arm"
-    arm-linux-gnueabihf-gcc "${WARN[@]}" -O2 -static "${INC[@]}" "${TEST_SRC[@]}" -o "$OUT/test_core_arm"
+    arm-linux-gnueabihf-gcc "${WARN[@]}" -O2 -static "${INC[@]}" "${TEST_SRC[@]}" "${LM[@]}" -o "$OUT/test_core_arm"
     qemu-arm "$OUT/test_core_arm"
     arm-linux-gnueabihf-gcc "${WARN[@]}" -O2 -static -DFR_FUZZ_HOOK "${INC[@]}" "${FUZZ_SRC[@]}" -o "$OUT/fuzz_arm"
     qemu-arm "$OUT/fuzz_arm" 200000 1

@@ -225,6 +225,100 @@ static void on_ctrl_check(fr_core *c, const fr_frame *f)
     queue_reply(c, FR_CTRL_INFO, FR_CTRL_CHECK, verdict, 0);
 }
 
+/* CTRL_LOAD_BEGIN / _CHUNK / _END (PROTOCOL.md, "Loading a controller"). Only while the board's controller
+ * does not run and the rig is not enabled; a BEGIN forgets the board's controller. */
+static bool load_refused(fr_core *c, uint8_t type)
+{
+    if (c->source == FR_SOURCE_BOARD) {
+        nack(c, type, FR_NACK_CTRL_RUNNING);
+        return true;
+    }
+    if (c->mode == FR_MODE_ENABLED || c->mode == FR_MODE_STOPPING) {
+        nack(c, type, FR_NACK_NOT_WHILE_ENABLED);
+        return true;
+    }
+    if (c->loader == NULL) {
+        nack(c, type, FR_NACK_NO_CONTROLLER);
+        return true;
+    }
+    return false;
+}
+
+static void on_load_begin(fr_core *c, const fr_frame *f)
+{
+    uint32_t n = fr_get_u32(f->payload);
+    if (load_refused(c, FR_CTRL_LOAD_BEGIN))
+        return;
+    c->ctrl = NULL;
+    c->ctrl_checked = false;
+    c->loading = false;
+    if (n > c->loader->capacity) {
+        nack(c, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_TOO_BIG);
+        return;
+    }
+    if (n == 0u) {
+        nack(c, FR_CTRL_LOAD_BEGIN, FR_NACK_BAD_VALUE);
+        return;
+    }
+    c->loading = true;
+    c->load_total = n;
+    c->load_received = 0;
+    queue_reply(c, FR_CTRL_LOAD_ACK, 0, 0, 0);
+}
+
+/* A chunk at an offset up to the bytes received so far is written (a resent one rewrites the same bytes);
+ * one beyond is not (a lost chunk before it); either way the ACK says how far the blob has arrived. */
+static void on_load_chunk(fr_core *c, const fr_frame *f)
+{
+    uint32_t off = fr_get_u32(f->payload);
+    if (load_refused(c, FR_CTRL_LOAD_CHUNK))
+        return;
+    if (!c->loading || off >= c->load_total) {
+        nack(c, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
+        return;
+    }
+    if (off <= c->load_received) {
+        uint32_t n = c->load_total - off < FR_CHUNK_DATA ? c->load_total - off : FR_CHUNK_DATA;
+        memcpy(c->loader->buffer + off, f->payload + 4, n);
+        if (off + n > c->load_received)
+            c->load_received = off + n;
+    }
+    queue_reply(c, FR_CTRL_LOAD_ACK, 0, 0, 0);
+}
+
+static void on_load_end(fr_core *c, const fr_frame *f)
+{
+    uint32_t crc = fr_get_u32(f->payload);
+    if (load_refused(c, FR_CTRL_LOAD_END))
+        return;
+    if (!c->loading || c->load_received != c->load_total) {
+        nack(c, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
+        return;
+    }
+    c->loading = false;
+    c->selftest_error = 0.0f;
+    uint8_t verdict = 0;
+    const fr_onboard *k = NULL;
+    if (fr_crc32(c->loader->buffer, c->load_total) != crc)
+        verdict = FR_NACK_CTRL_CRC;
+    else if ((k = c->loader->install(c->load_total, crc)) == NULL || k->begin == NULL || k->step == NULL
+             || k->obs_dim > FR_TELEMETRY_OBS)
+        verdict = FR_NACK_CTRL_FORMAT;
+    else if (k->id.period_us != c->loader->period_us || k->id.period_us % c->cfg.tick_us != 0u
+             || k->id.period_us / c->cfg.tick_us > 0xFFFFu)
+        verdict = FR_NACK_CTRL_PERIOD;
+    else if (k->id.theta_cpr != c->cfg.theta_cpr || k->id.alpha_cpr != c->cfg.alpha_cpr)
+        verdict = FR_NACK_CTRL_RESOLUTION;
+    else {
+        float err = k->selftest != NULL ? k->selftest() : 1.0f;
+        c->selftest_error = err;
+        if (!(err <= FR_CTRL_SELFTEST_TOL))
+            verdict = FR_NACK_CTRL_SELFTEST;
+    }
+    c->ctrl = verdict == 0u ? k : NULL;
+    queue_reply(c, FR_CTRL_INFO, FR_CTRL_LOAD_END, verdict, 0);
+}
+
 static void on_run_controller(fr_core *c, const fr_frame *f)
 {
     uint16_t ms = fr_get_u16(f->payload);
@@ -338,6 +432,7 @@ static void on_frame(void *ctx, const fr_frame *f)
         return;
     case FR_HELLO:
         go_disabled(c); /* a (re)connecting host starts from a disabled (or stopping) rig */
+        c->loading = false; /* and a load in progress is abandoned */
         if (fr_get_u16(f->payload) != FR_PROTOCOL_VERSION) {
             c->session = false;
             c->ctrl_checked = false;
@@ -373,6 +468,15 @@ static void on_frame(void *ctx, const fr_frame *f)
         return;
     case FR_RUN_CONTROLLER:
         on_run_controller(c, f);
+        return;
+    case FR_CTRL_LOAD_BEGIN:
+        on_load_begin(c, f);
+        return;
+    case FR_CTRL_LOAD_CHUNK:
+        on_load_chunk(c, f);
+        return;
+    case FR_CTRL_LOAD_END:
+        on_load_end(c, f);
         return;
     case FR_STOP_CONTROLLER:
         if (c->source == FR_SOURCE_BOARD) { /* back to host commands: output 0, the watchdog from now */
@@ -477,12 +581,21 @@ static void emit_reply(fr_core *c, const fr_reply *r, uint32_t now_us)
         fr_ctrl_info m;
         memset(&m, 0, sizeof m);
         m.verdict = r->reason;
-        if (c->ctrl != NULL)
+        if (c->ctrl != NULL) {
             m.id = c->ctrl->id;
+        } else if (c->loader != NULL) { /* what a loaded controller must match */
+            m.id.period_us = c->loader->period_us;
+            m.id.theta_cpr = c->cfg.theta_cpr;
+            m.id.alpha_cpr = c->cfg.alpha_cpr;
+        }
         m.capacity_bytes = c->ctrl_capacity;
         m.selftest_error = c->selftest_error;
         fr_pack_ctrl_info(p, &m);
         emit(c, FR_CTRL_INFO, p, FR_CTRL_INFO_SIZE);
+    } else if (r->type == FR_CTRL_LOAD_ACK) {
+        fr_put_u32(p, c->load_received);
+        fr_put_u32(p + 4, c->load_total);
+        emit(c, FR_CTRL_LOAD_ACK, p, FR_CTRL_LOAD_ACK_SIZE);
     } else if (r->type == FR_NACK) {
         fr_pack_nack(p, r->refused_type, r->reason);
         emit(c, FR_NACK, p, FR_NACK_SIZE);
@@ -783,6 +896,14 @@ void fr_set_controller(fr_core *c, const fr_onboard *ctrl, uint32_t capacity_byt
     c->ctrl_checked = false;
     if (c->mode == FR_MODE_ENABLED)
         c->commanded_mV = 0;
+}
+
+void fr_set_loader(fr_core *c, const fr_loader *loader)
+{
+    c->loader = loader;
+    c->loading = false;
+    if (loader != NULL)
+        c->ctrl_capacity = loader->capacity;
 }
 
 uint8_t fr_source(const fr_core *c) { return c->source; }

@@ -70,7 +70,11 @@ enum {
     FR_NACK_CTRL_SELFTEST = 13,  /* the board's self-test error exceeds FR_CTRL_SELFTEST_TOL */
     FR_NACK_CTRL_RUNNING = 14,   /* COMMAND or CTRL_CHECK refused: the board's controller runs */
     FR_NACK_CTRL_NOT_CHECKED = 15, /* RUN_CONTROLLER before a passing CTRL_CHECK in this session */
-    FR_NACK_NOT_ENABLED = 16     /* RUN_CONTROLLER outside ENABLED, or during the polarity check */
+    FR_NACK_NOT_ENABLED = 16,    /* RUN_CONTROLLER outside ENABLED, or during the polarity check */
+    /* loading a controller over the wire (CTRL_LOAD_BEGIN / _CHUNK / _END) */
+    FR_NACK_CTRL_LOAD_ORDER = 17, /* a chunk or END with no load in progress, a chunk past the blob, END early */
+    FR_NACK_CTRL_CRC = 18,       /* the blob's CRC-32 is not the one END names */
+    FR_NACK_CTRL_FORMAT = 19     /* the blob is not a controller this firmware evaluates (magic, sizes, layers) */
 };
 
 /* fr_init return codes. */
@@ -113,6 +117,17 @@ typedef struct {
     float (*selftest)(void); /* the largest |action - expected| over the module's self-test vector */
     uint32_t (*clock_us)(void); /* a microsecond clock for the compute time (NULL: reported as 0) */
 } fr_onboard;
+
+/* A board's controller loader (firmware/controller/fr_mlp.c): CTRL_LOAD_CHUNK writes the blob into buffer,
+ * CTRL_LOAD_END checks its CRC-32 and has install parse it. */
+typedef struct {
+    uint8_t *buffer;    /* the board's controller buffer (static) */
+    uint32_t capacity;  /* its size [bytes] */
+    uint32_t period_us; /* the board's control period: a loaded controller must have it */
+    /* The controller the n-byte blob in buffer describes (its id filled in: period, encoder resolution,
+     * n, crc32), or NULL if it is not one this firmware evaluates (FR_NACK_CTRL_FORMAT). */
+    const fr_onboard *(*install)(uint32_t n, uint32_t crc32);
+} fr_loader;
 
 typedef struct {
     uint32_t theta_cpr;       /* arm encoder counts per revolution (quadrature) */
@@ -222,6 +237,9 @@ typedef struct {
     fr_telemetry telemetry;
     uint32_t ctrl_phase;                 /* ticks left until the next control tick */
     uint16_t ctrl_tick;
+    const fr_loader *loader;             /* NULL: controllers cannot be loaded */
+    bool loading;                        /* a CTRL_LOAD_BEGIN was accepted, no END yet */
+    uint32_t load_total, load_received;  /* the blob's size and the contiguous bytes received [bytes] */
     fr_reply replies[FR_REPLY_QUEUE];
     uint8_t n_replies;
     uint8_t tx[FR_TX_CAP];
@@ -266,6 +284,9 @@ void fr_get_counters(const fr_core *c, fr_counters *out);
  * buffer of capacity_bytes. CTRL_CHECK compares the host's request with it; RUN_CONTROLLER runs it. */
 void fr_set_controller(fr_core *c, const fr_onboard *ctrl, uint32_t capacity_bytes);
 uint8_t fr_source(const fr_core *c);
+/* Let the host load controllers into the loader's buffer (after fr_init; NULL: not). A load replaces the
+ * linked controller (fr_set_controller) until the next fr_set_controller. */
+void fr_set_loader(fr_core *c, const fr_loader *loader);
 
 #ifdef __cplusplus
 }

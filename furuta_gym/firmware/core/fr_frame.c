@@ -12,6 +12,9 @@ int fr_payload_size(uint8_t type, unsigned accept)
         case FR_SET_WATCHDOG: return (int)FR_SET_WATCHDOG_SIZE;
         case FR_CTRL_CHECK: return (int)FR_CTRL_CHECK_SIZE;
         case FR_RUN_CONTROLLER: return (int)FR_RUN_CONTROLLER_SIZE;
+        case FR_CTRL_LOAD_BEGIN: return (int)FR_CTRL_LOAD_BEGIN_SIZE;
+        case FR_CTRL_LOAD_CHUNK: return (int)FR_CTRL_LOAD_CHUNK_SIZE;
+        case FR_CTRL_LOAD_END: return (int)FR_CTRL_LOAD_END_SIZE;
         case FR_STOP_CONTROLLER:
         case FR_ENABLE:
         case FR_DISABLE:
@@ -29,6 +32,7 @@ int fr_payload_size(uint8_t type, unsigned accept)
         case FR_NACK: return (int)FR_NACK_SIZE;
         case FR_CTRL_INFO: return (int)FR_CTRL_INFO_SIZE;
         case FR_TELEMETRY: return (int)FR_TELEMETRY_SIZE;
+        case FR_CTRL_LOAD_ACK: return (int)FR_CTRL_LOAD_ACK_SIZE;
         default: break;
         }
     }
@@ -47,6 +51,22 @@ uint32_t fr_crc32c(const uint8_t *data, size_t n)
         crc ^= data[i];
         crc = (crc >> 4) ^ CRC32C_NIBBLE[crc & 0x0Fu];
         crc = (crc >> 4) ^ CRC32C_NIBBLE[crc & 0x0Fu];
+    }
+    return crc ^ 0xFFFFFFFFu;
+}
+
+/* CRC-32 (zlib's), reflected, one nibble at a time. */
+static const uint32_t CRC32_NIBBLE[16] = {
+    0x00000000u, 0x1DB71064u, 0x3B6E20C8u, 0x26D930ACu, 0x76DC4190u, 0x6B6B51F4u, 0x4DB26158u, 0x5005713Cu,
+    0xEDB88320u, 0xF00F9344u, 0xD6D6A3E8u, 0xCB61B38Cu, 0x9B64C2B0u, 0x86D3D2D4u, 0xA00AE278u, 0xBDBDF21Cu};
+
+uint32_t fr_crc32(const uint8_t *data, size_t n)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; ++i) {
+        crc ^= data[i];
+        crc = (crc >> 4) ^ CRC32_NIBBLE[crc & 0x0Fu];
+        crc = (crc >> 4) ^ CRC32_NIBBLE[crc & 0x0Fu];
     }
     return crc ^ 0xFFFFFFFFu;
 }

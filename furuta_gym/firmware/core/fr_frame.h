@@ -21,7 +21,7 @@ extern "C" {
 #define FR_MAX_PAYLOAD 48u
 #define FR_MAX_FRAME (FR_HEADER_SIZE + FR_MAX_PAYLOAD + FR_CRC_SIZE)
 
-/* Frame types: host -> rig 0x01..0x0B, rig -> host 0x81..0x86. */
+/* Frame types: host -> rig 0x01..0x0E, rig -> host 0x81..0x87. */
 enum {
     FR_HELLO = 0x01,
     FR_ENABLE = 0x02,
@@ -34,12 +34,16 @@ enum {
     FR_CTRL_CHECK = 0x09,
     FR_RUN_CONTROLLER = 0x0A,
     FR_STOP_CONTROLLER = 0x0B,
+    FR_CTRL_LOAD_BEGIN = 0x0C,
+    FR_CTRL_LOAD_CHUNK = 0x0D,
+    FR_CTRL_LOAD_END = 0x0E,
     FR_HELLO_REPLY = 0x81,
     FR_STATE = 0x82,
     FR_FAULT = 0x83,
     FR_NACK = 0x84,
     FR_CTRL_INFO = 0x85,
-    FR_TELEMETRY = 0x86
+    FR_TELEMETRY = 0x86,
+    FR_CTRL_LOAD_ACK = 0x87
 };
 
 /* Payload sizes [bytes]. */
@@ -54,7 +58,12 @@ enum {
 #define FR_RUN_CONTROLLER_SIZE 2u
 #define FR_CTRL_INFO_SIZE 29u
 #define FR_TELEMETRY_SIZE 48u
-#define FR_TELEMETRY_OBS 7u /* observation floats in a TELEMETRY frame (unused ones 0) */
+#define FR_TELEMETRY_OBS 7u
+#define FR_CTRL_LOAD_BEGIN_SIZE 4u  /* total_bytes u32 */
+#define FR_CHUNK_DATA 40u           /* blob bytes in a CTRL_LOAD_CHUNK (the last one zero-padded) */
+#define FR_CTRL_LOAD_CHUNK_SIZE 44u /* offset u32, data[FR_CHUNK_DATA] */
+#define FR_CTRL_LOAD_END_SIZE 4u    /* crc32 u32: zlib's CRC-32 of the whole blob */
+#define FR_CTRL_LOAD_ACK_SIZE 8u    /* received u32, total_bytes u32 */ /* observation floats in a TELEMETRY frame (unused ones 0) */
 
 /* Which directions a parser accepts (a known type of the other direction counts as a bad frame). */
 #define FR_ACCEPT_HOST 1u /* host -> rig types (the firmware) */
@@ -66,6 +75,9 @@ int fr_payload_size(uint8_t type, unsigned accept);
 /* CRC-32C (Castagnoli: poly 0x1EDC6F41 reflected, init and xorout 0xFFFFFFFF) of n bytes.
  * Check value: "123456789" -> 0xE3069283. */
 uint32_t fr_crc32c(const uint8_t *data, size_t n);
+/* CRC-32 (zlib's, IEEE 802.3: poly 0x04C11DB7 reflected, init and xorout 0xFFFFFFFF) of n bytes: the
+ * controller blob's check (CTRL_LOAD_END). Check value: "123456789" -> 0xCBF43926. */
+uint32_t fr_crc32(const uint8_t *data, size_t n);
 /* CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF): protocol v1's frame check, used only to recognise a
  * v1 host's HELLO and refuse it in v1 framing (PROTOCOL.md, "Version 1 hosts"). */
 uint16_t fr_crc16(const uint8_t *data, size_t n);

@@ -12,6 +12,7 @@
 #include "fr_app.h"
 #include "fr_core.h"
 #include "fr_frame.h"
+#include "fr_mlp.h"
 #include "vectors.h"
 
 static int failures, checks;
@@ -195,6 +196,8 @@ static void test_crc_vectors(void)
         CHECK_EQ(fr_crc32c(FR_CRC32C_VECTORS[i].data, FR_CRC32C_VECTORS[i].n), FR_CRC32C_VECTORS[i].crc);
     for (size_t i = 0; i < sizeof FR_CRC16_VECTORS / sizeof FR_CRC16_VECTORS[0]; ++i)
         CHECK_EQ(fr_crc16(FR_CRC16_VECTORS[i].data, FR_CRC16_VECTORS[i].n), FR_CRC16_VECTORS[i].crc);
+    CHECK_EQ(fr_crc32((const uint8_t *)"123456789", 9), 0xCBF43926u); /* zlib's check value */
+    CHECK_EQ(fr_crc32((const uint8_t *)"", 0), 0u);
 }
 
 static void check_fields(const fr_frame_vector *v, const uint8_t *payload)
@@ -1671,6 +1674,203 @@ static void test_onboard_safety(void)
     check_nack(&l.f[l.n - 1], FR_RUN_CONTROLLER, FR_NACK_CTRL_NOT_CHECKED);
 }
 
+/* ----------------------------------------------------------------- loading a controller (fr_mlp.c) */
+static void put_f64(uint8_t *p, double v) { memcpy(p, &v, sizeof v); }
+static void put_f32(uint8_t *p, float v) { memcpy(p, &v, sizeof v); }
+
+/* A controller blob (PROTOCOL.md, "The controller blob") of a 6-3-1 MLP whose weights are all 0 and whose
+ * output bias is b1: its action is tanh(b1) whatever it observes. expected: its self-test action. */
+#define TEST_BLOB_BYTES 392u
+static uint32_t test_blob(uint8_t *b, uint32_t period_us, uint32_t cpr, float b1, float expected)
+{
+    memset(b, 0, TEST_BLOB_BYTES);
+    memcpy(b, "FRC1", 4);
+    fr_put_u32(b + 4, TEST_BLOB_BYTES);
+    put_f32(b + 8, 1.0f);
+    fr_put_u32(b + 12, period_us);
+    fr_put_u32(b + 16, cpr);
+    fr_put_u32(b + 20, cpr);
+    memcpy(b + 24, "Furuta-v0", 9);
+    b[56] = 0; /* trig */
+    b[57] = 0;
+    b[58] = 1;
+    b[59] = 6;
+    b[60] = 2;
+    b[61] = 0;
+    b[62] = 1;
+    const double d[16] = {0.01, 100.0, 1.5339807878856412e-3, 1.5339807878856412e-3, 0.5, 0.0, 0.0, 0.0,
+                          0.5, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, -3.141592653589793};
+    for (int i = 0; i < 16; ++i)
+        put_f64(b + 64 + 8 * i, d[i]);
+    put_f64(b + 192, 10.0); /* V_cmd_max */
+    put_f64(b + 200, 10.0);
+    put_f32(b + 208, -1.0f);
+    put_f32(b + 212, 1.0f);
+    fr_put_u16(b + 248, 6); /* layer 0: 6 -> 3 relu */
+    fr_put_u16(b + 250, 3);
+    b[252] = 1;
+    fr_put_u16(b + 256, 3); /* layer 1: 3 -> 1 tanh */
+    fr_put_u16(b + 258, 1);
+    b[260] = 2;
+    put_f32(b + 264 + 24, expected); /* self-test: obs 0 (6 floats), then the expected action */
+    put_f32(b + 392 - 4, b1);        /* the last float: layer 1's bias */
+    return fr_crc32(b, TEST_BLOB_BYTES);
+}
+
+/* One request, one tick; the single reply. */
+static frame_copy request(fr_core *c, uint8_t type, const uint8_t *p, uint8_t len, uint32_t *t)
+{
+    send(c, type, p, len, *t + 10u);
+    *t += 1000u;
+    fr_tick(c, 0, 0, *t);
+    frame_list l = drain(c);
+    CHECK_EQ(l.n, 1);
+    return l.f[0];
+}
+
+static frame_copy send_begin(fr_core *c, uint32_t n, uint32_t *t)
+{
+    uint8_t p[4];
+    fr_put_u32(p, n);
+    return request(c, FR_CTRL_LOAD_BEGIN, p, 4, t);
+}
+
+static frame_copy send_chunk(fr_core *c, const uint8_t *blob, uint32_t n, uint32_t off, uint32_t *t)
+{
+    uint8_t p[FR_CTRL_LOAD_CHUNK_SIZE];
+    memset(p, 0, sizeof p);
+    fr_put_u32(p, off);
+    for (uint32_t i = 0; i < FR_CHUNK_DATA && off + i < n; ++i)
+        p[4 + i] = blob[off + i];
+    return request(c, FR_CTRL_LOAD_CHUNK, p, FR_CTRL_LOAD_CHUNK_SIZE, t);
+}
+
+static frame_copy send_end(fr_core *c, uint32_t crc, uint32_t *t)
+{
+    uint8_t p[4];
+    fr_put_u32(p, crc);
+    return request(c, FR_CTRL_LOAD_END, p, 4, t);
+}
+
+/* BEGIN, every chunk in order (each ACKed with the bytes received), END: the END's reply. */
+static frame_copy load_blob(fr_core *c, const uint8_t *blob, uint32_t n, uint32_t crc, uint32_t *t)
+{
+    frame_copy r = send_begin(c, n, t);
+    CHECK_EQ(r.type, FR_CTRL_LOAD_ACK);
+    for (uint32_t off = 0; off < n; off += FR_CHUNK_DATA) {
+        r = send_chunk(c, blob, n, off, t);
+        CHECK_EQ(r.type, FR_CTRL_LOAD_ACK);
+        CHECK_EQ(fr_get_u32(r.payload), off + FR_CHUNK_DATA < n ? off + FR_CHUNK_DATA : n);
+        CHECK_EQ(fr_get_u32(r.payload + 4), n);
+    }
+    return send_end(c, crc, t);
+}
+
+static void test_ctrl_load(void)
+{
+    static uint8_t blob[TEST_BLOB_BYTES];
+    fr_core c;
+    uint32_t t = 1000u;
+    /* tanh(0.5) through the action space's rescaling low + (a + 1) (high - low) / 2 in float, [-1, 1] */
+    const float a = -1.0f + 0.5f * ((float)0.46211715726000974 + 1.0f) * 2.0f;
+    uint32_t crc = test_blob(blob, 10000u, CFG.theta_cpr, 0.5f, a);
+    start(&c);
+    /* no loader: refused */
+    frame_copy r = send_begin(&c, TEST_BLOB_BYTES, &t);
+    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_NO_CONTROLLER);
+    fr_set_loader(&c, fr_mlp_loader(4096u, 10000u, NULL));
+    /* larger than the buffer, chunk or END with no load, END before the last byte, a bad CRC */
+    r = send_begin(&c, 4097u, &t);
+    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_TOO_BIG);
+    r = send_chunk(&c, blob, TEST_BLOB_BYTES, 0u, &t);
+    check_nack(&r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
+    r = send_end(&c, crc, &t);
+    check_nack(&r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
+    r = send_begin(&c, TEST_BLOB_BYTES, &t);
+    CHECK_EQ(r.type, FR_CTRL_LOAD_ACK);
+    CHECK_EQ(fr_get_u32(r.payload), 0u);
+    r = send_chunk(&c, blob, TEST_BLOB_BYTES, 80u, &t); /* ahead of the bytes received: not written */
+    CHECK_EQ(fr_get_u32(r.payload), 0u);
+    r = send_chunk(&c, blob, TEST_BLOB_BYTES, 0u, &t);
+    CHECK_EQ(fr_get_u32(r.payload), 40u);
+    r = send_chunk(&c, blob, TEST_BLOB_BYTES, 0u, &t); /* resent: the same bytes again */
+    CHECK_EQ(fr_get_u32(r.payload), 40u);
+    r = send_chunk(&c, blob, TEST_BLOB_BYTES, 400u, &t); /* past the blob */
+    check_nack(&r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
+    r = send_end(&c, crc, &t);
+    check_nack(&r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
+    r = load_blob(&c, blob, TEST_BLOB_BYTES, crc ^ 1u, &t);
+    CHECK_EQ(r.type, FR_CTRL_INFO);
+    CHECK_EQ(r.payload[0], FR_NACK_CTRL_CRC);
+    /* the good blob: CTRL_INFO names it, its self-test passed; CTRL_CHECK with its identity passes */
+    r = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t);
+    CHECK_EQ(r.type, FR_CTRL_INFO);
+    CHECK_EQ(r.payload[0], 0);
+    CHECK_EQ(fr_get_u32(r.payload + 1), 10000u);
+    CHECK_EQ(fr_get_u32(r.payload + 5), CFG.theta_cpr);
+    CHECK_EQ(fr_get_u32(r.payload + 13), TEST_BLOB_BYTES);
+    CHECK_EQ(fr_get_u32(r.payload + 17), crc);
+    CHECK_EQ(fr_get_u32(r.payload + 21), 4096u);
+    CHECK(fr_f32_from_bits(fr_get_u32(r.payload + 25)) == 0.0f);
+    fr_ctrl_id id = {10000u, CFG.theta_cpr, CFG.alpha_cpr, TEST_BLOB_BYTES, crc};
+    CHECK_EQ(check_verdict(&c, &id, &t), 0);
+    /* refusals by name at END: another period, another resolution, not a blob, a failing self-test */
+    uint8_t verdicts[5];
+    crc = test_blob(blob, 20000u, CFG.theta_cpr, 0.5f, a);
+    verdicts[0] = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t).payload[0];
+    CHECK_EQ(check_verdict(&c, &id, &t), FR_NACK_NO_CONTROLLER); /* a failed load leaves no controller */
+    crc = test_blob(blob, 10000u, 2048u, 0.5f, a);
+    verdicts[1] = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t).payload[0];
+    test_blob(blob, 10000u, CFG.theta_cpr, 0.5f, a);
+    blob[0] = 'X';
+    verdicts[2] = load_blob(&c, blob, TEST_BLOB_BYTES, fr_crc32(blob, TEST_BLOB_BYTES), &t).payload[0];
+    crc = test_blob(blob, 10000u, CFG.theta_cpr, 0.5f, a + 1e-4f);
+    verdicts[3] = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t).payload[0];
+    crc = test_blob(blob, 10000u, CFG.theta_cpr, 0.5f, a);
+    verdicts[4] = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t).payload[0];
+    CHECK_EQ(verdicts[0], FR_NACK_CTRL_PERIOD);
+    CHECK_EQ(verdicts[1], FR_NACK_CTRL_RESOLUTION);
+    CHECK_EQ(verdicts[2], FR_NACK_CTRL_FORMAT);
+    CHECK_EQ(verdicts[3], FR_NACK_CTRL_SELFTEST);
+    CHECK_EQ(verdicts[4], 0);
+}
+
+/* The loaded controller runs on board: its command is tanh(0.5) V_cmd_max; loads are refused while
+ * enabled and while it runs. */
+static void test_ctrl_load_run(void)
+{
+    static uint8_t blob[TEST_BLOB_BYTES];
+    fr_core c;
+    const float a = -1.0f + 0.5f * ((float)0.46211715726000974 + 1.0f) * 2.0f;
+    uint32_t crc = test_blob(blob, 10000u, CFG.theta_cpr, 0.5f, a);
+    uint32_t t = start_enabled(&c, 0);
+    fr_set_loader(&c, fr_mlp_loader(4096u, 10000u, NULL));
+    frame_copy r = send_begin(&c, TEST_BLOB_BYTES, &t);
+    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_NOT_WHILE_ENABLED);
+    send0(&c, FR_DISABLE, t + 10u);
+    t += 1000u;
+    fr_tick(&c, 0, 0, t);
+    drain(&c);
+    r = load_blob(&c, blob, TEST_BLOB_BYTES, crc, &t);
+    CHECK_EQ(r.payload[0], 0);
+    fr_ctrl_id id = {10000u, CFG.theta_cpr, CFG.alpha_cpr, TEST_BLOB_BYTES, crc};
+    send0(&c, FR_ENABLE, t + 10u);
+    t += 1000u;
+    fr_tick(&c, 0, 0, t);
+    drain(&c);
+    CHECK_EQ(check_verdict(&c, &id, &t), 0);
+    send_run(&c, 100u, t + 10u);
+    t += 1000u;
+    fr_tick(&c, 0, 0, t);
+    CHECK_EQ(fr_source(&c), FR_SOURCE_BOARD);
+    t += 1000u;
+    CHECK_EQ(fr_tick(&c, 0, 0, t), 4621); /* round(0.46211717 * 10 V * 1000) */
+    drain(&c);
+    r = send_begin(&c, TEST_BLOB_BYTES, &t);
+    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_RUNNING);
+    CHECK_EQ(fr_source(&c), FR_SOURCE_BOARD);
+}
+
 int main(void)
 {
     test_crc_vectors();
@@ -1696,6 +1896,8 @@ int main(void)
     test_run_controller_clamp();
     test_supervision();
     test_onboard_safety();
+    test_ctrl_load();
+    test_ctrl_load_run();
     printf("%d checks, %d failures\n", checks, failures);
     return failures ? 1 : 0;
 }
