@@ -24,6 +24,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="an exported controller module (export --c DIR) linked into the firmware as its on-board controller",
     )
     p.add_argument("--ctrl-capacity", type=int, default=None, metavar="BYTES", help="the board's controller buffer")
+    p.add_argument(
+        "--ctrl-period-us", type=int, default=None, metavar="US", help="the period a loaded controller must have [us]"
+    )
     p.add_argument("--speed", type=float, default=1.0, help="rig clock / wall clock (default 1, real time)")
     p.add_argument("--init-alpha", type=float, default=0.0, help="start offset from hanging, U(-x, x) rad")
     p.add_argument("--watchdog-ms", type=int, default=WATCHDOG_MS, help="firmware watchdog default [ms]")

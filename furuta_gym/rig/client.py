@@ -31,6 +31,8 @@ from .transport import Transport, open_transport
 IDLE_FLUSH = 0.002
 #: The least a configuration request (ENABLE, CLEAR_FAULT, SET_WATCHDOG, ZERO) waits for its reply [s].
 SETUP_TIMEOUT = 0.1
+#: CTRL_LOAD_CHUNKs sent ahead of the board's last ACK (its reply queue holds 8).
+LOAD_WINDOW = 4
 #: How long `disable` waits for a quick stop to reach standstill [s] (the firmware cuts it at stop_timeout_ms).
 STOP_WAIT = 10.0
 
@@ -48,9 +50,10 @@ class RigError(RuntimeError):
 
 
 class ControllerRefused(RigError):
-    """The board refused an on-board controller (CTRL_CHECK): `reason` names why (a `NackReason` name:
-    NO_CONTROLLER, CTRL_PERIOD, CTRL_RESOLUTION, CTRL_TOO_BIG, CTRL_WEIGHTS, CTRL_SELFTEST); `info` is the
-    board's CTRL_INFO (its controller, its buffer, the self-test error)."""
+    """The board refused an on-board controller (CTRL_CHECK, or a load: CTRL_LOAD_*): `reason` names why (a
+    `NackReason` name: NO_CONTROLLER, CTRL_PERIOD, CTRL_RESOLUTION, CTRL_TOO_BIG, CTRL_WEIGHTS, CTRL_SELFTEST,
+    CTRL_CRC, CTRL_FORMAT, CTRL_LOAD_ORDER, CTRL_RUNNING, NOT_WHILE_ENABLED); `info` is the board's CTRL_INFO
+    (its controller, its buffer, the self-test error) or the NACK."""
 
     def __init__(self, message: str, reason: str, info: dict[str, Any]) -> None:
         super().__init__(message)
@@ -194,7 +197,7 @@ class Rig:
         self._seq = (self._seq + 1) & 0xFFFF
         return self._seq
 
-    def _write(self, type_: P.FrameType, **fields: int) -> int:
+    def _write(self, type_: P.FrameType, **fields: Any) -> int:
         seq = self._next_seq()
         self.link.write(P.encode(type_, seq, **fields))
         self.counters.sent += 1
@@ -513,6 +516,85 @@ class Rig:
         }.get(reason, "")
         raise ControllerRefused(
             f"{self.spec}: the rig refused the controller ({reason}: {detail})", reason, board | info
+        )
+
+    def load_controller(self, blob: bytes, window: int = LOAD_WINDOW, tries: int = 20) -> dict[str, Any]:
+        """Load a controller blob (`furuta_gym.rl.export_c.controller_blob`) into the board's buffer:
+        CTRL_LOAD_BEGIN, the chunks (`window` ahead of the bytes the board has ACKed, resent from there when
+        an ACK does not come), CTRL_LOAD_END with the blob's CRC-32. Returns the board's CTRL_INFO for the loaded
+        controller (verdict 0: its self-test passed); `ControllerRefused` naming the reason otherwise (a load
+        while enabled or while the controller runs, a blob larger than the buffer, another period or
+        resolution than the board's, a bad CRC, a failed self-test, a blob it cannot evaluate)."""
+        import zlib
+
+        blob = bytes(blob)
+        if not blob:
+            raise ValueError("load_controller needs a non-empty blob")
+        if not (isinstance(window, int) and 1 <= window <= 6):
+            raise ValueError(f"window must be 1..6 chunks (the board's reply queue), got {window!r}")
+        timeout = max(self.reply_timeout, SETUP_TIMEOUT)
+        n, crc = len(blob), zlib.crc32(blob) & 0xFFFFFFFF
+        ack = self._load_request(P.FrameType.CTRL_LOAD_BEGIN, n, timeout, tries, total_bytes=n)
+        acked, stalls = ack["received"], 0
+        while acked < n:
+            offsets = range(acked, min(n, acked + window * P.CHUNK_DATA), P.CHUNK_DATA)
+            self._take_pending()
+            for off in offsets:
+                self._write(P.FrameType.CTRL_LOAD_CHUNK, offset=off, data=blob[off : off + P.CHUNK_DATA])
+            before = acked
+            for _ in offsets:
+                reply = self.wait_reply(timeout if acked == before else self.reply_timeout)
+                if reply is None:
+                    break
+                self.counters.replies += 1
+                self._note(reply)
+                if reply.type == P.FrameType.NACK:
+                    self._refuse_load(reply, n)
+                if reply.type == P.FrameType.CTRL_LOAD_ACK:
+                    acked = max(acked, reply["received"])
+            stalls = 0 if acked > before else stalls + 1
+            if stalls >= tries:
+                raise RigError(f"{self.spec}: the controller load stalled at byte {acked} of {n} ({tries} tries)")
+        info = self._load_request(P.FrameType.CTRL_LOAD_END, n, timeout, tries, crc32=crc)
+        if info["verdict"] != 0:
+            reason = P.NackReason(info["verdict"]).name
+            detail = {
+                "CTRL_PERIOD": f"the blob's period is not the board's {info['period_us']} us",
+                "CTRL_RESOLUTION": f"the blob's encoder resolution is not the board's {info['theta_cpr']}/"
+                f"{info['alpha_cpr']} counts/rev",
+                "CTRL_CRC": f"the board's CRC-32 of the {n} bytes is not {crc:#010x} (corrupted in transit)",
+                "CTRL_SELFTEST": f"the board's self-test error is {info['selftest_error']:.3g} (at most 1e-5 passes)",
+                "CTRL_FORMAT": "the board cannot evaluate this blob (not an MLP blob of this firmware's format)",
+            }.get(reason, "")
+            raise ControllerRefused(f"{self.spec}: the rig refused the controller load ({reason}: {detail})", reason, info)
+        return info
+
+    def _load_request(self, type_: P.FrameType, n: int, timeout: float, tries: int, **fields: int) -> dict[str, Any]:
+        """BEGIN (its LOAD_ACK) or END (its CTRL_INFO) of a load, resent on silence; a NACK is refused by name."""
+        want = P.FrameType.CTRL_LOAD_ACK if type_ == P.FrameType.CTRL_LOAD_BEGIN else P.FrameType.CTRL_INFO
+        for _ in range(tries):
+            reply = self.request(type_, timeout, **fields)
+            if reply is None:
+                continue
+            if reply.type == P.FrameType.NACK:
+                self._refuse_load(reply, n)
+            if reply.type == want:
+                return dict(reply.fields)
+        raise RigError(f"{self.spec}: no reply to {type_.name} ({tries} tries)")
+
+    def _refuse_load(self, reply: P.Frame, n: int) -> None:
+        reason = P.NackReason(reply["reason"]).name
+        detail = {
+            "NO_CONTROLLER": "this firmware cannot load controllers (no loader built in)",
+            "CTRL_TOO_BIG": f"a blob of {n} bytes exceeds the board's controller buffer",
+            "NOT_WHILE_ENABLED": "not while the rig is enabled: disable it first",
+            "CTRL_RUNNING": "not while the board's controller runs: stop it first",
+            "CTRL_LOAD_ORDER": "the load lost its place (another host or a reset): load again",
+        }.get(reason, "")
+        raise ControllerRefused(
+            f"{self.spec}: the rig refused {P.FrameType(reply['refused_type']).name} ({reason}: {detail})",
+            reason,
+            dict(reply.fields),
         )
 
     def run_controller(self, supervision_ms: int) -> RigState:

@@ -103,6 +103,10 @@ def _run_cc(cmd: list[str], cwd: Path | None = None) -> None:
 
 CONTROLLER_DIR = FIRMWARE_DIR / "controller"
 ONBOARD_SOURCES = ("fr_onboard.c", "fr_onboard.h")
+#: The loader of controllers sent over the wire (CTRL_LOAD_*) and the runtime it evaluates them with.
+LOADER_SOURCES = ("fr_mlp.c", "fr_mlp.h", "fr_ctrl.c", "fr_ctrl.h")
+#: The control period a board runs a loaded controller at unless told [us] (the envs' 100 Hz).
+ONBOARD_PERIOD_US = 10_000
 #: The board's controller buffer [bytes] unless told: a Teensy 4.1 keeps a linked module's weights in its
 #: 8 MB flash; 512 kB is the budget the firmware grants one controller (the shipped actor takes ~70 kB).
 ONBOARD_CAPACITY_BYTES = 512 * 1024
@@ -164,7 +168,16 @@ def build_core(
     digest = hashlib.sha256()
     for name in CORE_HEADERS + CORE_SOURCES:
         digest.update(name.encode() + b"\0" + (CORE_DIR / name).read_bytes() + b"\0")
-    extra: list[str] = []
+    # the loader of controllers sent over the wire and its runtime, always (firmware/controller/fr_mlp.c)
+    for name in LOADER_SOURCES:
+        digest.update(name.encode() + b"\0" + (CONTROLLER_DIR / name).read_bytes() + b"\0")
+    extra: list[str] = [
+        "-ffp-contract=off",
+        "-DFR_MLP_POSIX_CLOCK",
+        f"-I{CONTROLLER_DIR}",
+        f"-I{CORE_DIR}",
+        str(CONTROLLER_DIR / "fr_mlp.c"),
+    ]
     if controller is not None:
         mdir = Path(controller).resolve()
         prefix = module_prefix(mdir)
@@ -172,18 +185,17 @@ def build_core(
             digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
         for name in ONBOARD_SOURCES:
             digest.update(name.encode() + b"\0" + (CONTROLLER_DIR / name).read_bytes() + b"\0")
-        extra = [
-            "-ffp-contract=off",
+        extra += [
             "-DFR_ONBOARD_POSIX_CLOCK",
             *onboard_defines(prefix),
             f"-I{mdir}",
-            f"-I{CORE_DIR}",
-            f"-I{CONTROLLER_DIR}",
             str(mdir / f"{prefix}.c"),
             str(mdir / "fr_ctrl.c"),
             str(CONTROLLER_DIR / "fr_onboard.c"),
         ]
-        digest.update(" ".join(extra).encode())
+    else:
+        extra.append(str(CONTROLLER_DIR / "fr_ctrl.c"))
+    digest.update(" ".join(extra).encode())
     digest.update(" ".join(CFLAGS).encode() + cc_path.encode() + _compiler_id(cc_path).encode() + sys.platform.encode())
     suffix = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
     out_dir = Path(directory) if directory is not None else cache_dir()
@@ -195,7 +207,7 @@ def build_core(
     os.close(fd)
     try:
         cmd = [cc_path, *CFLAGS, "-shared", "-o", tmp, *(str(CORE_DIR / s) for s in CORE_SOURCES), *extra]
-        _run_cc(cmd + (["-lm"] if extra else []))
+        _run_cc(cmd + ["-lm"])
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -350,6 +362,10 @@ def load_core(cc: str | None = None, controller: str | Path | None = None) -> ct
         "fr_alpha_count": ([p], ctypes.c_int32),
         "fr_get_counters": ([p, ctypes.POINTER(_Counters)], None),
         "fr_source": ([p], ctypes.c_uint8),
+        "fr_mlp_posix_loader": ([ctypes.c_uint32, ctypes.c_uint32], p),
+        "fr_set_loader": ([p, p], None),
+        "fr_mlp_parse": ([u8p, ctypes.c_uint32], ctypes.c_int),
+        "fr_mlp_action": ([ctypes.POINTER(ctypes.c_float)], ctypes.c_float),
     }
     if controller is not None:
         signatures["fr_onboard_link"] = ([p, ctypes.c_uint32], None)
@@ -508,11 +524,17 @@ class FirmwareCore:
         cc: str | None = None,
         controller: str | Path | None = None,
         capacity_bytes: int = ONBOARD_CAPACITY_BYTES,
+        ctrl_period_us: int = ONBOARD_PERIOD_US,
     ) -> None:
         """controller: an exported module's directory linked as the on-board controller, in a buffer of
-        capacity_bytes [bytes] (None: no controller; CTRL_CHECK then answers NO_CONTROLLER)."""
+        capacity_bytes [bytes] (None: none linked; CTRL_CHECK then answers NO_CONTROLLER until one is loaded).
+        The host may load a controller blob (CTRL_LOAD_*) into a buffer of capacity_bytes (at most the C
+        build's FR_MLP_BUFFER_BYTES) whose period must be ctrl_period_us [us]."""
         if not (isinstance(capacity_bytes, int) and 0 <= capacity_bytes < 2**32):
             raise ValueError(f"capacity_bytes must be an int in 0..2^32-1, got {capacity_bytes!r}")
+        if not (isinstance(ctrl_period_us, int) and 0 < ctrl_period_us < 2**32):
+            raise ValueError(f"ctrl_period_us must be an int in 1..2^32-1 [us], got {ctrl_period_us!r}")
+        self.ctrl_period_us = ctrl_period_us
         self.controller = None if controller is None else str(controller)
         self.capacity_bytes = capacity_bytes
         self._lib = load_core(cc, controller)
@@ -532,6 +554,8 @@ class FirmwareCore:
             raise ValueError(f"fr_init refused {config}: {_INIT_ERRORS.get(err, err)}")
         if self.controller is not None:
             self._lib.fr_onboard_link(self._ptr, self.capacity_bytes)
+        # the loader is static in the library: each init re-arms it (one core per process drives it)
+        self._lib.fr_set_loader(self._ptr, self._lib.fr_mlp_posix_loader(self.capacity_bytes, self.ctrl_period_us))
 
     def receive(self, data: bytes, now_us: int) -> None:
         """Bytes from the host, arriving at rig time now_us (uint32, wraps)."""

@@ -44,6 +44,9 @@ class FrameType(enum.IntEnum):
     CTRL_CHECK = 0x09  # the board's verdict on a controller (on-board control)
     RUN_CONTROLLER = 0x0A
     STOP_CONTROLLER = 0x0B
+    CTRL_LOAD_BEGIN = 0x0C  # loading a controller blob over the wire
+    CTRL_LOAD_CHUNK = 0x0D
+    CTRL_LOAD_END = 0x0E
     # rig -> host
     HELLO_REPLY = 0x81
     STATE = 0x82
@@ -51,6 +54,7 @@ class FrameType(enum.IntEnum):
     NACK = 0x84
     CTRL_INFO = 0x85
     TELEMETRY = 0x86
+    CTRL_LOAD_ACK = 0x87
 
     @property
     def from_host(self) -> bool:
@@ -104,10 +108,15 @@ class NackReason(enum.IntEnum):
     CTRL_RUNNING = 14  # COMMAND or CTRL_CHECK while the board's controller runs
     CTRL_NOT_CHECKED = 15  # RUN_CONTROLLER before a passing CTRL_CHECK
     NOT_ENABLED = 16  # RUN_CONTROLLER outside ENABLED (or in the polarity check)
+    CTRL_LOAD_ORDER = 17  # a chunk or END with no load in progress, a chunk past the blob, END before its end
+    CTRL_CRC = 18  # the loaded blob's CRC-32 is not the one CTRL_LOAD_END names
+    CTRL_FORMAT = 19  # the loaded blob is not a controller the firmware evaluates
 
 
 #: Observation floats in a TELEMETRY frame (fr_frame.h FR_TELEMETRY_OBS).
 TELEMETRY_OBS = 7
+#: Blob bytes in a CTRL_LOAD_CHUNK (fr_frame.h FR_CHUNK_DATA; the last chunk zero-padded).
+CHUNK_DATA = 40
 #: RUN_CONTROLLER's supervision timeout [ms]: the firmware's bounds (fr_core.h FR_SUPERVISION_MIN_MS / _MAX_MS).
 SUPERVISION_MIN_MS, SUPERVISION_MAX_MS = 10, 1000
 
@@ -124,6 +133,9 @@ LAYOUTS: dict[FrameType, tuple[str, tuple[str, ...]]] = {
     FrameType.CTRL_CHECK: ("<IIIII", ("period_us", "theta_cpr", "alpha_cpr", "weights_bytes", "weights_crc32")),
     FrameType.RUN_CONTROLLER: ("<H", ("supervision_ms",)),
     FrameType.STOP_CONTROLLER: ("<", ()),
+    FrameType.CTRL_LOAD_BEGIN: ("<I", ("total_bytes",)),
+    FrameType.CTRL_LOAD_CHUNK: ("<I40s", ("offset", "data")),
+    FrameType.CTRL_LOAD_END: ("<I", ("crc32",)),
     FrameType.HELLO_REPLY: (
         "<HHIIhiHHHB",
         (
@@ -175,6 +187,7 @@ LAYOUTS: dict[FrameType, tuple[str, tuple[str, ...]]] = {
         ("t_us", "theta_count", "alpha_count", "applied_mV", "compute_us", "mode", "faults", "ctrl_tick")
         + tuple(f"obs{i}" for i in range(TELEMETRY_OBS)),
     ),
+    FrameType.CTRL_LOAD_ACK: ("<II", ("received", "total_bytes")),
 }
 PAYLOAD_SIZES = {t: struct.calcsize(fmt) for t, (fmt, _) in LAYOUTS.items()}
 
@@ -290,7 +303,7 @@ def encode_raw(type_: int, seq: int, payload: bytes = b"") -> bytes:
     return SYNC + body + struct.pack("<I", crc32c(body))
 
 
-def encode(type_: FrameType | int, seq: int, **fields: int) -> bytes:
+def encode(type_: FrameType | int, seq: int, **fields: Any) -> bytes:
     """A frame of `type_` with its payload fields given by name (see `LAYOUTS`)."""
     t = _frame_type(type_)
     fmt, names = LAYOUTS[t]
@@ -298,9 +311,12 @@ def encode(type_: FrameType | int, seq: int, **fields: int) -> bytes:
         missing, extra = sorted(set(names) - set(fields)), sorted(set(fields) - set(names))
         raise ValueError(f"{t.name} takes fields {list(names)}; missing {missing}, unexpected {extra}")
     values = [fields[n] for n in names]
-    codes = "".join(ch * int(n or 1) for n, ch in re.findall(r"(\d*)([a-zA-Z])", fmt[1:]))
+    codes = "".join(ch if ch == "s" else ch * int(n or 1) for n, ch in re.findall(r"(\d*)([a-zA-Z])", fmt[1:]))
     for name, value, code in zip(names, values, codes):
-        if code == "f":  # a float field (CTRL_INFO, TELEMETRY)
+        if code == "s":  # a byte string (CTRL_LOAD_CHUNK's data), zero-padded to its size
+            if not isinstance(value, (bytes, bytearray)) or len(value) > CHUNK_DATA:
+                raise ValueError(f"{t.name}.{name} must be at most {CHUNK_DATA} bytes, got {value!r:.60}")
+        elif code == "f":  # a float field (CTRL_INFO, TELEMETRY)
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ValueError(f"{t.name}.{name} must be a number, got {value!r}")
         elif not isinstance(value, int) or isinstance(value, bool):

@@ -91,7 +91,9 @@ class VirtualRigConfig:
     ticks [us] (a longer one pauses the rig clock; None: replay every stall); corrupt_tx: fraction of
     transmitted chunks corrupted; truth: side file path; udp: "HOST:PORT" to serve over UDP instead of a pty;
     controller: an exported module's directory (`export --c`) linked into the firmware as its on-board
-    controller, in a controller buffer of ctrl_capacity_bytes (None: `firmware.ONBOARD_CAPACITY_BYTES`).
+    controller, in a controller buffer of ctrl_capacity_bytes (None: `firmware.ONBOARD_CAPACITY_BYTES`), the
+    buffer a host loads a controller blob into (CTRL_LOAD_*); ctrl_period_us: the period [us] a loaded
+    controller must have (None: `firmware.ONBOARD_PERIOD_US`).
     """
 
     params: Any = "seed-rig"
@@ -114,6 +116,7 @@ class VirtualRigConfig:
     udp: str | None = None
     controller: str | None = None
     ctrl_capacity_bytes: int | None = None
+    ctrl_period_us: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and self.speed > 0):
@@ -302,7 +305,7 @@ class RigLoop:
     def __init__(self, config: VirtualRigConfig) -> None:
         from furuta_gym.sim.params import as_params
 
-        from .firmware import ONBOARD_CAPACITY_BYTES, FirmwareConfig, FirmwareCore
+        from .firmware import ONBOARD_CAPACITY_BYTES, ONBOARD_PERIOD_US, FirmwareConfig, FirmwareCore
 
         self.config = c = config
         self.params = as_params(c.params)
@@ -313,7 +316,8 @@ class RigLoop:
             fw["overspeed_rad_s"] = c.overspeed_rad_s
         self.firmware_config = FirmwareConfig.from_params(self.params, **fw)
         cap = ONBOARD_CAPACITY_BYTES if c.ctrl_capacity_bytes is None else c.ctrl_capacity_bytes
-        self.core = FirmwareCore(self.firmware_config, controller=c.controller, capacity_bytes=cap)
+        period = ONBOARD_PERIOD_US if c.ctrl_period_us is None else c.ctrl_period_us
+        self.core = FirmwareCore(self.firmware_config, controller=c.controller, capacity_bytes=cap, ctrl_period_us=period)
         self.plant = Plant(self.params, c.tick_us * 1e-6, c.pwm_bits, c.deadband, c.latency, c.motor_sign)
         self._rng = np.random.default_rng(c.seed)
         self.plant.place(0.0, math.pi + self._rng.uniform(-c.init_alpha, c.init_alpha))
@@ -556,6 +560,7 @@ class VirtualRig:
             ("--udp", c.udp),
             ("--controller", c.controller),
             ("--ctrl-capacity", c.ctrl_capacity_bytes),
+            ("--ctrl-period-us", c.ctrl_period_us),
         ):
             if value is not None:
                 argv += [flag, str(value)]
@@ -665,6 +670,7 @@ def run_cli(args: argparse.Namespace) -> int:
         udp=args.udp,
         controller=args.controller,
         ctrl_capacity_bytes=args.ctrl_capacity,
+        ctrl_period_us=args.ctrl_period_us,
     )
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)

@@ -15,7 +15,9 @@ as `static const float` arrays, and
 - the action-to-command scaling of `FurutaReal-v0` (`PREFIX_command_mV`) and a self-test of a few
   observations whose expected actions come from the policy's own `predict` (`PREFIX_selftest`);
 - constants: the env id, the control period, the encoder resolution it expects, V_cmd_max, the multiply-add
-  count, and a SHA-256 digest and CRC-32 of the weights blob (`PREFIX_weights.bin`, also written).
+  count, and a SHA-256 digest and CRC-32 of the weights blob (`PREFIX_weights.bin`, also written);
+- for an MLP actor, the controller blob a board loads over the wire (`PREFIX_controller.bin`,
+  `controller_blob`: the same numbers, the self-test vector, the digest; firmware/PROTOCOL.md).
 
 `manifest.json` records the same. Build with `-std=c11 -ffp-contract=off` (no -ffast-math), link `-lm`.
 """
@@ -545,6 +547,77 @@ const fr_controller {prefix}_controller = {{
 """
 
 
+# ---------------------------------------------------------------------------------------------- the blob
+#: The controller blob a board loads over the wire (firmware/PROTOCOL.md, "The controller blob"; evaluated by
+#: firmware/controller/fr_mlp.c): magic, header size, layer-table entry size, the env id's field size.
+BLOB_MAGIC, BLOB_HEADER_BYTES, BLOB_LAYER_BYTES, BLOB_ENV_ID_BYTES = b"FRC1", 248, 8, 32
+_ACT_CODES = {"identity": 0, "relu": 1, "tanh": 2, "elu": 3}
+
+
+def controller_blob(
+    actor: ActorSpec, spec: ObservationSpec, selftest_obs: np.ndarray, expected: np.ndarray, digest: str
+) -> bytes:
+    """The controller blob of an MLP actor and its observation pipeline: the same numbers the generated module
+    holds (obs config, normalizer, layers, action rescaling, V_cmd_max), its self-test vector and the SHA-256
+    `digest` of the module's weights blob. Little-endian, float64 / float32 as the module declares them."""
+    import struct
+
+    obs_dim = len(spec.columns)
+    n = len(spec.Bd)
+    if not 1 <= n <= 2 or obs_dim > 7:
+        raise ValueError(f"controller blob: filter order {spec.filter_order} / {obs_dim} observations not supported")
+    pad = lambda vals: [float(v) for v in vals] + [0.0] * (2 - len(vals))  # noqa: E731
+    Ad = [pad(spec.Ad[r]) for r in range(n)] + [[0.0, 0.0]] * (2 - n)
+    res = spec.resolution
+    doubles = [spec.period, 1.0 / spec.period, res[0], res[1], *Ad[0], *Ad[1], *pad(spec.Bd), *pad(spec.C)]
+    doubles += [*pad(spec.x_unit), spec.zero[0], spec.zero[1]]
+    env = spec.env_id.encode("ascii")
+    if len(env) > BLOB_ENV_ID_BYTES:
+        raise ValueError(f"controller blob: env id {spec.env_id!r} longer than {BLOB_ENV_ID_BYTES} bytes")
+    clip = min(actor.normalizer[2], 1e30) if actor.normalizer is not None else 0.0
+    obs = np.asarray(selftest_obs, np.float32)
+    if obs.ndim != 2 or obs.shape[1] != obs_dim or not 1 <= len(obs) <= 64:
+        raise ValueError(f"controller blob: self-test observations of shape {obs.shape}, need (1..64, {obs_dim})")
+    header = struct.pack(
+        "<4sIfIII32sBBBBBBBB16dddff32s",
+        BLOB_MAGIC,
+        0,  # the total size, patched below
+        1.0,
+        int(round(spec.period * 1e6)),
+        spec.cpr[0],
+        spec.cpr[1],
+        env,
+        0 if spec.observation == "trig" else 1,
+        int(spec.observe_command),
+        max(spec.filter_order, 1),
+        obs_dim,
+        len(actor.layers),
+        int(actor.normalizer is not None),
+        len(obs),
+        0,
+        *(float(v) for v in doubles),
+        float(spec.params.V_cmd_max),
+        float(clip),
+        float(np.float32(actor.action_low)),
+        float(np.float32(actor.action_high)),
+        bytes.fromhex(digest),
+    )
+    assert len(header) == BLOB_HEADER_BYTES, len(header)
+    parts = [header]
+    for layer in actor.layers:
+        n_out, n_in = layer.weight.shape
+        parts.append(struct.pack("<HHB3x", n_in, n_out, _ACT_CODES[layer.activation]))
+    if actor.normalizer is not None:
+        mean, std, _ = actor.normalizer
+        parts.append(_blob([np.asarray(mean, np.float64), np.asarray(std, np.float64)]))
+    parts.append(_blob([obs, np.asarray(expected, np.float32)]))
+    for layer in actor.layers:
+        parts.append(_blob([layer.weight.astype(np.float32), layer.bias.astype(np.float32)]))
+    blob = bytearray(b"".join(parts))
+    struct.pack_into("<I", blob, 4, len(blob))
+    return bytes(blob)
+
+
 # ---------------------------------------------------------------------------------------------- export
 def _c_string(text: str) -> str:
     if not all(32 <= ord(c) < 127 and c not in '"\\' for c in text):
@@ -595,6 +668,7 @@ def export_c(
             obs = np.column_stack([obs, np.zeros(len(obs))]).astype(np.float32)
         expected = np.array([reference(o[:6])[0] for o in obs], np.float32)
         source: dict[str, Any] = {"kind": "controller", "name": name}
+        actor = None
     else:
         path, shipped = resolve_shipped(name)
         if not Path(path).is_file():
@@ -610,7 +684,8 @@ def export_c(
             raise ValueError(
                 f"the policy takes {obs_dim} observations, {spec.env_id} gives {len(spec.columns)} {spec.columns}"
             )
-        module = _actor_module(actor_spec(sb3), prefix, obs_dim)
+        actor = actor_spec(sb3)
+        module = _actor_module(actor, prefix, obs_dim)
         obs = sample_observations(n_selftest, min(obs_dim, 6), seed)
         if spec.observe_command:  # the previous command, last
             obs = np.column_stack([obs, np.random.default_rng(seed).uniform(-1, 1, len(obs))]).astype(np.float32)
@@ -647,10 +722,17 @@ def export_c(
     (out / f"{prefix}.h").write_text(_header(prefix, spec, constants))
     (out / f"{prefix}.c").write_text(_source(prefix, spec, module, _selftest(prefix, obs, expected)))
     (out / f"{prefix}_weights.bin").write_bytes(module.blob)
+    files = [*RUNTIME_FILES, f"{prefix}.h", f"{prefix}.c", f"{prefix}_weights.bin"]
+    blob_info = None
+    if actor is not None:  # an MLP: also the blob a board loads over the wire (deploy --on-board)
+        blob = controller_blob(actor, spec, obs, expected, digest)
+        (out / f"{prefix}_controller.bin").write_bytes(blob)
+        files.append(f"{prefix}_controller.bin")
+        blob_info = {"file": f"{prefix}_controller.bin", "bytes": len(blob), "crc32": f"0x{zlib.crc32(blob):08x}"}
     manifest = {
         **source,
         "prefix": prefix,
-        "files": [*RUNTIME_FILES, f"{prefix}.h", f"{prefix}.c", f"{prefix}_weights.bin"],
+        "files": files,
         "env_id": spec.env_id,
         "env_kwargs": env_kwargs or {},
         "period_s": spec.period,
@@ -664,6 +746,7 @@ def export_c(
         "weights_bytes": len(module.blob),
         "weights_sha256": digest,
         "weights_crc32": f"0x{crc:08x}",
+        "blob": blob_info,
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest

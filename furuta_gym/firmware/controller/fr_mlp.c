@@ -1,6 +1,10 @@
 /* The generic MLP controller loaded over the wire (see fr_mlp.h). Each step mirrors the generated module's
  * (furuta_gym.rl.export_c): reset, act (normalize in double, rounded to float; the dense layers; the tanh
  * head clipped and rescaled to the action space in float), the previous action, the command. */
+#if defined(FR_MLP_POSIX_CLOCK) && !defined(_POSIX_C_SOURCE)
+#define _POSIX_C_SOURCE 199309L
+#endif
+
 #include "fr_mlp.h"
 
 #include <math.h>
@@ -265,3 +269,18 @@ float fr_mlp_action(const float *obs) { return mlp_act(obs); }
 
 const char *fr_mlp_env_id(void) { return model.env_id; }
 const uint8_t *fr_mlp_digest(void) { return model.digest; }
+
+#if defined(FR_MLP_POSIX_CLOCK)
+#include <time.h>
+static uint32_t posix_clock_us(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint32_t)((uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u);
+}
+
+const fr_loader *fr_mlp_posix_loader(uint32_t capacity_bytes, uint32_t period_us)
+{
+    return fr_mlp_loader(capacity_bytes, period_us, posix_clock_us);
+}
+#endif

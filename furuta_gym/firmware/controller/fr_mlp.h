@@ -35,6 +35,11 @@ extern "C" {
  * reported as 0). */
 const fr_loader *fr_mlp_loader(uint32_t capacity_bytes, uint32_t period_us, uint32_t (*clock_us)(void));
 
+#if defined(FR_MLP_POSIX_CLOCK)
+/* fr_mlp_loader with CLOCK_MONOTONIC as the compute time's clock (a host build: the virtual rig). */
+const fr_loader *fr_mlp_posix_loader(uint32_t capacity_bytes, uint32_t period_us);
+#endif
+
 /* The controller the n-byte blob at blob describes, parsed for fr_mlp_* below; 0, or an FR_NACK_CTRL_FORMAT
  * if it is not one (a host-side check of a blob, and the tests). */
 int fr_mlp_parse(const uint8_t *blob, uint32_t n);
