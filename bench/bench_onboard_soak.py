@@ -3,8 +3,9 @@
     PYTHONPATH=. python bench/bench_onboard_soak.py [--seconds 180] [--corrupt 0.01] [--stop-every 30]
         [--stop-ms 200] [--out DIR]
 
-The shipped policy exported to C and linked into a virtual rig whose transmitted chunks are corrupted
-at `--corrupt` (one bit flipped, `corrupt_tx`). `deploy --on-board` (supervision 500 ms) runs in a child
+The shipped policy exported to C and its blob loaded over the wire (CTRL_LOAD_*, under the same corruption)
+into a virtual rig whose transmitted chunks are corrupted at `--corrupt` (one bit flipped, `corrupt_tx`);
+nothing is linked into its firmware. `deploy --on-board` (supervision 500 ms) runs in a child
 process whose own frames are corrupted at the same rate (`CorruptingTransport`); every `--stop-every` s
 the child is stopped (SIGSTOP) for `--stop-ms`, then continued. Reported: the deploy summary (stop reason,
 faults, lost TELEMETRY, link counters), the rig's faults and counters, and from the log the largest
@@ -55,7 +56,7 @@ def main() -> None:
     module = out / "shipped_c"
     export_c("shipped", module)
     log = out / "soak.csv"
-    with VirtualRig(controller=str(module), corrupt_tx=a.corrupt) as vr:
+    with VirtualRig(corrupt_tx=a.corrupt) as vr:  # no controller linked: deploy loads it over the wire
         child = subprocess.Popen(
             [sys.executable, "-c", CHILD, vr.spec, str(a.seconds), str(log), str(module), str(a.corrupt)],
             stdout=subprocess.PIPE,

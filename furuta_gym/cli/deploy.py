@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from furuta_gym.rig.protocol import ONBOARD_SUPERVISION_MS, WATCHDOG_MS
@@ -32,12 +33,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--algo", default=None, help="SB3 algorithm if it cannot be told from the zip")
     p.add_argument("--vecnormalize", default=None, help="VecNormalize statistics of an SB3 policy")
     p.add_argument("--onnx-actions", default="normalized", choices=("normalized", "volts"))
-    p.add_argument(
+    loop = p.add_mutually_exclusive_group()
+    loop.add_argument(
         "--on-board",
         action="store_true",
-        help="run the policy on the board (exported to C into --c-dir; the firmware must hold that module linked, "
-        "the virtual rig: virtual-rig --controller DIR); the host loop is the default",
+        help="run the policy on the board: exported to C into --c-dir, its blob loaded over the wire (or the "
+        "firmware's linked module checked); an error if that cannot be done. The default where the firmware has "
+        "on-board control and the policy is an SB3 SAC/TQC/SBX actor",
     )
+    loop.add_argument("--host-loop", action="store_true", help="run the policy on the host (the control loop)")
     p.add_argument("--c-dir", type=Path, default=None, help="where --on-board exports the policy (default: a temp dir)")
     p.add_argument(
         "--supervision-ms",
@@ -87,8 +91,8 @@ def check(args: argparse.Namespace) -> None:
             f"--supervision-ms must be in {SUPERVISION_MIN_MS}..{SUPERVISION_MAX_MS} (the firmware's bounds), "
             f"got {args.supervision_ms!r}"
         )
-    if args.c_dir is not None and not args.on_board:
-        raise ValueError("--c-dir is for --on-board")
+    if args.c_dir is not None and args.host_loop:
+        raise ValueError("--c-dir is for on-board control, not --host-loop")
     if args.vecnormalize is not None and not Path(args.vecnormalize).is_file():
         raise ValueError(f"VecNormalize stats file {args.vecnormalize!r} does not exist")
     if is_factory_spec(args.policy):
@@ -115,9 +119,33 @@ def export_for_board(args: argparse.Namespace) -> Path:
     return Path(out)
 
 
+def on_board_default(policy: str) -> str | None:
+    """Why `policy` runs on the host loop by default (None: it can run on board, an SB3 actor exported to C)."""
+    from furuta_gym.benchmark.policies import resolve_shipped
+    from furuta_gym.sim.controllers import CONTROLLERS
+
+    if policy in CONTROLLERS:
+        return f"{policy!r} is a built-in controller (on board only linked into the firmware: --on-board)"
+    path, _ = resolve_shipped(policy)
+    if not str(path).endswith(".zip"):
+        return f"{policy!r} is not an SB3 zip (its actor cannot be loaded into the board)"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     check(args)
     from furuta_gym.deploy import deploy
 
-    args.on_board_dir = export_for_board(args) if args.on_board else None
+    args.on_board_dir, args.on_board_fallback = None, False
+    if args.on_board:
+        args.on_board_dir = export_for_board(args)
+    elif not args.host_loop:  # the default: on board where the policy and the firmware allow it
+        why = on_board_default(args.policy)
+        if why is None:
+            try:
+                args.on_board_dir, args.on_board_fallback = export_for_board(args), True
+            except ValueError as exc:  # an actor the C export does not support
+                why = str(exc)
+        if why is not None:
+            print(f"note: running the host loop: {why}", file=sys.stderr)
     return deploy.run(args)

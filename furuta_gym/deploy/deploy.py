@@ -6,9 +6,11 @@ on) with `--env-kwargs`; the episode is `--seconds` long. The log is in the sysi
 (``t,voltage,theta,alpha``: nominal sample time, the command sent after the sample [V], measured
 angles [rad]) plus the estimates, the action, the rig's time and applied command, timing and flags.
 
-On board (`--on-board`): the CLI exports POLICY to C (`export --c`, into `--c-dir`), the board's firmware
-must hold that module linked (the virtual rig: `virtual-rig --controller DIR`); the board checks it
-(CTRL_CHECK: period, encoder resolution, size, CRC-32, its self-test), runs it from its own tick, and
+On board (the default for an SB3 actor on a firmware with on-board control; `--host-loop` for the host
+loop): the CLI exports POLICY to C (`export --c`, into `--c-dir`), the host loads its controller blob into
+the board (CTRL_LOAD_*: chunks, a CRC-32, the board's self-test; a firmware with no loader must hold the
+module linked, the virtual rig: `virtual-rig --controller DIR`); the board checks it (CTRL_CHECK: period,
+encoder resolution, size, CRC-32, its self-test), runs it from its own tick, and
 reports every control tick (TELEMETRY), which is logged in the same columns: `t_rig_us` the board's
 clock, `period_error` and `missed` in rig time, `voltage`/`action` the board's command (its mV /
 V_cmd_max), `t_host` when the host received it. Host silence for `--supervision-ms` stops the rig
@@ -31,7 +33,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from furuta_gym.rig.protocol import ONBOARD_SUPERVISION_MS, WATCHDOG_MS
+from furuta_gym.rig.protocol import ONBOARD_FIRMWARE, ONBOARD_SUPERVISION_MS, WATCHDOG_MS
 
 #: Columns after t,voltage,theta,alpha.
 EXTRA = (
@@ -77,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         onnx_actions=args.onnx_actions,
         on_board=getattr(args, "on_board_dir", None),
         supervision_ms=getattr(args, "supervision_ms", ONBOARD_SUPERVISION_MS),
+        on_board_fallback=getattr(args, "on_board_fallback", False),
     )
     print(format_summary(summary))
     if summary["stop_reason"] == "interrupted":
@@ -105,18 +108,21 @@ def deploy(
     clear_faults: bool = False,
     on_board: str | Path | None = None,
     supervision_ms: int = ONBOARD_SUPERVISION_MS,
+    on_board_fallback: bool = False,
     **policy_kwargs: Any,
 ) -> dict[str, Any]:
     """Run `policy_spec` on `rig` for one episode of `seconds`; returns the summary (see `format_summary`).
 
     home: zero the counts first (the arm at its centre mark); clear_faults: clear latched faults (else a
     rig that has one is a RigError naming it). on_board: the directory of `policy_spec` exported to C
-    (`export --c`): the board runs that controller (it must hold it linked; `ControllerRefused` names a
-    mismatch) with host silence of supervision_ms [ms] as its stop."""
+    (`export --c`): its controller blob is loaded into the board (CTRL_LOAD_*; a firmware with no loader must
+    hold the module linked), checked (CTRL_CHECK; `ControllerRefused` names a refusal) and run with host
+    silence of supervision_ms [ms] as its stop. on_board_fallback: a firmware older than on-board control
+    (`ONBOARD_FIRMWARE`) runs the host loop instead, with a one-line note."""
     from furuta_gym.benchmark.policies import load_policy
     from furuta_gym.envs.base import env_class
     from furuta_gym.envs.furuta_real_v0 import FurutaRealEnv
-    from furuta_gym.rig.client import fault_names
+    from furuta_gym.rig.client import ControllerRefused, fault_names
 
     from .runlog import FLUSH_ROWS, RunLog
 
@@ -128,10 +134,12 @@ def deploy(
     if success_seconds > seconds:  # a deployment shorter than the success window judges the whole run
         kwargs["success_seconds"] = float(seconds)
     ctrl_id = None
+    blob = None
     if on_board is not None:
-        from furuta_gym.rig.firmware import controller_id
+        from furuta_gym.rig.firmware import controller_blob, controller_id
 
         ctrl_id = controller_id(on_board)
+        blob = controller_blob(on_board)
     env = FurutaRealEnv(rig, sim_env, kwargs, watchdog_ms=watchdog_ms, home=home, clear_faults=clear_faults)
     log = None
     compute_us: list[int] = []
@@ -140,8 +148,24 @@ def deploy(
     info: dict[str, Any] = {}
     faults: set[str] = set()
     try:
-        if ctrl_id is not None:
-            env.check_controller(ctrl_id)  # before anything moves: a refusal names its reason
+        fw = env.rig.info.firmware_version if env.rig.info is not None else 0
+        if ctrl_id is not None and on_board_fallback and fw < ONBOARD_FIRMWARE:
+            print(
+                f"note: firmware {fw >> 8}.{fw & 0xFF} has no on-board control (needs "
+                f"{ONBOARD_FIRMWARE >> 8}.{ONBOARD_FIRMWARE & 0xFF}): running the host loop",
+                file=sys.stderr,
+            )
+            ctrl_id = None
+        if ctrl_id is not None:  # before anything moves: a refusal names its reason
+            if blob is not None:
+                try:
+                    env.rig.load_controller(blob[0])
+                    ctrl_id = blob[1]
+                except ControllerRefused as exc:
+                    if exc.reason != "NO_CONTROLLER":
+                        raise
+                    # a firmware that cannot load controllers: its linked module must be this one
+            env.check_controller(ctrl_id)
         else:
             policy, desc = load_policy(policy_spec, env, **policy_kwargs)
             _quiet_torch()

@@ -141,6 +141,24 @@ def controller_id(module_dir: str | Path) -> dict[str, int]:
     }
 
 
+def controller_blob(module_dir: str | Path) -> tuple[bytes, dict[str, int]] | None:
+    """The controller blob an exported module's directory holds for loading over the wire (CTRL_LOAD_*) and its
+    CTRL_CHECK identity (as `controller_id`, with the blob's size and CRC-32), or None (a built-in controller:
+    only linked). ValueError if the blob on disk is not the one its manifest names."""
+    import json
+    import zlib
+
+    ctrl = controller_id(module_dir)
+    info = json.loads((Path(module_dir) / "manifest.json").read_text()).get("blob")
+    if info is None:
+        return None
+    blob = (Path(module_dir) / info["file"]).read_bytes()
+    crc = zlib.crc32(blob) & 0xFFFFFFFF
+    if len(blob) != int(info["bytes"]) or crc != int(info["crc32"], 16):
+        raise ValueError(f"{module_dir}/{info['file']}: {len(blob)} bytes CRC-32 {crc:#010x}, the manifest says {info}")
+    return blob, {**ctrl, "weights_bytes": len(blob), "weights_crc32": crc}
+
+
 def onboard_defines(prefix: str) -> list[str]:
     """The -D flags that make controller/fr_onboard.c link the exported module `prefix`."""
     P_ = prefix.upper()

@@ -29,6 +29,8 @@ WATCHDOG_MIN_MS, WATCHDOG_MAX_MS, WATCHDOG_MS = 10, 100, 50
 #: On-board control: host silence [ms] after which the board stops the rig (supervision fault); longer than
 #: the host stalls a loaded VM shows (40-250 ms), as the loop no longer depends on the host.
 ONBOARD_SUPERVISION_MS = 500
+#: The first firmware version (HELLO_REPLY.firmware_version, major << 8 | minor) with on-board control.
+ONBOARD_FIRMWARE = 0x0200
 
 
 class FrameType(enum.IntEnum):
