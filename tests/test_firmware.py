@@ -116,6 +116,29 @@ MUTANTS = [  # (what the core says, what a broken core says instead, the C test 
         "        if (0) {\n            nack(c, FR_SET_WATCHDOG",
         "test_watchdog",
     ),
+    # loading a controller over the wire (CTRL_LOAD_*)
+    ("    if (fr_crc32(c->loader->buffer, c->load_total) != crc)", "    if (0)", "test_ctrl_load"),
+    ("    if (n > c->loader->capacity) {", "    if (0) {", "test_ctrl_load"),
+    ("    if (off <= c->load_received) {", "    if (1) {", "test_ctrl_load"),
+    ("    if (!c->loading || c->load_received != c->load_total) {", "    if (!c->loading) {", "test_ctrl_load"),
+    ("    else if (k->id.period_us != c->loader->period_us", "    else if (0", "test_ctrl_load"),
+    (
+        "    else if (k->id.theta_cpr != c->cfg.theta_cpr || k->id.alpha_cpr != c->cfg.alpha_cpr)",
+        "    else if (0)",
+        "test_ctrl_load",
+    ),
+    ("        verdict = err <= FR_CTRL_SELFTEST_TOL ?", "        verdict = 1 ?", "test_ctrl_load"),
+    ("    c->ctrl = verdict == 0u ? k : NULL;", "    c->ctrl = k;", "test_ctrl_load"),
+    (
+        "    if (c->source == FR_SOURCE_BOARD) {\n        nack(c, type, FR_NACK_CTRL_RUNNING);",
+        "    if (0) {\n        nack(c, type, FR_NACK_CTRL_RUNNING);",
+        "test_ctrl_load_run",
+    ),
+    (
+        "    if (c->mode == FR_MODE_ENABLED || c->mode == FR_MODE_STOPPING) {\n        nack(c, type, FR_NACK_NOT_WHILE",
+        "    if (0) {\n        nack(c, type, FR_NACK_NOT_WHILE",
+        "test_ctrl_load_run",
+    ),
 ]
 
 

@@ -312,8 +312,7 @@ static void on_load_end(fr_core *c, const fr_frame *f)
     else {
         float err = k->selftest != NULL ? k->selftest() : 1.0f;
         c->selftest_error = err;
-        if (!(err <= FR_CTRL_SELFTEST_TOL))
-            verdict = FR_NACK_CTRL_SELFTEST;
+        verdict = err <= FR_CTRL_SELFTEST_TOL ? (uint8_t)0u : (uint8_t)FR_NACK_CTRL_SELFTEST; /* NaN fails */
     }
     c->ctrl = verdict == 0u ? k : NULL;
     queue_reply(c, FR_CTRL_INFO, FR_CTRL_LOAD_END, verdict, 0);

@@ -16,6 +16,12 @@
  * on-board controller returns random commands (most of them far beyond the clamp); the session checks
  * it (CTRL_CHECK, usually with its true identity) and starts and stops it; on board is checked to hold
  * only in ENABLED after a passing check, with the clamp as for host commands.
+ * In the second half of the events, controllers are also loaded over the wire (CTRL_LOAD_BEGIN / _CHUNK / _END) into a 256-byte buffer: the
+ * generator sends the chunks of one intended 200-byte blob (mostly from where the board's ACKs say the
+ * load has got to, as a host does; some out of order, some resent), BEGINs of other sizes (some beyond the buffer) and ENDs with its CRC-32 (some flipped). The
+ * oracle keeps its own copy of that blob: whenever the loaded controller is the board's, the buffer must
+ * hold exactly it (size and bytes, compared byte for byte, not by CRC), and the board's controller never
+ * changes while the rig stays ENABLED or STOPPING (loads are refused then).
  *
  * Built with -DFR_CRC_CHECK_MASK=0xFFu (or 0xFFFFu) the parser compares only 8 (16) of the CRC's bits:
  * the same harness then finds unintended frames acted on, which shows it can (the power check in ci.sh
@@ -70,19 +76,54 @@ static int32_t fuzz_cmd(void *s, int32_t theta, int32_t alpha, int16_t lim, floa
 }
 static float fuzz_selftest(void) { return below(16) ? 0.0f : 1.0f; }
 
-static const fr_onboard FUZZ_CTRL = {{10000u, 4096u, 4096u, 70000u, 0xC0FFEE11u}, 1, NULL, fuzz_cmd, fuzz_cmd,
+static const fr_onboard FUZZ_CTRL = {{10000u, 4096u, 4096u, 180u, 0xC0FFEE11u}, 1, NULL, fuzz_cmd, fuzz_cmd,
                                      fuzz_selftest, NULL};
+
+/* The loaded controller: any blob whose first bytes are "FZ" (the install of a real loader parses the blob). */
+#define FUZZ_BLOB 200u
+#define FUZZ_BUFFER 256u
+static uint8_t fuzz_buffer[FUZZ_BUFFER];
+static uint8_t intended_blob[FUZZ_BLOB];
+static uint32_t intended_crc;
+static fr_onboard fuzz_loaded = {{10000u, 4096u, 4096u, 0u, 0u}, 1, NULL, fuzz_cmd, fuzz_cmd, fuzz_selftest, NULL};
+static const fr_onboard *fuzz_install(uint32_t n, uint32_t crc)
+{
+    if (n < 2u || fuzz_buffer[0] != 'F' || fuzz_buffer[1] != 'Z')
+        return NULL;
+    fuzz_loaded.id.weights_bytes = n;
+    fuzz_loaded.id.weights_crc32 = crc;
+    return &fuzz_loaded;
+}
+static const fr_loader FUZZ_LOADER = {fuzz_buffer, FUZZ_BUFFER, 10000u, fuzz_install};
+
+/* zlib's CRC-32, bit by bit (the harness's own, not the firmware's nibble table). */
+static uint32_t oracle_crc32(const uint8_t *d, size_t n)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; ++i) {
+        crc ^= d[i];
+        for (int b = 0; b < 8; ++b)
+            crc = (crc & 1u) ? (crc >> 1) ^ 0xEDB88320u : crc >> 1;
+    }
+    return ~crc;
+}
+
+static int loads_on; /* the second half of the events: BEGINs (the first keeps the linked controller) */
 
 static const fr_config CFG = {4096u, 4096u, 10000, 2560, 50u, 1000u, 10000, 5585, 1304, 326,
                               3802u, 13038, 65190, 3000, 100u, 2500, 17u, 300u};
 
 /* One intended host frame with SEQ seq into out; returns its size and records it in the ledger. */
-static size_t make_frame(uint8_t *out, uint16_t seq)
+static size_t make_frame(uint8_t *out, uint16_t seq, const fr_core *c)
 {
     static const uint8_t types[] = {FR_HELLO, FR_ENABLE, FR_DISABLE, FR_COMMAND, FR_COMMAND, FR_COMMAND,
                                     FR_COMMAND, FR_ZERO, FR_SET_WATCHDOG, FR_CLEAR_FAULT, FR_POLL, FR_POLL,
-                                    FR_CTRL_CHECK, FR_RUN_CONTROLLER, FR_RUN_CONTROLLER, FR_STOP_CONTROLLER};
-    uint8_t type = types[below(sizeof types)], p[FR_CTRL_CHECK_SIZE];
+                                    FR_CTRL_CHECK, FR_RUN_CONTROLLER, FR_RUN_CONTROLLER, FR_STOP_CONTROLLER,
+                                    FR_CTRL_LOAD_BEGIN, FR_CTRL_LOAD_CHUNK, FR_CTRL_LOAD_CHUNK, FR_CTRL_LOAD_CHUNK,
+                                    FR_CTRL_LOAD_CHUNK, FR_CTRL_LOAD_END};
+    uint8_t type = types[below(sizeof types)], p[FR_MAX_PAYLOAD];
+    if (type == FR_CTRL_LOAD_BEGIN && (!loads_on || below(8))) /* a BEGIN forgets the board's controller */
+        type = FR_CTRL_LOAD_CHUNK;
     uint8_t len = (uint8_t)fr_payload_size(type, FR_ACCEPT_HOST);
     if (type == FR_HELLO)
         fr_put_u16(p, below(8) ? FR_PROTOCOL_VERSION : (uint16_t)below(4));
@@ -93,10 +134,25 @@ static size_t make_frame(uint8_t *out, uint16_t seq)
     else if (type == FR_RUN_CONTROLLER)
         fr_put_u16(p, (uint16_t)(5 + below(1100)));
     else if (type == FR_CTRL_CHECK) {
-        fr_ctrl_id id = FUZZ_CTRL.id;
+        fr_ctrl_id id = FUZZ_CTRL.id; /* the one the board holds, as its CTRL_INFO told the host */
+        if (c->ctrl == &fuzz_loaded || (c->ctrl == NULL && below(2))) {
+            id.weights_bytes = FUZZ_BLOB;
+            id.weights_crc32 = intended_crc;
+        }
         if (!below(4))
             ((uint32_t *)&id)[below(5)] ^= 1u << below(32); /* another controller */
         fr_pack_ctrl_id(p, &id);
+    } else if (type == FR_CTRL_LOAD_BEGIN) {
+        fr_put_u32(p, below(4) ? FUZZ_BLOB : 1u + below(2u * FUZZ_BUFFER));
+    } else if (type == FR_CTRL_LOAD_CHUNK) { /* the intended blob's bytes: mostly where the last ACK says */
+        uint32_t acked = c->load_received - c->load_received % FR_CHUNK_DATA;
+        uint32_t off = below(4) ? acked : FR_CHUNK_DATA * below(FUZZ_BLOB / FR_CHUNK_DATA + 1u);
+        memset(p, 0, FR_CTRL_LOAD_CHUNK_SIZE);
+        fr_put_u32(p, off);
+        for (uint32_t i = 0; i < FR_CHUNK_DATA && off + i < FUZZ_BLOB; ++i)
+            p[4 + i] = intended_blob[off + i];
+    } else if (type == FR_CTRL_LOAD_END) {
+        fr_put_u32(p, below(4) ? intended_crc : intended_crc ^ (1u << below(32)));
     }
     ledger_entry *e = &ledger[seq];
     e->used = 1;
@@ -114,13 +170,23 @@ int main(int argc, char **argv)
     if (fr_init(&c, &CFG) != FR_OK)
         return 2;
     fr_set_controller(&c, &FUZZ_CTRL, 1u << 17);
+    fr_set_loader(&c, &FUZZ_LOADER);
+    intended_blob[0] = 'F';
+    intended_blob[1] = 'Z';
+    for (uint32_t i = 2; i < FUZZ_BLOB; ++i)
+        intended_blob[i] = (uint8_t)(i * 7u + 3u);
+    intended_crc = oracle_crc32(intended_blob, FUZZ_BLOB);
+    const fr_onboard *prev_ctrl = c.ctrl;
+    uint8_t prev_mode = fr_mode(&c);
+    unsigned long long loads = 0;
     uint8_t buf[4 * FR_MAX_FRAME], other[FR_MAX_FRAME], tx[1024];
     uint16_t seq = 0;
     uint32_t t = 0;
     double pos = 0.0, vel = 0.0; /* the simulated arm [counts], [counts/s] */
     unsigned long long mutated = 0, on_board_ticks = 0;
     for (unsigned long long k = 0; k < events; ++k) {
-        size_t n = make_frame(buf, seq++);
+        loads_on = k >= events / 2u;
+        size_t n = make_frame(buf, seq++, &c);
         uint32_t kind = below(16);
         if (kind >= 8) { /* intact */
         } else if (kind == 0) { /* 1..8 flipped bits anywhere after SYNC */
@@ -139,7 +205,7 @@ int main(int argc, char **argv)
                 buf[i] = (uint8_t)rnd();
             n += m;
         } else if (kind == 4) { /* the head of this frame, the tail of another (intended) one */
-            size_t m = make_frame(other, seq++), cut = 3u + below((uint32_t)n - 3u), from = below((uint32_t)m);
+            size_t m = make_frame(other, seq++, &c), cut = 3u + below((uint32_t)n - 3u), from = below((uint32_t)m);
             memcpy(buf + cut, other + from, m - from);
             n = cut + m - from;
         } else if (kind == 5) { /* line noise, sometimes behind a SYNC */
@@ -177,6 +243,15 @@ int main(int argc, char **argv)
                       || (mode == FR_MODE_ENABLED && !((flags & FR_FLAG_SESSION) && (flags & FR_FLAG_HOMED)))
                       || fr_output_enabled(&c) != (mode == FR_MODE_ENABLED || mode == FR_MODE_STOPPING)
                       || ((flags & FR_FLAG_ON_BOARD) && !(mode == FR_MODE_ENABLED && c.ctrl_checked && c.session));
+            /* the loaded controller is the intended blob, byte for byte; no controller change while enabled */
+            if (c.ctrl == &fuzz_loaded)
+                bad |= c.load_total != FUZZ_BLOB || memcmp(fuzz_buffer, intended_blob, FUZZ_BLOB) != 0
+                       || fuzz_loaded.id.weights_crc32 != intended_crc;
+            int out_on = prev_mode == FR_MODE_ENABLED || prev_mode == FR_MODE_STOPPING;
+            bad |= out_on && (mode == FR_MODE_ENABLED || mode == FR_MODE_STOPPING) && c.ctrl != prev_ctrl;
+            loads += c.ctrl == &fuzz_loaded && prev_ctrl != &fuzz_loaded;
+            prev_ctrl = c.ctrl;
+            prev_mode = mode;
             on_board_ticks += (flags & FR_FLAG_ON_BOARD) != 0;
             violations += (unsigned long long)bad;
             while (fr_transmit(&c, tx, sizeof tx) == sizeof tx) {
@@ -188,9 +263,9 @@ int main(int argc, char **argv)
     printf("{\"events\": %llu, \"mutated\": %llu, \"acted\": %llu, \"crc_errors\": %lu, \"bad_frames\": %lu, "
            "\"unintended_acted\": %llu, \"unintended_enables\": %llu, \"invariant_violations\": %llu, "
            "\"quick_stops\": %lu, \"v1_hellos\": %lu, \"on_board_ticks\": %llu, \"ctrl_ticks\": %lu, "
-           "\"crc_mask\": \"0x%08lx\"}\n",
+           "\"loads\": %llu, \"crc_mask\": \"0x%08lx\"}\n",
            events, mutated, acted, (unsigned long)k.crc_errors, (unsigned long)k.bad_frames, unintended,
            unintended_enables, violations, (unsigned long)k.quick_stops, (unsigned long)k.v1_hellos, on_board_ticks,
-           (unsigned long)k.ctrl_ticks, (unsigned long)FR_CRC_CHECK_MASK);
+           (unsigned long)k.ctrl_ticks, loads, (unsigned long)FR_CRC_CHECK_MASK);
     return (unintended || violations) ? 1 : 0;
 }

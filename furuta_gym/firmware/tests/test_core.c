@@ -1675,6 +1675,14 @@ static void test_onboard_safety(void)
 }
 
 /* ----------------------------------------------------------------- loading a controller (fr_mlp.c) */
+/* check_nack, expanded in the test (a failure names the test). */
+#define CHECK_NACK(f, refused, reason)          \
+    do {                                        \
+        CHECK_EQ((f).type, FR_NACK);            \
+        CHECK_EQ((f).payload[0], (refused));    \
+        CHECK_EQ((f).payload[1], (reason));     \
+    } while (0)
+
 static void put_f64(uint8_t *p, double v) { memcpy(p, &v, sizeof v); }
 static void put_f32(uint8_t *p, float v) { memcpy(p, &v, sizeof v); }
 
@@ -1777,15 +1785,15 @@ static void test_ctrl_load(void)
     start(&c);
     /* no loader: refused */
     frame_copy r = send_begin(&c, TEST_BLOB_BYTES, &t);
-    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_NO_CONTROLLER);
+    CHECK_NACK(r, FR_CTRL_LOAD_BEGIN, FR_NACK_NO_CONTROLLER);
     fr_set_loader(&c, fr_mlp_loader(4096u, 10000u, NULL));
     /* larger than the buffer, chunk or END with no load, END before the last byte, a bad CRC */
     r = send_begin(&c, 4097u, &t);
-    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_TOO_BIG);
+    CHECK_NACK(r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_TOO_BIG);
     r = send_chunk(&c, blob, TEST_BLOB_BYTES, 0u, &t);
-    check_nack(&r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
+    CHECK_NACK(r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
     r = send_end(&c, crc, &t);
-    check_nack(&r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
+    CHECK_NACK(r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
     r = send_begin(&c, TEST_BLOB_BYTES, &t);
     CHECK_EQ(r.type, FR_CTRL_LOAD_ACK);
     CHECK_EQ(fr_get_u32(r.payload), 0u);
@@ -1796,9 +1804,9 @@ static void test_ctrl_load(void)
     r = send_chunk(&c, blob, TEST_BLOB_BYTES, 0u, &t); /* resent: the same bytes again */
     CHECK_EQ(fr_get_u32(r.payload), 40u);
     r = send_chunk(&c, blob, TEST_BLOB_BYTES, 400u, &t); /* past the blob */
-    check_nack(&r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
+    CHECK_NACK(r, FR_CTRL_LOAD_CHUNK, FR_NACK_CTRL_LOAD_ORDER);
     r = send_end(&c, crc, &t);
-    check_nack(&r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
+    CHECK_NACK(r, FR_CTRL_LOAD_END, FR_NACK_CTRL_LOAD_ORDER);
     r = load_blob(&c, blob, TEST_BLOB_BYTES, crc ^ 1u, &t);
     CHECK_EQ(r.type, FR_CTRL_INFO);
     CHECK_EQ(r.payload[0], FR_NACK_CTRL_CRC);
@@ -1846,7 +1854,7 @@ static void test_ctrl_load_run(void)
     uint32_t t = start_enabled(&c, 0);
     fr_set_loader(&c, fr_mlp_loader(4096u, 10000u, NULL));
     frame_copy r = send_begin(&c, TEST_BLOB_BYTES, &t);
-    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_NOT_WHILE_ENABLED);
+    CHECK_NACK(r, FR_CTRL_LOAD_BEGIN, FR_NACK_NOT_WHILE_ENABLED);
     send0(&c, FR_DISABLE, t + 10u);
     t += 1000u;
     fr_tick(&c, 0, 0, t);
@@ -1867,7 +1875,7 @@ static void test_ctrl_load_run(void)
     CHECK_EQ(fr_tick(&c, 0, 0, t), 4621); /* round(0.46211717 * 10 V * 1000) */
     drain(&c);
     r = send_begin(&c, TEST_BLOB_BYTES, &t);
-    check_nack(&r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_RUNNING);
+    CHECK_NACK(r, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_RUNNING);
     CHECK_EQ(fr_source(&c), FR_SOURCE_BOARD);
 }
 
