@@ -407,3 +407,72 @@ def test_parity_vectors_under_qemu_arm(shipped, tmp_path):
     assert np.array_equal(arm, python_observe("Furuta-v0", {}, counts, actions, (4096, 4096), COUNT_ZERO))
     out = subprocess.run([QEMU, str(harness), "selftest"], check=True, capture_output=True, text=True).stdout
     assert float(out.split()[1]) <= FULL_SCALE_TOL
+
+
+# ------------------------------------------------------------------------------------------- the blob
+def loaded_actions(module_dir: Path, obs: np.ndarray) -> np.ndarray:
+    """The actions of the module's controller blob as the firmware's loader evaluates it (controller/fr_mlp.c,
+    in the virtual rig's firmware library): parsed from a float-aligned buffer, one call per observation."""
+    import ctypes
+
+    from furuta_gym.rig.firmware import controller_blob, load_core
+
+    blob, _ = controller_blob(module_dir)
+    lib = load_core()
+    buf = (ctypes.c_float * (len(blob) // 4 + 1))()
+    ctypes.memmove(buf, blob, len(blob))
+    assert lib.fr_mlp_parse(ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8)), len(blob)) == 0
+    rows = np.ascontiguousarray(obs, np.float32)
+    ptr = ctypes.POINTER(ctypes.c_float)
+    return np.array([lib.fr_mlp_action(row.ctypes.data_as(ptr)) for row in rows], np.float32)
+
+
+@pytest.mark.parametrize("which", ["shipped", "v1_sac"])
+def test_the_loaded_blob_evaluates_as_the_exported_module_and_predict(which, request, tmp_path):
+    """The blob the board loads over the wire gives the exported module's actions bit for bit, so the policy's
+    predict within FULL_SCALE_TOL on >= 10,000 observations with saturating ones (the shipped SBX actor; an
+    SB3 SAC with VecNormalize and the previous command, Furuta-v1)."""
+    d, manifest, harness, policy = request.getfixturevalue(which)
+    obs = parity_observations(10_000, len(manifest["observation"]), seed=21)
+    loaded, c = loaded_actions(d, obs), run_act(harness, obs, tmp_path)
+    assert np.array_equal(loaded, c)
+    assert_actor_parity(loaded, policy.act_batch(obs)[:, 0], 10_000)
+    blob = (d / manifest["blob"]["file"]).read_bytes()
+    assert blob[:4] == b"FRC1" and blob[216:248] == bytes.fromhex(manifest["weights_sha256"])
+    assert manifest["blob"]["bytes"] == len(blob) and int(manifest["blob"]["crc32"], 16) == zlib.crc32(blob)
+
+
+def test_a_blob_the_loader_cannot_evaluate_is_refused(shipped):
+    """fr_mlp_parse refuses (CTRL_FORMAT) a cut blob, a wrong size field, another byte order, a layer that does
+    not fit, a non-finite weight; the blob as written parses."""
+    import ctypes
+    import struct
+
+    from furuta_gym.rig import protocol as P
+    from furuta_gym.rig.firmware import load_core
+
+    lib = load_core()
+
+    def parse(b: bytes) -> int:
+        buf = (ctypes.c_float * (len(b) // 4 + 1))()
+        ctypes.memmove(buf, b, len(b))
+        return lib.fr_mlp_parse(ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8)), len(b))
+
+    d, manifest, _, _ = shipped
+    blob = (d / manifest["blob"]["file"]).read_bytes()
+    assert parse(blob) == 0
+    n = len(blob)
+
+    def patched(at: int, data: bytes) -> bytes:
+        return blob[:at] + data + blob[at + len(data) :]
+
+    bad = {
+        "cut": struct.pack("<I", n - 4).join([blob[:4], blob[8 : n - 4]]),
+        "size field": patched(4, struct.pack("<I", n + 4)) + b"\0\0\0\0",
+        "byte order": patched(8, struct.pack(">f", 1.0)),
+        "layer width": patched(248 + 2, struct.pack("<H", 127)),
+        "weight": patched(n - 4, struct.pack("<f", float("nan"))),
+        "observation kind": patched(56, b"\x07"),
+    }
+    for what, b in bad.items():
+        assert parse(b) == P.NackReason.CTRL_FORMAT, what

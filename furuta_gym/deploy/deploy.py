@@ -135,6 +135,7 @@ def deploy(
         kwargs["success_seconds"] = float(seconds)
     ctrl_id = None
     blob = None
+    ctrl_source = None  # on board: "loaded" over the wire, or "linked" into the firmware
     if on_board is not None:
         from furuta_gym.rig.firmware import controller_blob, controller_id
 
@@ -157,10 +158,11 @@ def deploy(
             )
             ctrl_id = None
         if ctrl_id is not None:  # before anything moves: a refusal names its reason
+            ctrl_source = "linked"
             if blob is not None:
                 try:
                     env.rig.load_controller(blob[0])
-                    ctrl_id = blob[1]
+                    ctrl_id, ctrl_source = blob[1], "loaded"
                 except ControllerRefused as exc:
                     if exc.reason != "NO_CONTROLLER":
                         raise
@@ -263,6 +265,7 @@ def deploy(
         c = np.array(compute_us or [0], float)
         summary.update(
             loop="on board",
+            controller=ctrl_source,
             lost_telemetry=int(info.get("lost_telemetry", 0)),
             compute_p50_us=float(np.percentile(c, 50)),
             compute_p99_us=float(np.percentile(c, 99)),
@@ -346,7 +349,7 @@ def format_summary(s: dict[str, Any]) -> str:
             + ", ".join(f"{k} {v}" for k, v in c.items()),
             *(
                 [
-                    f"on board: periods and deadlines in rig time; compute p50 {s['compute_p50_us']:.0f} us, p99 "
+                    f"on board (controller {s.get('controller')}): periods and deadlines in rig time; compute p50 {s['compute_p50_us']:.0f} us, p99 "
                     f"{s['compute_p99_us']:.0f} us, max {s['compute_max_us']:.0f} us; lost telemetry {s['lost_telemetry']}"
                 ]
                 if s.get("loop") == "on board"

@@ -347,6 +347,15 @@ class _Counters(ctypes.Structure):
     _fields_ = [(name, ctypes.c_uint32) for name in COUNTER_NAMES]
 
 
+class _Loader(ctypes.Structure):  # fr_core.h fr_loader
+    _fields_ = [
+        ("buffer", ctypes.c_void_p),
+        ("capacity", ctypes.c_uint32),
+        ("period_us", ctypes.c_uint32),
+        ("install", ctypes.c_void_p),
+    ]
+
+
 _LIBS: dict[Path, ctypes.CDLL] = {}
 
 
@@ -572,8 +581,11 @@ class FirmwareCore:
             raise ValueError(f"fr_init refused {config}: {_INIT_ERRORS.get(err, err)}")
         if self.controller is not None:
             self._lib.fr_onboard_link(self._ptr, self.capacity_bytes)
-        # the loader is static in the library: each init re-arms it (one core per process drives it)
-        self._lib.fr_set_loader(self._ptr, self._lib.fr_mlp_posix_loader(self.capacity_bytes, self.ctrl_period_us))
+        # this core's loader: its own capacity and period, over the library's one static buffer (as on a board;
+        # so a process holds one loaded controller at a time, whichever core loaded it last)
+        static = _Loader.from_address(self._lib.fr_mlp_posix_loader(self.capacity_bytes, self.ctrl_period_us))
+        self._loader = _Loader(static.buffer, static.capacity, static.period_us, static.install)
+        self._lib.fr_set_loader(self._ptr, ctypes.byref(self._loader))
 
     def receive(self, data: bytes, now_us: int) -> None:
         """Bytes from the host, arriving at rig time now_us (uint32, wraps)."""
