@@ -348,3 +348,43 @@ def test_the_loaded_controller_runs_as_the_linked_module_on_the_same_counts(modu
         assert {k: a[k] for k in keys} == {k: b[k] for k in keys}
         assert a["t_us"] - linked[0]["t_us"] == b["t_us"] - loaded[0]["t_us"]  # the load took longer: its own start
     assert len({f["applied_mV"] for f in loaded}) > 50  # the controller did drive (not a constant command)
+
+
+class OldFirmwareLink(CoreLink):
+    """An in-process core in real time (a tick per millisecond) that says it is firmware 1.0 in its HELLO_REPLY
+    (no on-board control), with an arm that turns with the output (so its polarity check passes)."""
+
+    def __init__(self, core):
+        super().__init__(core)
+        self.theta = 0.0
+        self.counts = lambda k: (int(self.theta), 0)
+        self.out_dec = P.Decoder(accept=P.RIG_TYPES)
+
+    def read(self, timeout):
+        import time
+
+        time.sleep(min(timeout, 0.001))  # in real time: a tick per millisecond since the last read
+        now = time.perf_counter()
+        last = getattr(self, "last", now - 0.001)
+        data = b""
+        for _ in range(max(1, min(200, int((now - last) * 1000)))):
+            data += super().read(0)
+            self.theta += self.core.applied_mV / 2500
+        self.last = now
+        out = b""
+        for f in self.out_dec.feed(data):
+            fields = {**f.fields, "firmware_version": 0x0100} if f.type == P.FrameType.HELLO_REPLY else f.fields
+            out += P.encode(f.type, f.seq, **fields)
+        return out
+
+
+@pytest.mark.slow
+def test_firmware_without_on_board_control_falls_back_to_the_host_loop_with_a_note(modules, capsys):
+    from furuta_gym.deploy.deploy import deploy
+
+    link = OldFirmwareLink(FirmwareCore())
+    s = deploy("shipped", link, 0.2, None, home=True, on_board=modules["shipped"], on_board_fallback=True)
+    err = capsys.readouterr().err
+    assert "note: firmware 1.0 has no on-board control (needs 2.0): running the host loop" in err, err
+    assert s["loop"] == "host" and s["steps"] >= 5, s
+    assert link.core.counters["commands"] >= 5 and link.core.counters["ctrl_ticks"] == 0

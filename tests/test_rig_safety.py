@@ -116,6 +116,7 @@ def _deploy_argv(spec: str, preset: str, policy: str, seconds: float, log: str) 
         "--seconds",
         str(seconds),
         "--home",
+        "--host-loop",
         "--log",
         log,
         "--env-kwargs",

@@ -129,6 +129,7 @@ def _deploy_cmd(spec, log, seconds):
         "--watchdog-ms",
         "100",
         "--home",
+        "--host-loop",
     ]
 
 

@@ -38,10 +38,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "--on-board",
         action="store_true",
         help="run the policy on the board: exported to C into --c-dir, its blob loaded over the wire (or the "
-        "firmware's linked module checked); an error if that cannot be done. The default where the firmware has "
-        "on-board control and the policy is an SB3 SAC/TQC/SBX actor",
+        "firmware's linked module checked); an error if that cannot be done. The default for an SB3 SAC/TQC/SBX "
+        "actor where the firmware has on-board control (2.0+; older firmware: the host loop, with a note)",
     )
-    loop.add_argument("--host-loop", action="store_true", help="run the policy on the host (the control loop)")
+    loop.add_argument(
+        "--host-loop", action="store_true", help="run the policy on the host (the default for ONNX, lqr, energy)"
+    )
     p.add_argument("--c-dir", type=Path, default=None, help="where --on-board exports the policy (default: a temp dir)")
     p.add_argument(
         "--supervision-ms",
@@ -120,7 +122,8 @@ def export_for_board(args: argparse.Namespace) -> Path:
 
 
 def on_board_default(policy: str) -> str | None:
-    """Why `policy` runs on the host loop by default (None: it can run on board, an SB3 actor exported to C)."""
+    """Why `policy` runs on the host loop by default (None: it can run on board, an SB3 actor exported to C;
+    the others have no controller blob: ONNX and factories run on the host, lqr / energy on board only linked)."""
     from furuta_gym.benchmark.policies import resolve_shipped
     from furuta_gym.sim.controllers import CONTROLLERS
 
@@ -139,13 +142,9 @@ def run(args: argparse.Namespace) -> int:
     args.on_board_dir, args.on_board_fallback = None, False
     if args.on_board:
         args.on_board_dir = export_for_board(args)
-    elif not args.host_loop:  # the default: on board where the policy and the firmware allow it
-        why = on_board_default(args.policy)
-        if why is None:
-            try:
-                args.on_board_dir, args.on_board_fallback = export_for_board(args), True
-            except ValueError as exc:  # an actor the C export does not support
-                why = str(exc)
-        if why is not None:
-            print(f"note: running the host loop: {why}", file=sys.stderr)
+    elif not args.host_loop and on_board_default(args.policy) is None:  # the default: on board where it can
+        try:
+            args.on_board_dir, args.on_board_fallback = export_for_board(args), True
+        except ValueError as exc:  # an actor the C export does not support
+            print(f"note: running the host loop: {exc}", file=sys.stderr)
     return deploy.run(args)
