@@ -83,7 +83,7 @@ def test_stream_vectors_in_any_chunking(v):
         (bytes([0xA5, 0x5A, 49, 4, 0, 0]) + bytes(53), "LEN 49"),
         (P.encode(P.FrameType.POLL, 1) + b"\x00", "11 bytes"),
         (P.encode(P.FrameType.POLL, 1)[:-1] + b"\x00", "CRC mismatch"),
-        (P.encode_raw(0x0C, 1), "unknown frame type 12"),
+        (P.encode_raw(0x0F, 1), "unknown frame type 15"),
         (P.encode_raw(P.FrameType.COMMAND, 1, b"\x01"), "COMMAND payload must be 2 bytes, got 1"),
     ],
 )

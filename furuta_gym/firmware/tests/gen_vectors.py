@@ -39,6 +39,9 @@ GOOD = [  # name, type, seq, fields
                                       "crc_errors": 0, "bad_frames": 0, "stale_frames": 0, "flags": 0}),
     ("fault", "FAULT", 9, {"faults": 1, "t_us": 52000}),
     ("nack", "NACK", 10, {"refused_type": 2, "reason": 1}),
+    ("ctrl_load_begin", "CTRL_LOAD_BEGIN", 11, {"total_bytes": 70532}),
+    ("ctrl_load_end", "CTRL_LOAD_END", 12, {"crc32": 0xCBF43926}),
+    ("ctrl_load_ack", "CTRL_LOAD_ACK", 13, {"received": 40, "total_bytes": 0xFFFFFFFF}),
 ]
 
 

@@ -242,6 +242,14 @@ static void check_fields(const fr_frame_vector *v, const uint8_t *payload)
         fr_pack_nack(p, (uint8_t)x[0], (uint8_t)x[1]);
         CHECK(memcmp(p, payload, FR_NACK_SIZE) == 0);
         return;
+    case FR_CTRL_LOAD_BEGIN:
+    case FR_CTRL_LOAD_END:
+        CHECK_EQ(fr_get_u32(payload), x[0]);
+        return;
+    case FR_CTRL_LOAD_ACK:
+        CHECK_EQ(fr_get_u32(payload), x[0]);
+        CHECK_EQ(fr_get_u32(payload + 4), x[1]);
+        return;
     default:
         CHECK_EQ(v->n_fields, 0);
     }
