@@ -55,12 +55,12 @@ step_fuzz() {
 
 step_m7() {
     if ! have arm-none-eabi-gcc; then skip "m7: arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi)"; return; fi
-    echo "== m7: arm-none-eabi-gcc ${M7[*]} -Os -Werror: the core and the board layer's portable part (fr_app.c)"
+    echo "== m7: arm-none-eabi-gcc ${M7[*]} -Os -Werror: the core, the board layer's portable part (fr_app.c) and the controller loader (fr_mlp.c, fr_ctrl.c)"
     local objs=()
     for src in "${CORE[@]}" core/fr_app.c "${LOADER[@]}"; do
         local obj="$OUT/$(basename "${src%.c}").o"
         arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffp-contract=off -ffunction-sections -fdata-sections -Icore \
-            -Icontroller -DFR_MLP_BUFFER_BYTES=131072u -c "$src" -o "$obj"
+            -Icontroller -c "$src" -o "$obj"
         objs+=("$obj")
     done
     arm-none-eabi-size "${objs[@]}"
@@ -72,7 +72,7 @@ step_m7() {
         '                 for (;;) fr_app_poll(&app); }' > "$OUT/m7_main.c"
     arm-none-eabi-gcc "${WARN[@]}" "${M7[@]}" -Os -ffp-contract=off -ffunction-sections -fdata-sections \
         -Wl,--gc-sections --specs=nano.specs --specs=nosys.specs -Icore -Iboards/host_stub -Icontroller \
-        -DFR_MLP_BUFFER_BYTES=131072u "${CORE[@]}" core/fr_app.c "${LOADER[@]}" boards/host_stub/board_stub.c \
+        "${CORE[@]}" core/fr_app.c "${LOADER[@]}" boards/host_stub/board_stub.c \
         "$OUT/m7_main.c" -lm -o "$OUT/furuta_m7.elf"
     arm-none-eabi-size "$OUT/furuta_m7.elf"
     echo "(text = flash; data + bss = RAM, of which the host-stub board's test queues STUB and the loop's state app:)"

@@ -49,6 +49,8 @@ C_TEST_SOURCES = (
 )
 SKETCH_DIR = FIRMWARE_DIR / "boards" / "teensy41" / "furuta_rig"
 SKETCH_CORE = ("fr_frame.h", "fr_frame.c", "fr_core.h", "fr_core.c", "fr_board.h", "fr_app.h", "fr_app.c")
+#: The controller loader and its runtime, copied into the sketch beside the core (firmware/controller/).
+SKETCH_CONTROLLER = ("fr_mlp.h", "fr_mlp.c", "fr_ctrl.h", "fr_ctrl.c")
 ARM_LIMIT_RAD = 1.25 * math.pi  # default soft limit: beyond the tasks' theta_limit (pi), inside a cable's reach
 OVERSPEED_RAD_S = 20.0  # default arm overspeed limit [rad/s]
 STOP_RAD_S = 0.5  # the quick stop's standstill [rad/s]
@@ -108,7 +110,8 @@ LOADER_SOURCES = ("fr_mlp.c", "fr_mlp.h", "fr_ctrl.c", "fr_ctrl.h")
 #: The control period a board runs a loaded controller at unless told [us] (the envs' 100 Hz).
 ONBOARD_PERIOD_US = 10_000
 #: The board's controller buffer [bytes] unless told: a Teensy 4.1 keeps a linked module's weights in its
-#: 8 MB flash; 512 kB is the budget the firmware grants one controller (the shipped actor takes ~70 kB).
+#: 8 MB flash; 512 kB is the budget the firmware grants one linked controller (the shipped actor takes ~70 kB).
+#: A loaded controller's buffer is RAM: at most fr_mlp.c's FR_MLP_BUFFER_BYTES (128 kB).
 ONBOARD_CAPACITY_BYTES = 512 * 1024
 
 
@@ -284,6 +287,8 @@ def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> P
         shutil.copy2(f, out / f.name)
     for name in SKETCH_CORE:
         shutil.copy2(CORE_DIR / name, out / name)
+    for name in SKETCH_CONTROLLER:
+        shutil.copy2(FIRMWARE_DIR / "controller" / name, out / name)
     header = out / "board_config.h"
     text = header.read_text()
     for fld in fields(config):

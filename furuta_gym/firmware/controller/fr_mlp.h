@@ -18,7 +18,7 @@ extern "C" {
 #endif
 
 #ifndef FR_MLP_BUFFER_BYTES
-#define FR_MLP_BUFFER_BYTES (512u * 1024u)
+#define FR_MLP_BUFFER_BYTES (128u * 1024u) /* the shipped 128 x 128 actor's blob: 70.5 kB */
 #endif
 #define FR_MLP_MAX_LAYERS 8u
 #define FR_MLP_MAX_WIDTH 512u /* the widest layer */

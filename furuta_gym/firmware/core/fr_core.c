@@ -252,6 +252,7 @@ static void on_load_begin(fr_core *c, const fr_frame *f)
     c->ctrl = NULL;
     c->ctrl_checked = false;
     c->loading = false;
+    c->ctrl_capacity = c->loader->capacity; /* the board's controller is now the loader's */
     if (n > c->loader->capacity) {
         nack(c, FR_CTRL_LOAD_BEGIN, FR_NACK_CTRL_TOO_BIG);
         return;
@@ -901,7 +902,7 @@ void fr_set_loader(fr_core *c, const fr_loader *loader)
 {
     c->loader = loader;
     c->loading = false;
-    if (loader != NULL)
+    if (loader != NULL && c->ctrl == NULL) /* the buffer a controller would be loaded into */
         c->ctrl_capacity = loader->capacity;
 }
 

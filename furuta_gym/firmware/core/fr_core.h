@@ -285,7 +285,8 @@ void fr_get_counters(const fr_core *c, fr_counters *out);
 void fr_set_controller(fr_core *c, const fr_onboard *ctrl, uint32_t capacity_bytes);
 uint8_t fr_source(const fr_core *c);
 /* Let the host load controllers into the loader's buffer (after fr_init; NULL: not). A load replaces the
- * linked controller (fr_set_controller) until the next fr_set_controller. */
+ * linked controller (fr_set_controller) until the next fr_set_controller; CTRL_INFO's capacity_bytes is the
+ * linked controller's buffer until then, else the loader's. */
 void fr_set_loader(fr_core *c, const fr_loader *loader);
 
 #ifdef __cplusplus

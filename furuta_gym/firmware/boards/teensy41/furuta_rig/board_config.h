@@ -46,4 +46,10 @@
 /* MCU watchdog (RTWDOG, WDT3): resets the board, and so drops the enable line, if loop() hangs. */
 #define MCU_WATCHDOG_MS 100
 
+/* On-board control: the controller a host loads over the wire (CTRL_LOAD_*, controller/fr_mlp.c) runs at
+ * this period [us] from a buffer of this size [bytes] (fr_mlp.c's static buffer, FR_MLP_BUFFER_BYTES, is
+ * the most it can be). */
+#define CTRL_PERIOD_US 10000u
+#define CTRL_BUFFER_BYTES (128u * 1024u)
+
 #endif

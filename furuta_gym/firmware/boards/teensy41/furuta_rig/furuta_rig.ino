@@ -5,6 +5,7 @@
 
 #include "board_config.h"
 #include "fr_app.h"
+#include "fr_mlp.h"
 
 static fr_app app;
 static WDT_T4<WDT3> mcu_watchdog;
@@ -17,6 +18,7 @@ void setup()
                            CFG_ALPHA_MAX_CPS, CFG_ENC_CHECK_MV,  CFG_ENC_FROZEN_MS,   CFG_PROBE_MV,
                            CFG_PROBE_COUNTS,  CFG_PROBE_MS};
     fr_app_init(&app, &cfg); // output 0, amplifier disabled; a bad cfg leaves the core faulted
+    fr_set_loader(&app.core, fr_mlp_loader(CTRL_BUFFER_BYTES, CTRL_PERIOD_US, board_micros)); // on-board control
     WDT_timings_t wd;
     wd.timeout = MCU_WATCHDOG_MS; // RTWDOG: milliseconds
     mcu_watchdog.begin(wd);
