@@ -340,7 +340,9 @@ def test_the_loaded_controller_runs_as_the_linked_module_on_the_same_counts(modu
         t = k * 1e-3
         return int(round(300 * np.sin(2 * np.pi * 1.0 * t))), int(round(1400 * np.sin(2 * np.pi * 0.9 * t)))
 
-    linked = _run_on_board(FirmwareCore(controller=modules["shipped"]), 3000, counts, None, controller_id(modules["shipped"]))
+    linked = _run_on_board(
+        FirmwareCore(controller=modules["shipped"]), 3000, counts, None, controller_id(modules["shipped"])
+    )
     loaded = _run_on_board(FirmwareCore(), 3000, counts, blob, loaded_id)
     assert len(linked) == len(loaded) >= 290
     keys = ["theta_count", "alpha_count", "applied_mV", "mode", "faults", "ctrl_tick"] + [f"obs{i}" for i in range(6)]

@@ -566,7 +566,9 @@ class Rig:
                 "CTRL_SELFTEST": f"the board's self-test error is {info['selftest_error']:.3g} (at most 1e-5 passes)",
                 "CTRL_FORMAT": "the board cannot evaluate this blob (not an MLP blob of this firmware's format)",
             }.get(reason, "")
-            raise ControllerRefused(f"{self.spec}: the rig refused the controller load ({reason}: {detail})", reason, info)
+            raise ControllerRefused(
+                f"{self.spec}: the rig refused the controller load ({reason}: {detail})", reason, info
+            )
         return info
 
     def _load_request(self, type_: P.FrameType, n: int, timeout: float, tries: int, **fields: int) -> dict[str, Any]:

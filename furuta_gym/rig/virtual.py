@@ -317,7 +317,9 @@ class RigLoop:
         self.firmware_config = FirmwareConfig.from_params(self.params, **fw)
         cap = ONBOARD_CAPACITY_BYTES if c.ctrl_capacity_bytes is None else c.ctrl_capacity_bytes
         period = ONBOARD_PERIOD_US if c.ctrl_period_us is None else c.ctrl_period_us
-        self.core = FirmwareCore(self.firmware_config, controller=c.controller, capacity_bytes=cap, ctrl_period_us=period)
+        self.core = FirmwareCore(
+            self.firmware_config, controller=c.controller, capacity_bytes=cap, ctrl_period_us=period
+        )
         self.plant = Plant(self.params, c.tick_us * 1e-6, c.pwm_bits, c.deadband, c.latency, c.motor_sign)
         self._rng = np.random.default_rng(c.seed)
         self.plant.place(0.0, math.pi + self._rng.uniform(-c.init_alpha, c.init_alpha))
