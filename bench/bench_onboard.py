@@ -2,9 +2,9 @@
 
     PYTHONPATH=. python bench/bench_onboard.py [--seconds 60] [--out DIR]
 
-The shipped policy, exported to C (`export --c`), linked into the virtual rig's firmware
-(`virtual-rig --controller DIR`), deployed for `--seconds` twice on fresh virtual rigs of the seed rig:
-`deploy --on-board` (the board's tick runs it) and the host loop (`deploy`, the default). Per run: missed
+The shipped policy, exported to C (`export --c`), deployed for `--seconds` twice on fresh virtual rigs of
+the seed rig (nothing linked into their firmware): `deploy --on-board` (its blob loaded over the wire, the
+board's tick runs it) and the host loop (`deploy --host-loop`). Per run: missed
 deadlines (host loop: a sample more than a tenth of the period late on the host's clock; on board:
 a control tick more than that late on the rig clock), deadline error p99/max, the board's compute
 time p50/p99/max and its control ticks over one tick (`ctrl_overruns`), lost TELEMETRY, the final
@@ -26,7 +26,7 @@ from furuta_gym.rl.export_c import export_c
 
 def run(seconds: float, out: Path, on_board: bool, module: Path) -> dict:
     log = out / ("onboard.csv" if on_board else "host.csv")
-    with VirtualRig(controller=str(module)) as vr:
+    with VirtualRig() as vr:
         kw = {"on_board": module} if on_board else {"watchdog_ms": 100}
         s = deploy("shipped", vr.spec, seconds, log, home=True, **kw)
         st = vr.state()
