@@ -44,7 +44,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     loop.add_argument(
         "--host-loop", action="store_true", help="run the policy on the host (the default for ONNX, lqr, energy)"
     )
-    p.add_argument("--c-dir", type=Path, default=None, help="where --on-board exports the policy (default: a temp dir)")
+    p.add_argument(
+        "--c-dir", type=Path, default=None, help="where on-board control exports the policy (default: a temp dir)"
+    )
     p.add_argument(
         "--supervision-ms",
         type=int,
