@@ -390,3 +390,20 @@ def test_firmware_without_on_board_control_falls_back_to_the_host_loop_with_a_no
     assert "note: firmware 1.0 has no on-board control (needs 2.0): running the host loop" in err, err
     assert s["loop"] == "host" and s["steps"] >= 5, s
     assert link.core.counters["commands"] >= 5 and link.core.counters["ctrl_ticks"] == 0
+
+
+@pytest.mark.slow
+def test_deploy_runs_an_sb3_policy_on_board_by_default_and_on_the_host_when_told(tmp_path):
+    """The command line with no loop flag loads the shipped policy into the board and runs it there;
+    --host-loop runs it on the host (COMMANDs, no control ticks)."""
+    cmd = [sys.executable, "-m", "furuta_gym.cli", "deploy", "shipped", "--seconds", "1", "--home"]
+    with VirtualRig(prefix=RT) as vr:
+        done = subprocess.run([*cmd, "--rig", vr.spec], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "on board (controller loaded)" in done.stdout and done.stderr == "", (done.stdout, done.stderr)
+        ticks = vr.state()["counters"]["ctrl_ticks"]
+        assert ticks >= 100 and vr.state()["counters"]["commands"] == 0
+        done = subprocess.run([*cmd, "--rig", vr.spec, "--host-loop"], capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "on board" not in done.stdout
+        assert vr.state()["counters"]["ctrl_ticks"] == ticks and vr.state()["counters"]["commands"] >= 50
