@@ -42,11 +42,15 @@ C_TEST_SOURCES = (
     "core/fr_frame.c",
     "core/fr_core.c",
     "core/fr_app.c",
+    "controller/fr_mlp.c",
+    "controller/fr_ctrl.c",
     "boards/host_stub/board_stub.c",
     "tests/test_core.c",
 )
 SKETCH_DIR = FIRMWARE_DIR / "boards" / "teensy41" / "furuta_rig"
 SKETCH_CORE = ("fr_frame.h", "fr_frame.c", "fr_core.h", "fr_core.c", "fr_board.h", "fr_app.h", "fr_app.c")
+#: The controller loader and its runtime, copied into the sketch beside the core (firmware/controller/).
+SKETCH_CONTROLLER = ("fr_mlp.h", "fr_mlp.c", "fr_ctrl.h", "fr_ctrl.c")
 ARM_LIMIT_RAD = 1.25 * math.pi  # default soft limit: beyond the tasks' theta_limit (pi), inside a cable's reach
 OVERSPEED_RAD_S = 20.0  # default arm overspeed limit [rad/s]
 STOP_RAD_S = 0.5  # the quick stop's standstill [rad/s]
@@ -101,8 +105,13 @@ def _run_cc(cmd: list[str], cwd: Path | None = None) -> None:
 
 CONTROLLER_DIR = FIRMWARE_DIR / "controller"
 ONBOARD_SOURCES = ("fr_onboard.c", "fr_onboard.h")
+#: The loader of controllers sent over the wire (CTRL_LOAD_*) and the runtime it evaluates them with.
+LOADER_SOURCES = ("fr_mlp.c", "fr_mlp.h", "fr_ctrl.c", "fr_ctrl.h")
+#: The control period a board runs a loaded controller at unless told [us] (the envs' 100 Hz).
+ONBOARD_PERIOD_US = 10_000
 #: The board's controller buffer [bytes] unless told: a Teensy 4.1 keeps a linked module's weights in its
-#: 8 MB flash; 512 kB is the budget the firmware grants one controller (the shipped actor takes ~70 kB).
+#: 8 MB flash; 512 kB is the budget the firmware grants one linked controller (the shipped actor takes ~70 kB).
+#: A loaded controller's buffer is RAM: at most fr_mlp.c's FR_MLP_BUFFER_BYTES (128 kB).
 ONBOARD_CAPACITY_BYTES = 512 * 1024
 
 
@@ -135,6 +144,24 @@ def controller_id(module_dir: str | Path) -> dict[str, int]:
     }
 
 
+def controller_blob(module_dir: str | Path) -> tuple[bytes, dict[str, int]] | None:
+    """The controller blob an exported module's directory holds for loading over the wire (CTRL_LOAD_*) and its
+    CTRL_CHECK identity (as `controller_id`, with the blob's size and CRC-32), or None (a built-in controller:
+    only linked). ValueError if the blob on disk is not the one its manifest names."""
+    import json
+    import zlib
+
+    ctrl = controller_id(module_dir)
+    info = json.loads((Path(module_dir) / "manifest.json").read_text()).get("blob")
+    if info is None:
+        return None
+    blob = (Path(module_dir) / info["file"]).read_bytes()
+    crc = zlib.crc32(blob) & 0xFFFFFFFF
+    if len(blob) != int(info["bytes"]) or crc != int(info["crc32"], 16):
+        raise ValueError(f"{module_dir}/{info['file']}: {len(blob)} bytes CRC-32 {crc:#010x}, the manifest says {info}")
+    return blob, {**ctrl, "weights_bytes": len(blob), "weights_crc32": crc}
+
+
 def onboard_defines(prefix: str) -> list[str]:
     """The -D flags that make controller/fr_onboard.c link the exported module `prefix`."""
     P_ = prefix.upper()
@@ -162,7 +189,16 @@ def build_core(
     digest = hashlib.sha256()
     for name in CORE_HEADERS + CORE_SOURCES:
         digest.update(name.encode() + b"\0" + (CORE_DIR / name).read_bytes() + b"\0")
-    extra: list[str] = []
+    # the loader of controllers sent over the wire and its runtime, always (firmware/controller/fr_mlp.c)
+    for name in LOADER_SOURCES:
+        digest.update(name.encode() + b"\0" + (CONTROLLER_DIR / name).read_bytes() + b"\0")
+    extra: list[str] = [
+        "-ffp-contract=off",
+        "-DFR_MLP_POSIX_CLOCK",
+        f"-I{CONTROLLER_DIR}",
+        f"-I{CORE_DIR}",
+        str(CONTROLLER_DIR / "fr_mlp.c"),
+    ]
     if controller is not None:
         mdir = Path(controller).resolve()
         prefix = module_prefix(mdir)
@@ -170,18 +206,17 @@ def build_core(
             digest.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
         for name in ONBOARD_SOURCES:
             digest.update(name.encode() + b"\0" + (CONTROLLER_DIR / name).read_bytes() + b"\0")
-        extra = [
-            "-ffp-contract=off",
+        extra += [
             "-DFR_ONBOARD_POSIX_CLOCK",
             *onboard_defines(prefix),
             f"-I{mdir}",
-            f"-I{CORE_DIR}",
-            f"-I{CONTROLLER_DIR}",
             str(mdir / f"{prefix}.c"),
             str(mdir / "fr_ctrl.c"),
             str(CONTROLLER_DIR / "fr_onboard.c"),
         ]
-        digest.update(" ".join(extra).encode())
+    else:
+        extra.append(str(CONTROLLER_DIR / "fr_ctrl.c"))
+    digest.update(" ".join(extra).encode())
     digest.update(" ".join(CFLAGS).encode() + cc_path.encode() + _compiler_id(cc_path).encode() + sys.platform.encode())
     suffix = ".dll" if sys.platform == "win32" else ".dylib" if sys.platform == "darwin" else ".so"
     out_dir = Path(directory) if directory is not None else cache_dir()
@@ -193,7 +228,7 @@ def build_core(
     os.close(fd)
     try:
         cmd = [cc_path, *CFLAGS, "-shared", "-o", tmp, *(str(CORE_DIR / s) for s in CORE_SOURCES), *extra]
-        _run_cc(cmd + (["-lm"] if extra else []))
+        _run_cc(cmd + ["-lm"])
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -219,7 +254,10 @@ def run_c_tests(
                 "-Icore",
                 "-Iboards/host_stub",
                 "-Itests",
+                "-Icontroller",
+                "-ffp-contract=off",
                 *(str(FIRMWARE_DIR / s) for s in C_TEST_SOURCES),
+                "-lm",
                 "-o",
                 exe,
             ],
@@ -249,6 +287,8 @@ def export_sketch(dest: str | Path, config: "FirmwareConfig | None" = None) -> P
         shutil.copy2(f, out / f.name)
     for name in SKETCH_CORE:
         shutil.copy2(CORE_DIR / name, out / name)
+    for name in SKETCH_CONTROLLER:
+        shutil.copy2(FIRMWARE_DIR / "controller" / name, out / name)
     header = out / "board_config.h"
     text = header.read_text()
     for fld in fields(config):
@@ -312,6 +352,15 @@ class _Counters(ctypes.Structure):
     _fields_ = [(name, ctypes.c_uint32) for name in COUNTER_NAMES]
 
 
+class _Loader(ctypes.Structure):  # fr_core.h fr_loader
+    _fields_ = [
+        ("buffer", ctypes.c_void_p),
+        ("capacity", ctypes.c_uint32),
+        ("period_us", ctypes.c_uint32),
+        ("install", ctypes.c_void_p),
+    ]
+
+
 _LIBS: dict[Path, ctypes.CDLL] = {}
 
 
@@ -345,6 +394,10 @@ def load_core(cc: str | None = None, controller: str | Path | None = None) -> ct
         "fr_alpha_count": ([p], ctypes.c_int32),
         "fr_get_counters": ([p, ctypes.POINTER(_Counters)], None),
         "fr_source": ([p], ctypes.c_uint8),
+        "fr_mlp_posix_loader": ([ctypes.c_uint32, ctypes.c_uint32], p),
+        "fr_set_loader": ([p, p], None),
+        "fr_mlp_parse": ([u8p, ctypes.c_uint32], ctypes.c_int),
+        "fr_mlp_action": ([ctypes.POINTER(ctypes.c_float)], ctypes.c_float),
     }
     if controller is not None:
         signatures["fr_onboard_link"] = ([p, ctypes.c_uint32], None)
@@ -503,11 +556,17 @@ class FirmwareCore:
         cc: str | None = None,
         controller: str | Path | None = None,
         capacity_bytes: int = ONBOARD_CAPACITY_BYTES,
+        ctrl_period_us: int = ONBOARD_PERIOD_US,
     ) -> None:
         """controller: an exported module's directory linked as the on-board controller, in a buffer of
-        capacity_bytes [bytes] (None: no controller; CTRL_CHECK then answers NO_CONTROLLER)."""
+        capacity_bytes [bytes] (None: none linked; CTRL_CHECK then answers NO_CONTROLLER until one is loaded).
+        The host may load a controller blob (CTRL_LOAD_*) into a buffer of capacity_bytes (at most the C
+        build's FR_MLP_BUFFER_BYTES) whose period must be ctrl_period_us [us]."""
         if not (isinstance(capacity_bytes, int) and 0 <= capacity_bytes < 2**32):
             raise ValueError(f"capacity_bytes must be an int in 0..2^32-1, got {capacity_bytes!r}")
+        if not (isinstance(ctrl_period_us, int) and 0 < ctrl_period_us < 2**32):
+            raise ValueError(f"ctrl_period_us must be an int in 1..2^32-1 [us], got {ctrl_period_us!r}")
+        self.ctrl_period_us = ctrl_period_us
         self.controller = None if controller is None else str(controller)
         self.capacity_bytes = capacity_bytes
         self._lib = load_core(cc, controller)
@@ -527,6 +586,11 @@ class FirmwareCore:
             raise ValueError(f"fr_init refused {config}: {_INIT_ERRORS.get(err, err)}")
         if self.controller is not None:
             self._lib.fr_onboard_link(self._ptr, self.capacity_bytes)
+        # this core's loader: its own capacity and period, over the library's one static buffer (as on a board;
+        # so a process holds one loaded controller at a time, whichever core loaded it last)
+        static = _Loader.from_address(self._lib.fr_mlp_posix_loader(self.capacity_bytes, self.ctrl_period_us))
+        self._loader = _Loader(static.buffer, static.capacity, static.period_us, static.install)
+        self._lib.fr_set_loader(self._ptr, ctypes.byref(self._loader))
 
     def receive(self, data: bytes, now_us: int) -> None:
         """Bytes from the host, arriving at rig time now_us (uint32, wraps)."""
