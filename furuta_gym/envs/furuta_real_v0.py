@@ -13,11 +13,11 @@ from typing import Any, Generator
 import gymnasium as gym
 import numpy as np
 
+from furuta_gym.rig import settle
 from furuta_gym.rig.client import ControllerRefused, Rig, RigError, RigState, fault_names
 from furuta_gym.rig.pacing import SPIN, sleep_until
 from furuta_gym.rig.protocol import ONBOARD_SUPERVISION_MS, WATCHDOG_MS, Flag, FrameType, Mode
 from furuta_gym.sim.actuator import AmplifierConfig, motor_torque
-from furuta_gym.sim.rewards import wrap_angle
 from furuta_gym.sim.sensors import count_resolution
 from furuta_gym.sim.task import FurutaTask, action_space, observation_space, step_info
 
@@ -274,62 +274,8 @@ class FurutaRealEnv(gym.Env):
             f"(POLLed every {self.reply_timeout * 1e3:g} ms); rig disabled"
         )
 
-    def _poll_settled(self, what: str, timeout: float, done: Any, control: Any = None) -> RigState:
-        """Sample at the control rate until `done(history)` (a list of (theta, alpha) counts), or time out."""
-        history: list[tuple[int, int]] = []
-        start = time.perf_counter()
-        deadline = start
-        while True:
-            deadline += self.dt
-            self._sleep_until(deadline)
-            state = self._sample()
-            if state.faults:
-                self._disable()
-                raise RigError(f"{self.rig.spec}: fault {fault_names(state.faults)} while {what}; rig disabled")
-            history.append((state.theta_count, state.alpha_count))
-            if done(history):
-                return state
-            if time.perf_counter() - start > timeout:
-                self._disable()
-                raise RigError(f"{self.rig.spec}: timed out after {timeout:g} s {what}; rig disabled")
-            if control is not None:
-                self.rig.command(control(state, history), self.reply_timeout)
-
     def _angles(self, counts: tuple[int, int]) -> tuple[float, float]:
         return float(counts[0] * self.resolution[0]), float(np.pi + counts[1] * self.resolution[1])
-
-    def _recentre(self) -> None:
-        """Bring the arm within recentre_tolerance of 0 with a gentle, torque-limited PD (rig enabled)."""
-        p = self.nominal_params
-        from furuta_gym.sim.controllers import torque_to_action
-
-        t_max = self.recentre_torque * p.torque_max
-        w = 2 * np.pi * 1.0  # 1 Hz closed loop
-        kp, kd = p.C1 * w**2, 2 * p.C1 * w
-        n_still = max(2, int(round(0.2 / self.dt)))
-
-        def near(h: list[tuple[int, int]]) -> bool:
-            return len(h) >= n_still and all(abs(self._angles(c)[0]) < self.recentre_tolerance for c in h[-n_still:])
-
-        def control(state: RigState, h: list[tuple[int, int]]) -> int:
-            theta = self._angles(h[-1])[0]
-            theta_dot = (theta - self._angles(h[-2])[0]) / self.dt if len(h) > 1 else 0.0
-            torque = float(np.clip(-kp * theta - kd * theta_dot, -t_max, t_max))
-            return self._mV(float(torque_to_action(p, torque, theta_dot)[0]))
-
-        try:
-            self.rig.enable()
-        except RigError as exc:
-            if "ARM_LIMIT" in str(exc):
-                raise RigError(
-                    f"{self.rig.spec}: the arm is beyond the firmware's soft limit, where the rig cannot "
-                    f"be enabled; turn it back towards the centre by hand"
-                ) from None
-            raise
-        try:
-            self._poll_settled("recentring the arm", self.recentre_timeout, near, control)
-        finally:
-            self._disable()
 
     def _mV(self, a: float) -> int:
         return int(np.clip(round(a * self.nominal_params.V_cmd_max * 1000), -self._cmd_limit, self._cmd_limit))
@@ -344,28 +290,26 @@ class FurutaRealEnv(gym.Env):
             cleared = cleared + self._clear_or_refuse(state)
         cfg = self.task.task
         hanging = cfg.start == "hanging"
-        n = max(2, int(round(self.settle_seconds / self.dt)))
-
-        def still(h: list[tuple[int, int]]) -> bool:
-            if len(h) < n:
-                return False
-            last = np.array(h[-n:])
-            _, alpha = self._angles(h[-1])
-            if hanging:
-                near = abs(wrap_angle(alpha - np.pi)) < 0.1
-            else:
-                near = abs(wrap_angle(alpha)) < cfg.init_alpha_range
-            return near and bool(np.all(np.ptp(last, axis=0) <= self.still_counts))
-
-        what = (
-            "waiting for the pendulum to hang still"
-            if hanging
-            else f"waiting for the pendulum to be held within {cfg.init_alpha_range} rad of upright"
-        )
         for _ in range(3):  # recentre, settle; again if the arm drifted off centre meanwhile
             if hanging and abs(self._angles((state.theta_count, state.alpha_count))[0]) >= self.recentre_tolerance:
-                self._recentre()
-            state = self._poll_settled(what, self.settle_timeout, still)
+                settle.recentre(
+                    self.rig,
+                    self.nominal_params,
+                    self.dt,
+                    tolerance=self.recentre_tolerance,
+                    torque=self.recentre_torque,
+                    timeout=self.recentre_timeout,
+                    stall_timeout=self.stall_timeout,
+                )
+            state = settle.wait_still(
+                self.rig,
+                self.dt,
+                seconds=self.settle_seconds,
+                still_counts=self.still_counts,
+                timeout=self.settle_timeout,
+                upright_within=None if hanging else cfg.init_alpha_range,
+                stall_timeout=self.stall_timeout,
+            )
             if not hanging or abs(self._angles((state.theta_count, state.alpha_count))[0]) < self.recentre_tolerance:
                 break
         else:

@@ -4,8 +4,9 @@
 the firmware's soft limit) with a gentle PD whose torque is limited to `torque` x the rig's full
 torque, then disables it. `wait_still` polls the disabled rig until the pendulum hangs still. Both
 sample every `period` [s] of rig time, paced `time_scale` times faster than real time (inf: no
-pacing, for a virtual rig in lockstep), and raise `RigError` naming the rig when they time out; the
-rig is left disabled on every exit.
+pacing, for a virtual rig in lockstep), and raise `RigError` naming the rig when they time out, on a
+fault, or (given `stall_timeout`) when no STATE comes for that long; the rig is left disabled on every
+exit. `furuta-gym record` and FurutaReal-v0's `reset` both use them.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import numpy as np
 
 from furuta_gym.sim.controllers import torque_to_action
 from furuta_gym.sim.params import FurutaParams, as_params
+from furuta_gym.sim.rewards import wrap_angle
+from furuta_gym.sim.sensors import count_resolution
 
 from .client import Rig, RigError, RigState, fault_names
 from .pacing import sleep_until
@@ -34,14 +37,18 @@ def _loop(
     timeout: float,
     done: Callable[[list[RigState]], bool],
     control: Callable[[list[RigState]], int] | None = None,
+    stall_timeout: float | None = None,
 ) -> RigState:
     """Sample every `period` [s of rig time] (COMMAND `control(history)` [mV], else POLL) until
-    `done(history)`; RigError after `timeout` [s of rig time] or on a fault."""
+    `done(history)`; RigError after `timeout` [s of rig time], on a fault, or after `stall_timeout` [s]
+    (None: no limit) without a STATE."""
     if not (period > 0 and time_scale > 0 and timeout > 0):
         raise ValueError(f"need period, time_scale, timeout > 0, got {period!r}, {time_scale!r}, {timeout!r}")
+    if stall_timeout is not None and not stall_timeout > 0:
+        raise ValueError(f"stall_timeout must be > 0 s or None, got {stall_timeout!r}")
     history: list[RigState] = []
     wall = period / time_scale
-    deadline = time.perf_counter()
+    deadline = last_state = time.perf_counter()
     timeout_s = 1.0 if math.isinf(time_scale) else max(rig.reply_timeout, 0.005)
     for k in range(int(math.ceil(timeout / period)) + 1):
         if k and wall > 0:
@@ -50,8 +57,15 @@ def _loop(
         cmd = control(history) if control is not None and history else 0
         state = rig.command(cmd, timeout_s) if control is not None else rig.poll(timeout_s)
         if state is None:
+            if stall_timeout is not None and time.perf_counter() - last_state > stall_timeout:
+                rig.disable()
+                raise RigError(
+                    f"{rig.spec}: no STATE within {stall_timeout * 1e3:g} ms "
+                    f"(asked every {period * 1e3:g} ms) while {what}; rig disabled"
+                )
             continue
-        if state.faulted:
+        last_state = time.perf_counter()
+        if state.faulted or state.faults:
             rig.disable()
             raise RigError(f"{rig.spec}: fault {fault_names(state.faults)} while {what}; rig disabled")
         history.append(state)
@@ -63,7 +77,10 @@ def _loop(
 
 def _angles(rig: Rig, s: RigState) -> tuple[float, float]:
     assert rig.info is not None
-    return 2 * math.pi * s.theta_count / rig.info.theta_cpr, math.pi + 2 * math.pi * s.alpha_count / rig.info.alpha_cpr
+    return (
+        s.theta_count * count_resolution(rig.info.theta_cpr),
+        math.pi + s.alpha_count * count_resolution(rig.info.alpha_cpr),
+    )
 
 
 def recentre(
@@ -74,11 +91,13 @@ def recentre(
     tolerance: float = TOLERANCE,
     torque: float = 0.25,
     timeout: float = 15.0,
+    stall_timeout: float | None = None,
 ) -> RigState:
     """Drive the arm within `tolerance` [rad] of count 0 and hold it there 0.2 s, then disable the rig.
 
     PD at a 1 Hz closed loop on `params`' C1 (the nominal rig), its torque limited to `torque` x
     `params.torque_max`; returns the last STATE. Does nothing (beyond one POLL) if the arm is centred.
+    `stall_timeout` [s]: see `_loop`.
     """
     p = as_params(params)
     if not (0 < torque <= 1 and tolerance > 0):
@@ -115,7 +134,7 @@ def recentre(
             ) from None
         raise
     try:
-        return _loop(rig, "recentring the arm", period, time_scale, timeout, near, control)
+        return _loop(rig, "recentring the arm", period, time_scale, timeout, near, control, stall_timeout)
     finally:
         rig.disable()
 
@@ -128,17 +147,26 @@ def wait_still(
     still_counts: int = 2,
     hanging_within: float = 0.1,
     timeout: float = 60.0,
+    upright_within: float | None = None,
+    stall_timeout: float | None = None,
 ) -> RigState:
-    """POLL the (disabled) rig until the pendulum hangs within `hanging_within` [rad] of hanging and
-    neither encoder moved more than `still_counts` counts over `seconds` [s]; returns that STATE."""
+    """POLL the (disabled) rig until the pendulum hangs within `hanging_within` [rad] of hanging (or,
+    given `upright_within` [rad], is held within that of upright) and neither encoder moved more than
+    `still_counts` counts over `seconds` [s]; returns that STATE. `stall_timeout` [s]: see `_loop`."""
     n = max(2, int(round(seconds / period)))
+    target, within = (math.pi, hanging_within) if upright_within is None else (0.0, upright_within)
+    what = (
+        "waiting for the pendulum to hang still"
+        if upright_within is None
+        else f"waiting for the pendulum to be held within {upright_within} rad of upright"
+    )
 
     def still(h: list[RigState]) -> bool:
         if len(h) < n:
             return False
         counts = np.array([(s.theta_count, s.alpha_count) for s in h[-n:]])
         alpha = _angles(rig, h[-1])[1]
-        hanging = abs((alpha - math.pi + math.pi) % (2 * math.pi) - math.pi) < hanging_within
-        return hanging and bool(np.all(np.ptp(counts, axis=0) <= still_counts))
+        near = abs(wrap_angle(alpha - target)) < within
+        return near and bool(np.all(np.ptp(counts, axis=0) <= still_counts))
 
-    return _loop(rig, "waiting for the pendulum to hang still", period, time_scale, timeout, still)
+    return _loop(rig, what, period, time_scale, timeout, still, stall_timeout=stall_timeout)
