@@ -1,10 +1,11 @@
-"""``furuta-gym deploy``: its options checked (the policy before the rig is opened) -> `furuta_gym.deploy.deploy.run`."""
+"""``furuta-gym deploy``: its options checked (the policy before the rig is opened) -> `furuta_gym.deploy.deploy.deploy`."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from furuta_gym.rig.protocol import ONBOARD_SUPERVISION_MS, WATCHDOG_MS
 
@@ -72,14 +73,14 @@ def add_rig_flags(p: argparse.ArgumentParser) -> None:
     )
 
 
-def check(args: argparse.Namespace) -> None:
-    """A ValueError naming a bad option, before any device is opened: the policy (its file or name; a factory
-    is called on the simulated env, so one that gives no policy fails here), the env kwargs' JSON, the episode
-    length and the watchdog."""
+def check(args: argparse.Namespace) -> dict[str, Any]:
+    """The env kwargs parsed from their JSON; a ValueError naming a bad option, before any device is opened:
+    the policy (its file or name; a factory is called on the simulated env, so one that gives no policy fails
+    here), the env kwargs' JSON, the episode length and the watchdog."""
     from furuta_gym.benchmark.policies import check_policy_spec, is_factory_spec, load_policy_for, policy_env
 
     check_policy_spec(args.policy)
-    json_object(args.env_kwargs, "--env-kwargs")
+    env_kwargs = json_object(args.env_kwargs, "--env-kwargs")
     if not args.seconds > 0:
         raise ValueError(f"--seconds must be > 0, got {args.seconds!r}")
     from furuta_gym.rig.protocol import WATCHDOG_MAX_MS, WATCHDOG_MIN_MS
@@ -101,22 +102,22 @@ def check(args: argparse.Namespace) -> None:
         raise ValueError(f"VecNormalize stats file {args.vecnormalize!r} does not exist")
     if is_factory_spec(args.policy):
         load_policy_for(args.policy, args.sim_env or policy_env(args.policy))
+    return env_kwargs
 
 
-def export_for_board(args: argparse.Namespace) -> Path:
-    """--on-board: export the policy to C (`export --c`) for the sim env and its kwargs; the module's directory."""
+def export_for_board(args: argparse.Namespace, env_kwargs: dict[str, Any]) -> Path:
+    """--on-board: export the policy to C (`export --c`) for the sim env and `env_kwargs`; the module's directory."""
     import tempfile
 
     from furuta_gym.benchmark.policies import policy_env
     from furuta_gym.rl.export_c import export_c
 
     out = args.c_dir if args.c_dir is not None else Path(tempfile.mkdtemp(prefix="furuta-onboard-"))
-    kwargs = json_object(args.env_kwargs, "--env-kwargs")
     export_c(
         args.policy,
         out,
         env_id=args.sim_env or policy_env(args.policy),
-        env_kwargs=kwargs or None,
+        env_kwargs=env_kwargs or None,
         algo=args.algo,
         vecnormalize=args.vecnormalize,
     )
@@ -138,15 +139,41 @@ def on_board_default(policy: str) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    check(args)
+    """Deploy with parsed options; the exit status: 0, 3 (`EXIT_FAULT`) for a run that ended in a fault, 130
+    for ^C. A rig or link error propagates (`furuta_gym.cli` prints it as one line naming the device)."""
+    env_kwargs = check(args)
+    from furuta_gym.benchmark.policies import policy_env
     from furuta_gym.deploy import deploy
 
-    args.on_board_dir, args.on_board_fallback = None, False
+    on_board_dir, on_board_fallback = None, False
     if args.on_board:
-        args.on_board_dir = export_for_board(args)
+        on_board_dir = export_for_board(args, env_kwargs)
     elif not args.host_loop and on_board_default(args.policy) is None:  # the default: on board where it can
         try:
-            args.on_board_dir, args.on_board_fallback = export_for_board(args), True
+            on_board_dir, on_board_fallback = export_for_board(args, env_kwargs), True
         except ValueError as exc:  # an actor the C export does not support
             print(f"note: running the host loop: {exc}", file=sys.stderr)
-    return deploy.run(args)
+    summary = deploy.deploy(
+        args.policy,
+        args.rig,
+        args.seconds,
+        args.log,
+        args.sim_env or policy_env(args.policy),
+        env_kwargs,
+        args.watchdog_ms,
+        home=args.home,
+        clear_faults=args.clear_faults,
+        algo=args.algo,
+        vecnormalize=args.vecnormalize,
+        onnx_actions=args.onnx_actions,
+        on_board=on_board_dir,
+        supervision_ms=args.supervision_ms,
+        on_board_fallback=on_board_fallback,
+    )
+    print(deploy.format_summary(summary))
+    if summary["stop_reason"] == "interrupted":
+        return 130
+    if summary["faults"]:
+        print(f"the run ended in fault(s): {', '.join(summary['faults'])}", file=sys.stderr)
+        return deploy.EXIT_FAULT
+    return 0

@@ -1,9 +1,10 @@
 """``furuta-gym record``: its options checked (the excitation file before the rig is opened) ->
-`furuta_gym.deploy.record.run`."""
+`furuta_gym.deploy.record.record`."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from .deploy import add_rig_flags
@@ -54,5 +55,28 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--settle-timeout must be > 0 s, got {args.settle_timeout!r}")
     from furuta_gym.deploy import record
 
-    record.load_excitation(args.excitation)  # a ValueError for a missing or malformed file, before the rig
-    return record.run(args)
+    _, _, meta, notes = record.load_excitation(args.excitation)  # a ValueError for a bad file, before the rig
+    print(f"{args.excitation}: experiment {meta.get('experiment', '?')}" + "".join(f"\n  {n}" for n in notes))
+    wait = None
+    if not args.yes and sys.stdin.isatty():
+        wait = lambda: input("set the rig up as above, then press Enter to start (^C to abort) ")  # noqa: E731
+    s = record.record(  # a rig or link error propagates: the CLI prints it as one line naming the device
+        args.excitation,
+        args.rig,
+        args.out,
+        record.CONTROL_FREQ if args.rate is None else args.rate,
+        args.time_scale,
+        wait,
+        home=args.home,
+        clear_faults=args.clear_faults,
+        recentre=not args.no_recentre,
+        params=args.params,
+        settle_timeout=args.settle_timeout,
+        progress=lambda line: print(f"record: {line}", flush=True),
+    )
+    c = s["counters"]
+    print(
+        f"wrote {s['out']}: {s['samples']} samples; late samples {s['late']}, lost commands {s['lost_commands']}, "
+        f"dropped replies {c['dropped']}, CRC errors {c['crc_errors']}"
+    )
+    return 0

@@ -24,7 +24,6 @@ device and the cause; the log written so far is kept), 130 for ^C (`furuta_gym.c
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -54,40 +53,6 @@ EXTRA = (
 
 #: Exit status of a run that ended in a latched fault (`furuta_gym.cli.EXIT_DEVICE`).
 EXIT_FAULT = 3
-
-
-def run(args: argparse.Namespace) -> int:
-    """Deploy with parsed options; the exit status. A rig or link error propagates (the CLI prints it as one
-    line naming the device, exit `EXIT_FAULT`); the log written so far is kept."""
-    from furuta_gym.benchmark.policies import policy_env
-
-    kwargs = json.loads(args.env_kwargs)
-    if not isinstance(kwargs, dict):
-        raise ValueError(f"--env-kwargs must be a JSON object, got {args.env_kwargs!r}")
-    summary = deploy(
-        args.policy,
-        args.rig,
-        args.seconds,
-        args.log,
-        args.sim_env or policy_env(args.policy),
-        kwargs,
-        args.watchdog_ms,
-        home=args.home,
-        clear_faults=args.clear_faults,
-        algo=args.algo,
-        vecnormalize=args.vecnormalize,
-        onnx_actions=args.onnx_actions,
-        on_board=getattr(args, "on_board_dir", None),
-        supervision_ms=getattr(args, "supervision_ms", ONBOARD_SUPERVISION_MS),
-        on_board_fallback=getattr(args, "on_board_fallback", False),
-    )
-    print(format_summary(summary))
-    if summary["stop_reason"] == "interrupted":
-        return 130
-    if summary["faults"]:
-        print(f"the run ended in fault(s): {', '.join(summary['faults'])}", file=sys.stderr)
-        return EXIT_FAULT
-    return 0
 
 
 def _quiet_torch() -> None:

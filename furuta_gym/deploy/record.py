@@ -18,9 +18,7 @@ or link error (one line naming the device and the cause; the log written so far 
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -104,7 +102,7 @@ def record(
     clear_faults: bool = False,
     recentre: bool = True,
     params: FurutaParams | str | None = None,
-    settle_timeout: float = 60.0,
+    settle_timeout: float = settle.STILL_TIMEOUT,
     progress: Callable[[str], object] | None = None,
 ) -> dict[str, Any]:
     """Play `excitation` on `rig` (a spec, `Rig` or Transport) and write the log `out`; returns a summary.
@@ -221,31 +219,3 @@ def record(
         "notes": notes,
         "out": str(out),
     }
-
-
-def run(args: argparse.Namespace) -> int:
-    _, _, meta, notes = load_excitation(args.excitation)
-    print(f"{args.excitation}: experiment {meta.get('experiment', '?')}" + "".join(f"\n  {n}" for n in notes))
-    wait = None
-    if not args.yes and sys.stdin.isatty():
-        wait = lambda: input("set the rig up as above, then press Enter to start (^C to abort) ")  # noqa: E731
-    s = record(  # a rig or link error propagates: the CLI prints it as one line naming the device
-        args.excitation,
-        args.rig,
-        args.out,
-        CONTROL_FREQ if args.rate is None else args.rate,
-        args.time_scale,
-        wait,
-        home=args.home,
-        clear_faults=args.clear_faults,
-        recentre=not args.no_recentre,
-        params=args.params,
-        settle_timeout=args.settle_timeout,
-        progress=lambda line: print(f"record: {line}", flush=True),
-    )
-    c = s["counters"]
-    print(
-        f"wrote {s['out']}: {s['samples']} samples; late samples {s['late']}, lost commands {s['lost_commands']}, "
-        f"dropped replies {c['dropped']}, CRC errors {c['crc_errors']}"
-    )
-    return 0
