@@ -27,6 +27,10 @@ from .pacing import sleep_until
 
 #: The arm counts as centred within this [rad] of count 0.
 TOLERANCE = 0.1
+#: `recentre`'s torque limit, a fraction of the rig's full torque, and its timeout [s].
+TORQUE, RECENTRE_TIMEOUT = 0.25, 15.0
+#: `wait_still`: the pendulum still for this long [s], within this many counts, before this timeout [s].
+STILL_SECONDS, STILL_COUNTS, STILL_TIMEOUT = 0.5, 2, 60.0
 
 
 def _loop(
@@ -89,8 +93,8 @@ def recentre(
     period: float = 0.01,
     time_scale: float = 1.0,
     tolerance: float = TOLERANCE,
-    torque: float = 0.25,
-    timeout: float = 15.0,
+    torque: float = TORQUE,
+    timeout: float = RECENTRE_TIMEOUT,
     stall_timeout: float | None = None,
 ) -> RigState:
     """Drive the arm within `tolerance` [rad] of count 0 and hold it there 0.2 s, then disable the rig.
@@ -143,10 +147,10 @@ def wait_still(
     rig: Rig,
     period: float = 0.01,
     time_scale: float = 1.0,
-    seconds: float = 0.5,
-    still_counts: int = 2,
+    seconds: float = STILL_SECONDS,
+    still_counts: int = STILL_COUNTS,
     hanging_within: float = 0.1,
-    timeout: float = 60.0,
+    timeout: float = STILL_TIMEOUT,
     upright_within: float | None = None,
     stall_timeout: float | None = None,
 ) -> RigState:
