@@ -1,4 +1,4 @@
-"""``furuta-gym virtual-rig``: its options -> `furuta_gym.rig.virtual.run_cli`."""
+"""``furuta-gym virtual-rig``: its options -> a `VirtualRigConfig` -> `furuta_gym.rig.virtual.serve`."""
 
 from __future__ import annotations
 
@@ -72,4 +72,27 @@ def _catch_up_ms(text: str) -> float | None:
 def run(args: argparse.Namespace) -> int:
     from furuta_gym.rig import virtual
 
-    return virtual.run_cli(args)
+    config = virtual.VirtualRigConfig(
+        params=args.params,
+        seed=args.seed,
+        init_alpha=args.init_alpha,
+        speed=args.speed,
+        tick_us=args.tick_us,
+        watchdog_ms=args.watchdog_ms,
+        arm_limit_rad=args.arm_limit,
+        overspeed_rad_s=args.overspeed,
+        motor_sign=-1 if args.reverse_motor else 1,
+        pwm_bits=args.pwm_bits,
+        deadband=args.deadband,
+        latency=args.latency,
+        lockstep=args.lockstep,
+        spin_us=args.spin_us,
+        max_catch_up_us=None if args.max_catch_up_ms is None else int(round(args.max_catch_up_ms * 1000)),
+        corrupt_tx=args.corrupt_tx,
+        truth=args.truth,
+        udp=args.udp,
+        controller=args.controller,
+        ctrl_capacity_bytes=args.ctrl_capacity,
+        ctrl_period_us=args.ctrl_period_us,
+    )
+    return virtual.serve(config, args.control, args.seconds)

@@ -37,7 +37,6 @@ arm encoder whose counts stop (a loose coupling, a cut signal wire).
 
 from __future__ import annotations
 
-import argparse
 import gc
 import json
 import math
@@ -615,31 +614,10 @@ class VirtualRig:
         self.stop()
 
 
-# ------------------------------------------------------------------------------------------------ CLI
-def run_cli(args: argparse.Namespace) -> int:
-    config = VirtualRigConfig(
-        params=args.params,
-        seed=args.seed,
-        init_alpha=args.init_alpha,
-        speed=args.speed,
-        tick_us=args.tick_us,
-        watchdog_ms=args.watchdog_ms,
-        arm_limit_rad=args.arm_limit,
-        overspeed_rad_s=args.overspeed,
-        motor_sign=-1 if args.reverse_motor else 1,
-        pwm_bits=args.pwm_bits,
-        deadband=args.deadband,
-        latency=args.latency,
-        lockstep=args.lockstep,
-        spin_us=args.spin_us,
-        max_catch_up_us=None if args.max_catch_up_ms is None else int(round(args.max_catch_up_ms * 1000)),
-        corrupt_tx=args.corrupt_tx,
-        truth=args.truth,
-        udp=args.udp,
-        controller=args.controller,
-        ctrl_capacity_bytes=args.ctrl_capacity,
-        ctrl_period_us=args.ctrl_period_us,
-    )
+def serve(config: VirtualRigConfig, control: bool = False, seconds: float | None = None) -> int:
+    """Run a virtual rig of `config` in this process (`furuta-gym virtual-rig`): its spec on stdout, a line
+    about it on stderr, then the loop (`control`: the stdin control channel; for `seconds` [s], None: until
+    ^C); exit status 0."""
     loop = RigLoop(config)
     print(loop.link.spec, flush=True)
     print(
@@ -649,7 +627,7 @@ def run_cli(args: argparse.Namespace) -> int:
         flush=True,
     )
     try:
-        loop.run(args.control, args.seconds)
+        loop.run(control, seconds)
     except KeyboardInterrupt:
         pass
     return 0
