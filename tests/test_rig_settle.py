@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import pytest
 
 from furuta_gym.rig.client import RigError
-from furuta_gym.rig.settle import wait_still
+from furuta_gym.rig.settle import home, wait_still
 
 
 class StubRig:
@@ -20,10 +20,11 @@ class StubRig:
     info = SimpleNamespace(theta_cpr=4096, alpha_cpr=4096)
 
     def __init__(self, states: list) -> None:
-        self.states, self.disabled = list(states), 0
+        self.states, self.disabled, self.polled = list(states), 0, []
 
     def poll(self, timeout: float) -> object:
         s = self.states.pop(0) if len(self.states) > 1 else self.states[0]
+        self.polled.append(s)
         if s is None:  # a reply that does not come: the link waits for it
             time.sleep(timeout)
         return s
@@ -34,6 +35,9 @@ class StubRig:
     def disable(self) -> bool:
         self.disabled += 1
         return True
+
+    def home(self) -> None:
+        self.homed_after = list(self.polled)
 
 
 def state(alpha_count: int = 0, faults: int = 0) -> SimpleNamespace:
@@ -72,3 +76,18 @@ def test_the_upright_wait_takes_a_pendulum_held_still_near_upright_only():
         wait_still(StubRig([state(0)]), time_scale=math.inf, timeout=0.3, upright_within=0.2)
     with pytest.raises(RigError, match="hang still"):  # held upright is not hanging
         wait_still(StubRig([state(upright)]), time_scale=math.inf, timeout=0.3)
+
+
+def test_home_waits_for_a_swinging_pendulum_to_rest_then_zeroes_where_it_hangs():
+    """A swing that decays to rest at an arbitrary count (not homed: no angle check); HOME only then."""
+    swing = [state(int(300 * math.cos(k / 5) * 0.9**k) + 777) for k in range(80)]
+    rig = StubRig(swing + [state(777)])
+    rest = home(rig, time_scale=math.inf)
+    last = [s.alpha_count for s in rig.homed_after[-50:]]  # 0.5 s at 10 ms
+    assert rest.alpha_count == last[-1] and max(last) - min(last) <= 2
+    first = [s.alpha_count for s in rig.homed_after[:50]]
+    assert max(first) - min(first) > 100  # it did swing: HOME waited through it
+    rig = StubRig([state(700 + 100 * (k % 2)) for k in range(200)])  # swinging on: refused, nothing zeroed
+    with pytest.raises(RigError, match=r"stub:rig: timed out after 0.3 s waiting for the pendulum to hang still"):
+        home(rig, time_scale=math.inf, timeout=0.3)
+    assert not hasattr(rig, "homed_after") and rig.disabled == 1

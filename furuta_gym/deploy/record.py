@@ -145,23 +145,7 @@ def record(
                 f"limit is {limit:.3g} rad; write the excitations for it: furuta-gym sysid --excitations DIR "
                 f"--arm-limit {limit:.4g}"
             )
-        state = client.poll()
-        if state is not None and state.faulted:
-            if not clear_faults:
-                raise RigError(
-                    f"{client.spec}: the rig has latched fault(s) {', '.join(fault_names(state.faults))}: find "
-                    "and fix the cause, then run again with --clear-faults"
-                )
-            client.clear_fault()
-        if home:
-            client.home()
-        elif state is not None and not state.homed:
-            raise RigError(
-                f"{client.spec}: the rig is not homed since power-up (count 0 is wherever the board started): "
-                "put the arm at its centre mark, the pendulum hanging still, and pass --home"
-            )
-        client.set_watchdog(watchdog_ms)
-        client.check_polarity()
+        settle.prepare(client, client.poll(), home, clear_faults, watchdog_ms, dt, time_scale)
         say = progress or (lambda line: None)
         if recentre:
             say("recentring the arm")

@@ -178,29 +178,16 @@ class FurutaRealEnv(gym.Env):
     def _prepare(self, home: bool, watchdog_ms: int) -> None:
         """Latched faults (refused, or cleared on request), homing, the watchdog, the polarity check."""
         self.rig.disable()
-        state = self._sample()
-        if state.faulted:
-            self._cleared_at_start = self._clear_or_refuse(state)
-        if home:
-            self.rig.home()
-        elif not (self.rig.poll(0.1) or state).homed:
-            raise RigError(
-                f"{self.rig.spec}: the rig is not homed since power-up (count 0 is wherever the board started): "
-                "put the arm at its centre mark, the pendulum hanging still, and pass --home (home=True)"
-            )
-        self.rig.set_watchdog(watchdog_ms)
-        self.rig.check_polarity()
-
-    def _clear_or_refuse(self, state: RigState) -> list[str]:
-        """The names of `state`'s latched faults, cleared if `clear_faults`; else RigError naming them."""
-        names = fault_names(state.faults)
-        if not self.clear_faults:
-            raise RigError(
-                f"{self.rig.spec}: the rig has latched fault(s) {', '.join(names)}: find and fix the cause, "
-                "then run again with --clear-faults (clear_faults=True)"
-            )
-        self.rig.clear_fault()
-        return names
+        self._cleared_at_start = settle.prepare(
+            self.rig,
+            self._sample(),
+            home,
+            self.clear_faults,
+            watchdog_ms,
+            self.dt,
+            stall_timeout=self.stall_timeout,
+            hint=" ({option}=True)",
+        )
 
     def _warm_up(self) -> None:
         """Run a period's computation once, with the rig disabled, so that the first step does not load (or,
@@ -287,7 +274,7 @@ class FurutaRealEnv(gym.Env):
         state = self._sample()
         cleared, self._cleared_at_start = self._cleared_at_start, []
         if state.faulted:
-            cleared = cleared + self._clear_or_refuse(state)
+            cleared = cleared + settle.clear_or_refuse(self.rig, state, self.clear_faults, " ({option}=True)")
         cfg = self.task.task
         hanging = cfg.start == "hanging"
         for _ in range(3):  # recentre, settle; again if the arm drifted off centre meanwhile

@@ -149,28 +149,87 @@ def wait_still(
     time_scale: float = 1.0,
     seconds: float = STILL_SECONDS,
     still_counts: int = STILL_COUNTS,
-    hanging_within: float = 0.1,
+    hanging_within: float | None = 0.1,
     timeout: float = STILL_TIMEOUT,
     upright_within: float | None = None,
     stall_timeout: float | None = None,
 ) -> RigState:
     """POLL the (disabled) rig until the pendulum hangs within `hanging_within` [rad] of hanging (or,
-    given `upright_within` [rad], is held within that of upright) and neither encoder moved more than
-    `still_counts` counts over `seconds` [s]; returns that STATE. `stall_timeout` [s]: see `_loop`."""
+    given `upright_within` [rad], is held within that of upright; both None: anywhere, for a rig not
+    homed yet) and neither encoder moved more than `still_counts` counts over `seconds` [s]; returns
+    that STATE. `stall_timeout` [s]: see `_loop`."""
     n = max(2, int(round(seconds / period)))
     target, within = (math.pi, hanging_within) if upright_within is None else (0.0, upright_within)
     what = (
-        "waiting for the pendulum to hang still"
-        if upright_within is None
-        else f"waiting for the pendulum to be held within {upright_within} rad of upright"
+        f"waiting for the pendulum to be held within {upright_within} rad of upright"
+        if upright_within is not None
+        else "waiting for the pendulum to hang still"
     )
 
     def still(h: list[RigState]) -> bool:
         if len(h) < n:
             return False
         counts = np.array([(s.theta_count, s.alpha_count) for s in h[-n:]])
-        alpha = _angles(rig, h[-1])[1]
-        near = abs(wrap_angle(alpha - target)) < within
+        near = within is None or abs(wrap_angle(_angles(rig, h[-1])[1] - target)) < within
         return near and bool(np.all(np.ptp(counts, axis=0) <= still_counts))
 
     return _loop(rig, what, period, time_scale, timeout, still, stall_timeout=stall_timeout)
+
+
+def home(
+    rig: Rig,
+    period: float = 0.01,
+    time_scale: float = 1.0,
+    seconds: float = STILL_SECONDS,
+    still_counts: int = STILL_COUNTS,
+    timeout: float = STILL_TIMEOUT,
+    stall_timeout: float | None = None,
+) -> RigState:
+    """Zero the (disabled) rig's counts where it rests: first wait until neither encoder moved more than
+    `still_counts` counts over `seconds` [s] (a swinging pendulum would put its zero off hanging), then
+    HOME. RigError naming the rig after `timeout` [s]; returns the last STATE before homing."""
+    state = wait_still(rig, period, time_scale, seconds, still_counts, None, timeout, stall_timeout=stall_timeout)
+    rig.home()
+    return state
+
+
+def clear_or_refuse(rig: Rig, state: RigState, clear_faults: bool, hint: str = "") -> list[str]:
+    """The names of `state`'s latched faults, cleared on the rig if `clear_faults`; else RigError naming
+    them (`hint`: see `prepare`)."""
+    names = fault_names(state.faults)
+    if not clear_faults:
+        raise RigError(
+            f"{rig.spec}: the rig has latched fault(s) {', '.join(names)}: find and fix the cause, "
+            f"then run again with --clear-faults{hint.format(option='clear_faults')}"
+        )
+    rig.clear_fault()
+    return names
+
+
+def prepare(
+    rig: Rig,
+    state: RigState | None,
+    home_now: bool,
+    clear_faults: bool,
+    watchdog_ms: int,
+    period: float = 0.01,
+    time_scale: float = 1.0,
+    stall_timeout: float | None = None,
+    hint: str = "",
+) -> list[str]:
+    """Before a run on the disabled rig whose last STATE is `state`: refuse its latched faults by name
+    unless `clear_faults` (then clear them), `home` it where it rests (`home_now`) or refuse a rig not
+    homed since power-up, set the watchdog [ms] and run the polarity check. Returns the names of the
+    faults cleared. `hint`: how the caller spells the options beside `--clear-faults` / `--home`, a
+    format string of `option` (e.g. " ({option}=True)")."""
+    cleared = clear_or_refuse(rig, state, clear_faults, hint) if state is not None and state.faulted else []
+    if home_now:
+        home(rig, period, time_scale, stall_timeout=stall_timeout)
+    elif (latest := rig.poll(0.1) or state) is not None and not latest.homed:
+        raise RigError(
+            f"{rig.spec}: the rig is not homed since power-up (count 0 is wherever the board started): "
+            f"put the arm at its centre mark, the pendulum hanging still, and pass --home{hint.format(option='home')}"
+        )
+    rig.set_watchdog(watchdog_ms)
+    rig.check_polarity()
+    return cleared
