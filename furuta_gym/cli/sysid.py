@@ -96,6 +96,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="also fit the input delay [s] of the command, fractional (up to 20 ms; prediction error only)",
     )
     p.add_argument(
+        "--per-log-bias",
+        action="store_true",
+        help="also fit a constant arm torque per log (each session's cable or arm encoder zero; prediction "
+        "error only); validate: the k-step observer also fits one from each start's observation window",
+    )
+    p.add_argument(
         "--skip",
         type=_skip,
         default=0.0,
@@ -231,6 +237,7 @@ def run(args: argparse.Namespace) -> int:
         progress=lambda line: print(f"sysid {line}", file=sys.stderr, flush=True),
         deadband=args.deadband,
         delay=args.delay,
+        per_log_bias=args.per_log_bias,
     )
     print(table(result))
     args.out.write_text(rig_yaml(result))
@@ -275,6 +282,7 @@ def run_validate(args: argparse.Namespace) -> int:
         replicas=args.replica,
         process_noise="log" if args.replica_noise == "log" else noise,
         cpr=args.counts_per_rev,
+        bias=args.per_log_bias,
     )
     print(table(result))
     if args.json:

@@ -528,6 +528,7 @@ def _estimate(
     spring: bool = False,
     deadband: bool = False,
     delay: bool = False,
+    per_log_bias: bool = False,
 ) -> tuple[Estimate | None, Estimate, float, float | None, str]:
     """(least squares, final estimate in the base's torque units, k, std of k, source of k) at one cutoff."""
     try:
@@ -551,6 +552,7 @@ def _estimate(
             spring=spring,
             deadband=deadband,
             delay=delay,
+            per_log_bias=per_log_bias,
         )
         k, k_std = est.info["torque_scale"], est.info["torque_scale_std"]
         source = "known" if known.scale is not None else ("fitted" if est.info["torque_scale_fitted"] else "base")
@@ -679,6 +681,7 @@ def identify(
     progress: Callable[[str], object] | None = None,
     deadband: bool = False,
     delay: bool = False,
+    per_log_bias: bool = False,
 ) -> Identification:
     """Identify the rig from `logs`; returns the calibrated FurutaParams and the evidence.
 
@@ -694,6 +697,8 @@ def identify(
     scoring), saying what it does, the time so far and an estimate of what is left.
     deadband, delay: fit the amplifier's deadband [V] and the input delay [s] too (prediction error
     only; written to the rig as its `deadband` and `delay`, and used for its scores and process noise).
+    per_log_bias: fit a constant arm torque per log too (`pem.prediction_error_fit`; the rig gets their
+    mean as its T_cable, each log's is in the estimate's info["per_log_bias"]).
     """
     start = time.perf_counter()
 
@@ -718,7 +723,7 @@ def identify(
     held = [is_arm_held(log, base.encoder_cpr) for log in logs]
     if method == "auto":
         method = "pem" if any(closed.values()) else "ls-oe"
-    for flag, on in (("spring", spring), ("deadband", deadband), ("delay", delay)):
+    for flag, on in (("spring", spring), ("deadband", deadband), ("delay", delay), ("per_log_bias", per_log_bias)):
         if on and method != "pem":
             raise ValueError(
                 f"{flag}=True is fitted by prediction error only, and these logs are open loop "
@@ -737,6 +742,7 @@ def identify(
         spring,
         deadband,
         delay,
+        per_log_bias,
     )
     stage = {"pem": "prediction-error fit", "ls-oe": "least squares" + (" + output-error refinement" if refine else "")}
     refits = [float(c) for c in sensitivity or () if float(c) != float(cutoff)]

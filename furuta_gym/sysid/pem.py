@@ -73,6 +73,9 @@ EDGE = 0.1
 GUESS_SPAN = 0.03
 #: Longest input delay the windows carry commands for (`--delay`'s upper bound) [s].
 MAX_DELAY = 0.02
+#: Finite-difference step of the observer's arm bias torque, a fraction of the base's torque_max.
+_BIAS_STEP = 1e-4
+_P_T_CABLE = PARAM_COLUMNS.index("T_cable")
 
 
 def pre_samples(dt: float) -> int:
@@ -294,27 +297,45 @@ class Shooter:
         r[self.w.held[widx], :, 0] = 0.0
         return r / self.q
 
+    def _rows(self, prow: np.ndarray, X: np.ndarray, widx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(P, pidx) of the rollouts of windows widx from states X: prow (N_PARAMS,) one row for all,
+        (n_logs, N_PARAMS) a row per log (`Windows.log_index`); a fifth state column is an arm bias
+        torque [N m] added to that rollout's T_cable."""
+        if X.shape[1] == 4:
+            if prow.ndim == 1:
+                return prow[None, :], np.zeros(len(widx), np.int64)
+            return prow, self.w.log_index[widx].astype(np.int64)
+        P = np.array(
+            np.broadcast_to(prow if prow.ndim == 1 else prow[self.w.log_index[widx]], (len(widx), prow.shape[-1]))
+        )
+        P[:, _P_T_CABLE] += X[:, 4]
+        return P, np.arange(len(widx), dtype=np.int64)
+
     def fit_x0(
         self, prow: np.ndarray, offset: float, X0: np.ndarray, iters: int = 3, mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Levenberg-Marquardt on each window's x0 (true frame), all windows at once.
 
-        Returns (x0, residual (W, R), J_x0 (W, R, 4)) at the last accepted x0; mask (L+1,): samples
-        that count (default all)."""
+        prow: one parameter row, or one per log (see `_rows`); X0 (W, 4), or (W, 5) with an arm bias
+        torque [N m] per window fitted as a fifth state (the k-step observer's `bias`).
+        Returns (x0, residual (W, R), J_x0 (W, R, n_states)) at the last accepted x0; mask (L+1,):
+        samples that count (default all)."""
         W = len(self.w)
         widx = np.arange(W)
-        P = prow[None, :]
+        ns = X0.shape[1]
+        step = _X0_STEP if ns == 4 else np.append(_X0_STEP, _BIAS_STEP * self.w.base.torque_max)
         wts = np.ones(self.w.u.shape[1] + 1) if mask is None else mask.astype(float)
         X = X0.copy()
         X[self.w.held, 1] = 0.0
         lam = np.full(W, 1e-3)
-        eye = np.eye(4)
+        eye = np.eye(ns)
         for it in range(iters + 1):
-            pert = np.concatenate([X] + [X + _X0_STEP[c] * eye[c] for c in range(4)])
-            sim = self.angles(P, np.zeros(5 * W, np.int64), pert, np.tile(widx, 5))
-            res = self.residual(sim, np.tile(widx, 5), offset) * wts[None, :, None]
+            pert = np.concatenate([X] + [X + step[c] * eye[c] for c in range(ns)])
+            P, pidx = self._rows(prow, pert, np.tile(widx, ns + 1))
+            sim = self.angles(P, pidx, pert, np.tile(widx, ns + 1))
+            res = self.residual(sim, np.tile(widx, ns + 1), offset) * wts[None, :, None]
             r0 = res[:W].reshape(W, -1)
-            J = np.stack([(res[(c + 1) * W : (c + 2) * W].reshape(W, -1) - r0) / _X0_STEP[c] for c in range(4)], axis=2)
+            J = np.stack([(res[(c + 1) * W : (c + 2) * W].reshape(W, -1) - r0) / step[c] for c in range(ns)], axis=2)
             if self.w.held.any():
                 J[self.w.held, :, 0:2] = 0.0
             if it == iters:
@@ -330,7 +351,8 @@ class Shooter:
                 D = JtJ[t] + lam[t, None, None] * (np.einsum("wii->wi", JtJ[t])[:, :, None] * eye + 1e-12 * eye)
                 Xn = X.copy()
                 Xn[t] = X[t] - np.linalg.solve(D, g[t, :, None])[..., 0]
-                simn = self.angles(P, np.zeros(len(t), np.int64), Xn[t], t)
+                P, pidx = self._rows(prow, Xn[t], t)
+                simn = self.angles(P, pidx, Xn[t], t)
                 cn = np.full(W, np.inf)
                 cn[t] = np.sum((self.residual(simn, t, offset) * wts[None, :, None]).reshape(len(t), -1) ** 2, axis=1)
                 ok = todo & (cn < cost)
@@ -470,6 +492,7 @@ def prediction_error_fit(
     spring: bool = False,
     deadband: bool = False,
     delay: bool = False,
+    per_log_bias: bool = False,
 ):
     """Fit NAMES-ordered constants to `logs` by short-horizon prediction error (module docstring).
 
@@ -478,7 +501,10 @@ def prediction_error_fit(
     known: lumped constants known in N m units ({"C3": ..., "C4": ...}); torque_scale: k = G / G_base
     if known (None: fitted when `known` is given, else 1). spring: also fit the arm spring K_theta and
     T_cable (else they stay at the base's K_theta and K_theta theta_rest). deadband, delay: also fit the
-    amplifier's deadband [V] and the input delay [s] (<= MAX_DELAY; else the base's). Returns a `fit.Estimate` in the base's
+    amplifier's deadband [V] and the input delay [s] (<= MAX_DELAY; else the base's). per_log_bias: also fit
+    a constant arm torque per log [N m] (a cable or an arm encoder zero that differs per session: with a
+    spring K_theta, an offset d of theta's zero is a torque -K_theta d), T_cable of log i = T_cable + d_i;
+    the returned T_cable is their mean and info["per_log_bias"] holds each log's (value, std). Returns a `fit.Estimate` in the base's
     torque units whose std is the bootstrap's; info holds torque_scale and its std, active_bounds,
     windows, nfev, cost, `amplifier` (deadband, delay and their stds; `boot_amplifier` the replicates), the replicates (`boot`, `boot_k`: clipped to the bounds; `boot_unclipped`,
     `boot_k_unclipped`: as the Gauss-Newton steps gave them, whose spread is the data's resolution
@@ -513,29 +539,34 @@ def prediction_error_fit(
         X, r, _ = sh.fit_x0(param_row(x, br), x[ALPHA_OFFSET], X, iters=5)
         starts.append((float(np.sum(r**2)), x, X))
     _, x_start, X_start = min(starts, key=lambda c: c[0])  # the start that predicts better
-    zs = np.concatenate([to_z(x_start, k0), [base.deadband, min(base.delay, win.max_delay)]])
+    nb = len(logs) if per_log_bias else 0  # per-log bias torques: z[14:14 + nb], about T_cable's start
+    zs = np.concatenate([to_z(x_start, k0), [base.deadband, min(base.delay, win.max_delay)], np.zeros(nb)])
     zref = np.abs(to_z(ref))
     tau = base.torque_max
     floor = np.concatenate([0.05 * zref[:4], [0.01 * tau, 0.01 * tau, 1e-3 * base.C4, 1e-3 * base.C4]])
     spring_floor = np.maximum(np.abs(zs[10:12]), [0.01 * base.C4, 0.01 * tau])
     amp_floor = np.maximum(np.abs(zs[12:14]), [0.02, 1e-3])  # [V], [s]
-    scale = np.concatenate([np.maximum(np.abs(zs[:8]), floor), [q, 1.0], spring_floor, amp_floor])
+    scale = np.concatenate(
+        [np.maximum(np.abs(zs[:8]), floor), [q, 1.0], spring_floor, amp_floor, np.full(nb, 0.01 * tau)]
+    )
     b_min = -motor_model(base)[1]  # -K_T^2/R in voltage drive: the model's back-EMF; 0 in current drive
     lo_all = (
         np.array(
             [0.0, 1e-6 * zref[1], 1e-6 * zref[2], 1e-6 * zref[3], b_min, 0, 0, 0, -np.inf, 1e-3, 0.0, -np.inf, 0.0, 0.0]
+            + [-np.inf] * nb
         )
         / scale
     )
-    hi_all = np.full(14, np.inf)
+    hi_all = np.full(14 + nb, np.inf)
     hi_all[Z_DELAY] = win.max_delay / scale[Z_DELAY]
     free_j = [
         j
-        for j in range(14)
+        for j in range(14 + nb)
         if not (
             (j < 4 and _CONSTANTS[j] in known)
             or (j == 9 and (torque_scale is not None or not known))
-            or (j in (10, 11) and not spring)
+            or (j == 10 and not spring)
+            or (j == 11 and (nb or not spring))
             or (j == 12 and not deadband)
             or (j == 13 and not delay)
         )
@@ -553,7 +584,25 @@ def prediction_error_fit(
         return z * scale
 
     def values(zf):
-        return from_z(full(zf), known)
+        z = full(zf)
+        v = from_z(z[:14], known)
+        if nb:
+            v[T_CABLE] += np.mean(z[14:])
+        return v
+
+    def prow_of(v, zf):
+        """The parameter row(s) of values v at zf: one, or one per log with its bias."""
+        row = param_row(v, br)
+        if not nb:
+            return row
+        d = full(zf)[14:]
+        rows = np.tile(row, (nb, 1))
+        rows[:, _P_T_CABLE] += d - np.mean(d)
+        return rows
+
+    def log_bias(zf) -> np.ndarray:
+        """Each log's T_cable [N m, the base's torque units] at zf."""
+        return values(zf)[T_CABLE] + full(zf)[14:] - np.mean(full(zf)[14:])
 
     def amp(zf) -> tuple[float, float]:
         """(deadband [V], delay [s]) at zf."""
@@ -570,7 +619,7 @@ def prediction_error_fit(
         v = values(zf)
         if amp_free:
             sh.u, sh.u_old, sh.F = win.inputs(*amp(zf))
-        X, r, Jx = sh.fit_x0(param_row(v, br), v[ALPHA_OFFSET], state["x0"], iters=2)
+        X, r, Jx = sh.fit_x0(prow_of(v, zf), v[ALPHA_OFFSET], state["x0"], iters=2)
         state.update(x0=X, z=zf.copy(), r=r, Jx=Jx)
         return v, X, r, Jx
 
@@ -593,9 +642,12 @@ def prediction_error_fit(
             dz = zf.copy()
             steps.append(1e-4 * max(abs(zf[i]), 1.0))
             dz[i] += steps[-1]
-            rows.append(param_row(values(dz), br))
+            rows.append(np.atleast_2d(prow_of(values(dz), dz)))
         n = len(rows)
-        sims = sh.angles(np.stack(rows), np.repeat(np.arange(n), W), np.tile(X, (n, 1)), np.tile(np.arange(W), n))
+        R = rows[0].shape[0]  # rows per evaluation: 1, or one per log
+        wrow = win.log_index if nb else np.zeros(W, np.int64)
+        pidx = (np.arange(n)[:, None] * R + wrow[None, :]).ravel()
+        sims = sh.angles(np.concatenate(rows), pidx, np.tile(X, (n, 1)), np.tile(np.arange(W), n))
         res = sh.residual(sims, np.tile(np.arange(W), n), v[ALPHA_OFFSET]).reshape(n, W, -1)
         Jg = np.zeros((W, r.shape[1], len(free)))
         for c, (i, h) in enumerate(zip(fd, steps)):
@@ -610,8 +662,8 @@ def prediction_error_fit(
                 Us.append(win.inputs(*amp(dz)))
             na = len(fd_amp)
             sims = sh.angles(
-                param_row(v, br)[None, :],
-                np.zeros(na * W, np.int64),
+                np.atleast_2d(prow_of(v, zf)),
+                np.tile(wrow, na),
                 np.tile(X, (na, 1)),
                 np.arange(na * W),
                 U=tuple(np.concatenate([x[c] for x in Us]) for c in range(3)),
@@ -673,6 +725,10 @@ def prediction_error_fit(
         },
         "boot_amplifier": boot_amp,
     }
+    if nb:
+        lb = np.array([log_bias(z) for z in zb])
+        info["per_log_bias"] = list(zip(log_bias(sol.x).tolist(), robust_std(lb).tolist()))
+        info["boot_per_log_bias"] = lb
     return Estimate(v, robust_std(vb), f"prediction error ({horizon:g} s windows)", info)
 
 
@@ -702,8 +758,10 @@ def _kstep_sim(
     stride: float,
     max_starts: int | None,
     cutoff: float,
+    bias: bool = False,
 ) -> tuple[Windows, int, np.ndarray]:
-    """(windows, observer samples, simulated angles (W, L + 1, 2) [rad]) of `kstep_fit`'s predictions."""
+    """(windows, observer samples, simulated angles (W, L + 1, 2) [rad]) of `kstep_fit`'s predictions;
+    bias: the observer also fits a constant arm torque [N m] (added to T_cable) per start."""
     from .split import beta
 
     win, nobs = _kstep_windows(log, base, H, held, observe, stride, max_starts, cutoff)
@@ -712,9 +770,12 @@ def _kstep_sim(
     mask[: nobs + 1] = 1.0
     X0 = win.x0.copy()
     X0[:, 2] += values[ALPHA_OFFSET]
+    if bias:
+        X0 = np.column_stack([X0, np.zeros(len(X0))])
     prow = param_row(np.asarray(values, dtype=float), beta(base))
     X, _, _ = sh.fit_x0(prow, values[ALPHA_OFFSET], X0, iters=3, mask=mask)
-    sim = sh.angles(prow[None, :], np.zeros(len(win), np.int64), X, np.arange(len(win)))
+    P, pidx = sh._rows(prow, X, np.arange(len(win)))
+    sim = sh.angles(P, pidx, X, np.arange(len(win)))
     return win, nobs, sim
 
 
@@ -728,11 +789,14 @@ def kstep_predictions(
     stride: float = 0.02,
     max_starts: int | None = 60,
     cutoff: float = DEFAULT_CUTOFF,
+    bias: bool = False,
 ) -> dict[float, dict[str, np.ndarray]]:
     """`kstep_fit`'s predictions themselves: per horizon [s], the time each prediction is for ("t" [s],
     t0 + horizon on the log's clock) and per angle the logged and the predicted values [rad] there
     (alpha in the log's convention, the model's offset taken off)."""
-    win, nobs, sim = _kstep_sim(values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff)
+    win, nobs, sim = _kstep_sim(
+        values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff, bias
+    )
     out: dict[float, dict[str, np.ndarray]] = {}
     for h in horizons:
         k = nobs + int(round(h / win.dt))
@@ -757,15 +821,20 @@ def kstep_fit(
     stride: float = 0.02,
     max_starts: int | None = 60,
     cutoff: float = DEFAULT_CUTOFF,
+    bias: bool = False,
 ) -> dict[float, dict[str, float]]:
     """k-step-ahead prediction NRMSE fit [%] per horizon [s] and angle.
 
     At start times t0 every `stride` s (at most `max_starts`, spread evenly) the model state at t0 - `observe` is fitted to the samples in
     [t0 - observe, t0] only (a least-squares observer, no later data), then the model runs on with
     the logged command; the prediction of each angle `horizon` s after t0 is compared with the log.
-    The log's own noise bounds what any model can score: see `kstep_ceiling`.
+    The log's own noise bounds what any model can score: see `kstep_ceiling`. bias: the observer
+    also fits a constant arm torque [N m] per start from the same samples (a session's own cable bias or
+    arm encoder zero), which the prediction keeps.
     """
-    win, nobs, sim = _kstep_sim(values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff)
+    win, nobs, sim = _kstep_sim(
+        values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff, bias
+    )
     out = {}
     for h in horizons:
         k = nobs + int(round(h / win.dt))

@@ -65,6 +65,14 @@ def _amplifier_lines(result: Identification) -> list[str]:
         if name in a:
             v, sd = f * a[name], f * a[f"{name}_std"]
             lines.append(f"amplifier {name} = {v:.4g} {unit} [{v - 1.96 * sd:.4g}, {v + 1.96 * sd:.4g}]")
+    per_log = result.estimate.info.get("per_log_bias")
+    if per_log:
+        k = result.torque_scale
+        for log, (v, sd) in zip(result.logs, per_log):
+            v, sd = k * v, k * sd
+            lines.append(
+                f"arm bias torque (T_cable) of {log.name} = {v:.4g} N m [{v - 1.96 * sd:.4g}, {v + 1.96 * sd:.4g}]"
+            )
     return lines
 
 

@@ -56,6 +56,7 @@ def validate(
     replicas: int = 0,
     process_noise: ProcessNoise | str | None = None,
     cpr: int | None = None,
+    bias: bool = False,
 ) -> dict[str, Any]:
     """k-step fit [%] of `params` on each of `logs` and the median over them, with noise ceilings.
 
@@ -64,7 +65,8 @@ def validate(
     seconds left out of each); max_starts: at most this many starts per log, spread evenly (None:
     every one); replicas: closed-loop replicas per log (0: none) with `process_noise` (None: none;
     "log": each log's own, `noise.estimate` of the rig on that log, e.g. another session's),
-    encoders of `cpr` counts/rev (default the rig's). Returns {"logs": {name: {"starts", "kstep",
+    encoders of `cpr` counts/rev (default the rig's); bias: the k-step observer also fits a constant arm
+    torque per start (`pem.kstep_fit`), on the log and on its replicas. Returns {"logs": {name: {"starts", "kstep",
     "ceiling"[, "replica": {"kstep", "seeds"} or {"error"}]}},
     "median": {"kstep", "ceiling"}, "horizons", "stride", "skip", "skips", "alpha_offset"}; kstep and ceiling
     map horizon [s] -> angle -> %.
@@ -86,12 +88,14 @@ def validate(
         win, _ = pem._kstep_windows(log, p, max(horizons), held, pem.OBSERVE, stride, max_starts, cutoff)
         out["logs"][log.name] = {
             "starts": len(win),
-            "kstep": pem.kstep_fit(values, p, log, horizons, **kw),
+            "kstep": pem.kstep_fit(values, p, log, horizons, bias=bias, **kw),
             "ceiling": pem.kstep_ceiling(p, log, horizons, **kw),
         }
         if replicas:
             pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
-            rep = _replica(p, log, values, horizons, replicas, pn if not isinstance(pn, str) else None, cpr, kw)
+            rep = _replica(
+                p, log, values, horizons, replicas, pn if not isinstance(pn, str) else None, cpr, dict(kw, bias=bias)
+            )
             if isinstance(pn, ProcessNoise):
                 rep["process_noise"] = {"rms": pn.rms, "tau": pn.tau}
             elif isinstance(pn, str):
@@ -114,6 +118,8 @@ def validate(
                 a: float(np.median([r[what][float(h)][a] for r in out["logs"].values()])) for a in angles
             }
     out.update(median=med, horizons=[float(h) for h in horizons], stride=stride, skip=skip, alpha_offset=alpha_offset)
+    if bias:
+        out["observer_bias"] = True
     if replicas:
         out["replica_noise"] = LOG_NOISE if process_noise == LOG_NOISE else "fitted"
     return out
