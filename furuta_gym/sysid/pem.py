@@ -504,7 +504,8 @@ def prediction_error_fit(
     amplifier's deadband [V] and the input delay [s] (<= MAX_DELAY; else the base's). per_log_bias: also fit
     a constant arm torque per log [N m] (a cable or an arm encoder zero that differs per session: with a
     spring K_theta, an offset d of theta's zero is a torque -K_theta d), T_cable of log i = T_cable + d_i;
-    the returned T_cable is their mean and info["per_log_bias"] holds each log's (value, std). Returns a `fit.Estimate` in the base's
+    the returned T_cable is their mean and info["per_log_bias"] holds each log's (value, std; the std from a
+    bootstrap over the windows of all logs together). Returns a `fit.Estimate` in the base's
     torque units whose std is the bootstrap's; info holds torque_scale and its std, active_bounds,
     windows, nfev, cost, `amplifier` (deadband, delay and their stds; `boot_amplifier` the replicates), the replicates (`boot`, `boot_k`: clipped to the bounds; `boot_unclipped`,
     `boot_k_unclipped`: as the Gauss-Newton steps gave them, whose spread is the data's resolution
@@ -725,8 +726,10 @@ def prediction_error_fit(
         },
         "boot_amplifier": boot_amp,
     }
-    if nb:
-        lb = np.array([log_bias(z) for z in zb])
+    if nb:  # each log's bias from replicates that keep every log (windows drawn across them): a log's own
+        # value is not seen in a replicate that leaves the log out, which would shrink its spread
+        zw = bootstrap(sol.x, Jp, r.ravel(), groups, np.zeros(W, int), n_boot, seed)
+        lb = np.array([log_bias(z) for z in np.clip(zw, lo, hi)])
         info["per_log_bias"] = list(zip(log_bias(sol.x).tolist(), robust_std(lb).tolist()))
         info["boot_per_log_bias"] = lb
     return Estimate(v, robust_std(vb), f"prediction error ({horizon:g} s windows)", info)
@@ -759,9 +762,10 @@ def _kstep_sim(
     max_starts: int | None,
     cutoff: float,
     bias: bool = False,
-) -> tuple[Windows, int, np.ndarray]:
-    """(windows, observer samples, simulated angles (W, L + 1, 2) [rad]) of `kstep_fit`'s predictions;
-    bias: the observer also fits a constant arm torque [N m] (added to T_cable) per start."""
+) -> tuple[Windows, int, np.ndarray, np.ndarray]:
+    """(windows, observer samples, simulated angles (W, L + 1, 2) [rad], observed states (W, 4 or 5)) of
+    `kstep_fit`'s predictions; bias: the observer also fits a constant arm torque [N m] (added to
+    T_cable) per start, the states' fifth column."""
     from .split import beta
 
     win, nobs = _kstep_windows(log, base, H, held, observe, stride, max_starts, cutoff)
@@ -776,7 +780,7 @@ def _kstep_sim(
     X, _, _ = sh.fit_x0(prow, values[ALPHA_OFFSET], X0, iters=3, mask=mask)
     P, pidx = sh._rows(prow, X, np.arange(len(win)))
     sim = sh.angles(P, pidx, X, np.arange(len(win)))
-    return win, nobs, sim
+    return win, nobs, sim, X
 
 
 def kstep_predictions(
@@ -794,7 +798,7 @@ def kstep_predictions(
     """`kstep_fit`'s predictions themselves: per horizon [s], the time each prediction is for ("t" [s],
     t0 + horizon on the log's clock) and per angle the logged and the predicted values [rad] there
     (alpha in the log's convention, the model's offset taken off)."""
-    win, nobs, sim = _kstep_sim(
+    win, nobs, sim, _ = _kstep_sim(
         values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff, bias
     )
     out: dict[float, dict[str, np.ndarray]] = {}
@@ -809,6 +813,20 @@ def kstep_predictions(
             q.update(theta=win.theta[:, k], theta_predicted=sim[:, k, 0])
         out[float(h)] = q
     return out
+
+
+def observer_bias(
+    values: np.ndarray,
+    base: FurutaParams | str,
+    log: Log,
+    observe: float = OBSERVE,
+    stride: float = 0.02,
+    max_starts: int | None = 60,
+    cutoff: float = DEFAULT_CUTOFF,
+) -> np.ndarray:
+    """The arm bias torque [N m, values' torque units] that `kstep_fit(..., bias=True)`'s observer fits at
+    each start from its `observe` s before it only, beyond the model's T_cable (W,)."""
+    return _kstep_sim(values, as_params(base), log, 0.0, False, observe, stride, max_starts, cutoff, True)[3][:, 4]
 
 
 def kstep_fit(
@@ -832,7 +850,7 @@ def kstep_fit(
     also fits a constant arm torque [N m] per start from the same samples (a session's own cable bias or
     arm encoder zero), which the prediction keeps.
     """
-    win, nobs, sim = _kstep_sim(
+    win, nobs, sim, _ = _kstep_sim(
         values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff, bias
     )
     out = {}
