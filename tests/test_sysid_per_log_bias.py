@@ -72,3 +72,10 @@ def test_the_k_step_observer_sees_a_held_out_sessions_bias_from_its_past_samples
     plain = pem.kstep_fit(v, "qube-servo-2", log, max_starts=None)[0.1]
     with_bias = pem.kstep_fit(v, "qube-servo-2", log, max_starts=None, bias=True)[0.1]
     assert with_bias["theta"] > plain["theta"], (plain, with_bias)
+
+
+def test_per_log_bias_needs_prediction_error():
+    from furuta_gym.sysid import synth
+
+    with pytest.raises(ValueError, match="per_log_bias=True is fitted by prediction error only"):
+        fit.identify(synth.protocol_logs(QUBE, seed=1, scale=0.3), "qube-servo-2", method="ls-oe", per_log_bias=True)
