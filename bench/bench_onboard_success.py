@@ -1,13 +1,18 @@
 """The shipped policy on board on randomized virtual rigs, against the same policy simulated on the same rigs.
 
     PYTHONPATH=. python bench/bench_onboard_success.py [--rigs 20] [--first 0] [--seconds 10] [--out DIR]
+        [--sim-start reset|still] [--sim-only]
 
 Rig i (i = first..first+rigs-1) is `PRESETS["default"].sample_params(FurutaParams(), default_rng(i))`: the default
 randomization's physical parameters (the variation part, latency, deadband, encoder offsets and noise,
 is not drawn: the virtual rig has its own encoders and amplifier model). On board: a virtual rig of
-those params (a YAML file) whose firmware holds the shipped policy exported to C, `deploy --on-board`
-for `--seconds`. Simulated: `Furuta-v0` with `params` = that rig and `episode_seconds` = `--seconds`,
-the shipped policy (`load_policy`), reset seed i. Success, both: |alpha| < 0.1 rad over the last 2 s
+those params (a YAML file), `deploy` on board (the shipped policy exported to C, its controller blob
+loaded over the wire) for `--seconds`; the virtual rig starts hanging still at theta = 0. Simulated:
+`Furuta-v0` with `params` = that rig and `episode_seconds` = `--seconds`, the shipped policy
+(`load_policy`), reset seed i; `--sim-start reset` starts it at the env's reset draw (alpha = pi +
+U(-0.05, 0.05) rad, theta and both velocities N(0, 0.01)), `--sim-start still` as the virtual rig
+starts (`init_alpha_range` = `init_noise_std` = 0: hanging still at theta = 0). `--sim-only`: the
+simulated side only. Success, both: |alpha| < 0.1 rad over the last 2 s
 (deploy's final upright run >= 2 s; the sim episode's measured alpha the same way). 95 % Wilson
 intervals.
 """
@@ -40,12 +45,23 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
-def sim_success(params: FurutaParams, seconds: float, seed: int) -> bool:
+#: `--sim-start`: the simulated episode's start-state options (`Furuta-v0` kwargs)
+SIM_STARTS: dict[str, dict[str, float]] = {
+    "reset": {},
+    "still": {"init_alpha_range": 0.0, "init_noise_std": 0.0},
+}
+
+
+def sim_success(params: FurutaParams, seconds: float, seed: int, start: str = "reset") -> bool:
+    """The shipped policy's success on `params` in simulation, `seconds` [s] from reset seed `seed`,
+    started as `start` says (a key of `SIM_STARTS`)."""
     import gymnasium as gym
 
     from furuta_gym.benchmark.policies import load_policy
 
-    env = gym.make("Furuta-v0", params=params, episode_seconds=seconds)
+    if start not in SIM_STARTS:
+        raise ValueError(f"start must be one of {sorted(SIM_STARTS)}, got {start!r}")
+    env = gym.make("Furuta-v0", params=params, episode_seconds=seconds, **SIM_STARTS[start])
     policy, _ = load_policy("shipped", env)
     obs, _ = env.reset(seed=seed)
     alphas = []
@@ -68,6 +84,8 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=0, help="the first rig's index (to continue a run)")
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--sim-start", choices=sorted(SIM_STARTS), default="reset", help="the simulated start")
+    ap.add_argument("--sim-only", action="store_true", help="the simulated side only")
     a = ap.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix="bench-onboard-success-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -78,12 +96,16 @@ def main() -> None:
         params = PRESETS["default"].sample_params(FurutaParams(), np.random.default_rng(i))
         yaml = out / f"rig{i}.yaml"
         params.to_yaml(yaml)
-        sim_ok = sim_success(params, a.seconds, i)
+        sim_ok = sim_success(params, a.seconds, i, a.sim_start)
+        if a.sim_only:
+            rows.append({"rig": i, "sim": sim_ok})
+            print(json.dumps(rows[-1]), flush=True)
+            continue
         errors: list[str] = []
         s = None
         for _ in range(2):  # a rig or link error (the host's setup on a loaded machine): listed, tried once more
             try:
-                with VirtualRig(params=str(yaml), seed=i, controller=str(module)) as vr:
+                with VirtualRig(params=str(yaml), seed=i) as vr:
                     s = deploy("shipped", vr.spec, a.seconds, out / f"rig{i}.csv", home=True, on_board=module)
                 break
             except RigError as exc:
@@ -100,6 +122,7 @@ def main() -> None:
                 "on_board": board_ok,
                 "final_upright_s": s["final_upright_s"],
                 "stop": s["stop_reason"],
+                "controller": s["controller"],
                 "faults": s["faults"],
                 "missed": s["missed_deadlines"],
                 "errors": errors,
@@ -107,11 +130,12 @@ def main() -> None:
         )
         print(json.dumps(rows[-1]), flush=True)
     n = len(rows)
-    for key in ("sim", "on_board"):
+    for key in ("sim",) if a.sim_only else ("sim", "on_board"):
         k = sum(r[key] for r in rows)
         lo, hi = wilson(k, n)
         print(f"{key}: {k}/{n} = {100 * k / n:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]")
-    print("agree on", sum(r["sim"] == r["on_board"] for r in rows), "of", n, "rigs")
+    if not a.sim_only:
+        print("agree on", sum(r["sim"] == r["on_board"] for r in rows), "of", n, "rigs")
 
 
 if __name__ == "__main__":
