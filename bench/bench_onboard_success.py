@@ -1,7 +1,7 @@
 """The shipped policy on board on randomized virtual rigs, against the same policy simulated on the same rigs.
 
     PYTHONPATH=. python bench/bench_onboard_success.py [--rigs 20] [--first 0] [--seconds 10] [--out DIR]
-        [--sim-start reset|still] [--sim-only]
+        [--sim-start reset|still|logged] [--sim-only] [--logs DIR ...]
 
 Rig i (i = first..first+rigs-1) is `PRESETS["default"].sample_params(FurutaParams(), default_rng(i))`: the default
 randomization's physical parameters (the variation part, latency, deadband, encoder offsets and noise,
@@ -11,8 +11,10 @@ loaded over the wire) for `--seconds`; the virtual rig starts hanging still at t
 `Furuta-v0` with `params` = that rig and `episode_seconds` = `--seconds`, the shipped policy
 (`load_policy`), reset seed i; `--sim-start reset` starts it at the env's reset draw (alpha = pi +
 U(-0.05, 0.05) rad, theta and both velocities N(0, 0.01)), `--sim-start still` as the virtual rig
-starts (`init_alpha_range` = `init_noise_std` = 0: hanging still at theta = 0). `--sim-only`: the
-simulated side only. Success, both: |alpha| < 0.1 rad over the last 2 s
+starts (`init_alpha_range` = `init_noise_std` = 0: hanging still at theta = 0), `--sim-start logged`
+(with `--sim-only --logs DIR ...`) at the angles of the first row of an on-board run's `rig{i}.csv` (the
+counts the board's first control tick read, after the host's recentring), both velocities 0.
+`--sim-only`: the simulated side only. Success, both: |alpha| < 0.1 rad over the last 2 s
 (deploy's final upright run >= 2 s; the sim episode's measured alpha the same way). 95 % Wilson
 intervals.
 """
@@ -20,10 +22,12 @@ intervals.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,19 +53,52 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 SIM_STARTS: dict[str, dict[str, float]] = {
     "reset": {},
     "still": {"init_alpha_range": 0.0, "init_noise_std": 0.0},
+    "logged": {},
 }
 
 
-def sim_success(params: FurutaParams, seconds: float, seed: int, start: str = "reset") -> bool:
-    """The shipped policy's success on `params` in simulation, `seconds` [s] from reset seed `seed`,
-    started as `start` says (a key of `SIM_STARTS`)."""
-    import gymnasium as gym
+def logged_start(path: Path) -> np.ndarray:
+    """[theta, alpha] [rad] of the first row of a `deploy` log (the controller's first reading)."""
+    with open(path) as f:
+        rows = csv.DictReader(line for line in f if not line.startswith("#"))
+        first = next(rows, None)
+    if first is None or not first.get("theta") or not first.get("alpha"):
+        raise ValueError(f"{path}: no row with theta and alpha")
+    return np.array([float(first["theta"]), float(first["alpha"])])
 
-    from furuta_gym.benchmark.policies import load_policy
+
+def sim_env(params: FurutaParams, seconds: float, start: str = "reset", qpos: np.ndarray | None = None) -> Any:
+    """`Furuta-v0` on `params` for `seconds` [s], started as `start` says (a key of `SIM_STARTS`;
+    "logged": at `qpos` = [theta, alpha] [rad], both velocities 0, after the reset's usual draws)."""
+    import gymnasium as gym
 
     if start not in SIM_STARTS:
         raise ValueError(f"start must be one of {sorted(SIM_STARTS)}, got {start!r}")
+    if (start == "logged") != (qpos is not None):
+        raise ValueError(f"qpos is for start 'logged' only (and it needs one), got start {start!r}, qpos {qpos!r}")
     env = gym.make("Furuta-v0", params=params, episode_seconds=seconds, **SIM_STARTS[start])
+    if qpos is not None:
+        q0 = np.array(qpos, dtype=float)
+        if q0.shape != (2,) or not np.all(np.isfinite(q0)):
+            raise ValueError(f"qpos must be [theta, alpha], finite, got {qpos!r}")
+        task = env.unwrapped.task
+        drawn = task.initial_state
+
+        def initial_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+            drawn(rng)  # the same draws as a reset, so the later noise draws are too
+            return q0.copy(), np.zeros(2)
+
+        task.initial_state = initial_state
+    return env
+
+
+def sim_success(
+    params: FurutaParams, seconds: float, seed: int, start: str = "reset", qpos: np.ndarray | None = None
+) -> bool:
+    """The shipped policy's success in `sim_env(params, seconds, start, qpos)` from reset seed `seed`."""
+    from furuta_gym.benchmark.policies import load_policy
+
+    env = sim_env(params, seconds, start, qpos)
     policy, _ = load_policy("shipped", env)
     obs, _ = env.reset(seed=seed)
     alphas = []
@@ -86,19 +123,29 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--sim-start", choices=sorted(SIM_STARTS), default="reset", help="the simulated start")
     ap.add_argument("--sim-only", action="store_true", help="the simulated side only")
+    ap.add_argument("--logs", type=Path, nargs="+", default=[], help="on-board runs' --out (--sim-start logged)")
     a = ap.parse_args()
+    if a.sim_start == "logged" and not (a.sim_only and a.logs):
+        ap.error("--sim-start logged needs --sim-only and --logs")
     out = a.out or Path(tempfile.mkdtemp(prefix="bench-onboard-success-"))
     out.mkdir(parents=True, exist_ok=True)
     module = out / "shipped_c"
-    export_c("shipped", module)
+    if not a.sim_only:
+        export_c("shipped", module)
     rows = []
     for i in range(a.first, a.first + a.rigs):
         params = PRESETS["default"].sample_params(FurutaParams(), np.random.default_rng(i))
         yaml = out / f"rig{i}.yaml"
         params.to_yaml(yaml)
-        sim_ok = sim_success(params, a.seconds, i, a.sim_start)
+        qpos = None
+        if a.sim_start == "logged":
+            logs = [d / f"rig{i}.csv" for d in a.logs if (d / f"rig{i}.csv").exists()]
+            if not logs:
+                raise ValueError(f"no rig{i}.csv in --logs {[str(d) for d in a.logs]}")
+            qpos = logged_start(logs[0])
+        sim_ok = sim_success(params, a.seconds, i, a.sim_start, qpos)
         if a.sim_only:
-            rows.append({"rig": i, "sim": sim_ok})
+            rows.append({"rig": i, "sim": sim_ok, **({"start": qpos.tolist()} if qpos is not None else {})})
             print(json.dumps(rows[-1]), flush=True)
             continue
         errors: list[str] = []

@@ -43,3 +43,34 @@ def test_wilson_matches_the_reported_intervals():
     assert (round(100 * lo, 1), round(100 * hi, 1)) == (93.0, 99.4)
     lo, hi = B.wilson(100, 100)
     assert round(100 * lo, 1) == 96.3 and hi == pytest.approx(1.0)
+
+
+def test_logged_start_is_the_logs_first_row(tmp_path):
+    log = tmp_path / "rig3.csv"
+    log.write_text("# source: furuta-gym deploy\nt,voltage,theta,alpha\n0.0,9.8,0.0625,3.14\n0.01,9.8,0.07,3.15\n")
+    np.testing.assert_array_equal(B.logged_start(log), [0.0625, 3.14])
+    (tmp_path / "empty.csv").write_text("# source: furuta-gym deploy\nt,voltage,theta,alpha\n")
+    with pytest.raises(ValueError, match="empty.csv"):
+        B.logged_start(tmp_path / "empty.csv")
+
+
+def test_logged_start_places_the_rig():
+    """Started at [0, pi] (`logged`), the episode is the `still` start's; at [0.06, pi - 0.003] it starts there."""
+    params = PRESETS["default"].sample_params(FurutaParams(), np.random.default_rng(40))
+    still = B.sim_env(params, 3.0, "still")
+    logged = B.sim_env(params, 3.0, "logged", np.array([0.0, np.pi]))
+    o_still, _ = still.reset(seed=40)
+    o_logged, _ = logged.reset(seed=40)
+    np.testing.assert_array_equal(o_logged, o_still)
+    for _ in range(20):
+        a = np.array([0.5], np.float32)
+        np.testing.assert_array_equal(logged.step(a)[0], still.step(a)[0])
+    placed = B.sim_env(params, 3.0, "logged", np.array([0.06, np.pi - 0.003])).unwrapped
+    placed.reset(seed=40)
+    np.testing.assert_array_equal(placed.true_state(), [0.06, 0.0, np.pi - 0.003, 0.0])
+    with pytest.raises(ValueError, match="qpos"):
+        B.sim_env(params, 3.0, "logged")
+    with pytest.raises(ValueError, match="qpos"):
+        B.sim_env(params, 3.0, "still", np.array([0.0, np.pi]))
+    with pytest.raises(ValueError, match="qpos"):
+        B.sim_env(params, 3.0, "logged", np.array([0.0, np.nan]))
