@@ -50,7 +50,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 #: `--sim-start`: the simulated episode's start-state options (`Furuta-v0` kwargs)
-SIM_STARTS: dict[str, dict[str, float]] = {
+SIM_STARTS: dict[str, dict[str, Any]] = {
     "reset": {},
     "still": {"init_alpha_range": 0.0, "init_noise_std": 0.0},
     "logged": {},
@@ -76,7 +76,7 @@ def sim_env(params: FurutaParams, seconds: float, start: str = "reset", qpos: np
         raise ValueError(f"start must be one of {sorted(SIM_STARTS)}, got {start!r}")
     if (start == "logged") != (qpos is not None):
         raise ValueError(f"qpos is for start 'logged' only (and it needs one), got start {start!r}, qpos {qpos!r}")
-    env = gym.make("Furuta-v0", params=params, episode_seconds=seconds, **SIM_STARTS[start])
+    env: Any = gym.make("Furuta-v0", params=params, episode_seconds=seconds, **SIM_STARTS[start])
     if qpos is not None:
         q0 = np.array(qpos, dtype=float)
         if q0.shape != (2,) or not np.all(np.isfinite(q0)):
