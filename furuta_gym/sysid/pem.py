@@ -850,17 +850,9 @@ def kstep_fit(
     also fits a constant arm torque [N m] per start from the same samples (a session's own cable bias or
     arm encoder zero), which the prediction keeps.
     """
-    win, nobs, sim, _ = _kstep_sim(
-        values, as_params(base), log, max(horizons), held, observe, stride, max_starts, cutoff, bias
-    )
-    out = {}
-    for h in horizons:
-        k = nobs + int(round(h / win.dt))
-        q = {"alpha": nrmse_fit(win.alpha[:, k], sim[:, k, 1] - values[ALPHA_OFFSET])}
-        if not held:
-            q = {"theta": nrmse_fit(win.theta[:, k], sim[:, k, 0]), **q}
-        out[float(h)] = q
-    return out
+    predictions = kstep_predictions(values, base, log, horizons, held, observe, stride, max_starts, cutoff, bias)
+    angles = ("alpha",) if held else ("theta", "alpha")
+    return {h: {a: nrmse_fit(q[a], q[f"{a}_predicted"]) for a in angles} for h, q in predictions.items()}
 
 
 def kstep_ceiling(
