@@ -390,6 +390,7 @@ def test_shipped_policy_builds_for_the_cortex_m7(shipped):
     assert size["ram"] < 4096  # and nothing large in RAM (the layers' buffers live on the stack)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     shutil.which(ARM_LINUX_CC) is None or shutil.which(QEMU) is None,
     reason=f"{ARM_LINUX_CC} or {QEMU} is not installed (Debian: gcc-arm-linux-gnueabihf, qemu-user)",

@@ -142,6 +142,7 @@ MUTANTS = [  # (what the core says, what a broken core says instead, the C test 
 ]
 
 
+@pytest.mark.slow  # ~40 mutants, 1.4 s each: the full suite (.ci/run) runs them
 @pytest.mark.parametrize("original, broken, caught_by", MUTANTS, ids=[m[2] + str(i) for i, m in enumerate(MUTANTS)])
 def test_c_unit_tests_fail_when_the_core_is_broken(tmp_path, monkeypatch, original, broken, caught_by):
     """The C tests can fail: each safety check taken out of the core is caught by the test named."""
@@ -655,6 +656,7 @@ def test_cross_build_for_the_teensy_cortex_m7_is_warning_free_and_small():
     assert int(app.split()[1], 16) < 2048  # the loop's whole state (core, parser, tx buffers) in RAM [bytes]
 
 
+@pytest.mark.slow
 def test_unit_tests_and_fuzz_pass_on_arm_under_qemu():
     """The C unit tests and a fuzz run built with arm-linux-gnueabihf-gcc -static and run under qemu-arm:
     integer and float behaviour checked off x86 (skips without them: apt-get install
