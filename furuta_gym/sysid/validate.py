@@ -93,13 +93,12 @@ def validate(
         }
         if replicas:
             pn = _own_noise(p, log, values, held, cutoff) if process_noise == LOG_NOISE else process_noise
-            rep = _replica(
-                p, log, values, horizons, replicas, pn if not isinstance(pn, str) else None, cpr, dict(kw, bias=bias)
-            )
-            if isinstance(pn, ProcessNoise):
-                rep["process_noise"] = {"rms": pn.rms, "tau": pn.tau}
-            elif isinstance(pn, str):
-                rep = {"error": pn}
+            if isinstance(pn, str):  # no noise estimated on the log: no replicas to run
+                rep: dict[str, Any] = {"error": pn}
+            else:
+                rep = _replica(p, log, values, horizons, replicas, pn, cpr, dict(kw, bias=bias))
+                if pn is not None:
+                    rep["process_noise"] = {"rms": pn.rms, "tau": pn.tau}
             out["logs"][log.name]["replica"] = rep
     med: dict[str, Any] = {}
     if replicas and all("kstep" in r.get("replica", {}) for r in out["logs"].values()):
